@@ -1,0 +1,208 @@
+"""The single parameter source: load a scenario's TOML file, apply overrides, validate.
+
+Every model, FMU start value, SSP binding, document and test reads parameters through
+:func:`load`, so a value lives in exactly one place (``coopfmu/data/<scenario>.toml``).
+Keys carry their SI unit (``mass_kg``, ``sample_time_s``). Overrides use dotted keys and TOML
+values, e.g. ``robots.A465.gains.K_R_N_m_s_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+
+class ParameterError(ValueError):
+    """A parameter is unknown, of the wrong type or outside its valid range."""
+
+
+# (key regex, predicate, what is expected). A key is the dotted path of a leaf.
+_RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
+    (re.compile(r"(^|\.)(m\d_kg|mass_kg)$"), lambda v: v > 0, "> 0 kg"),
+    (re.compile(r"_kg_m2$"), lambda v: v >= 0, ">= 0 kg m^2"),
+    (re.compile(r"\.gains\.K_T_N$"), lambda v: v >= 0, ">= 0 N"),
+    (re.compile(r"\.gains\."), lambda v: v > 0, "> 0 (controller and observer gains must be positive)"),
+    (re.compile(r"(step_s|sample_time_s|time_constant_s)$"), lambda v: v > 0, "> 0 s"),
+    (re.compile(r"stop_time_s$"), lambda v: v > 0, "> 0 s"),
+    (re.compile(r"(stiffness_N_m|damping_N_s_m|friction_coefficient|friction_epsilon_N)$"),
+     lambda v: v >= 0, ">= 0"),
+    (re.compile(r"(grasp_length_m|length_m|d1_m|a2_m|a3_m|lc2_m|lc3_m|circle_radius_m)$"),
+     lambda v: v > 0, "> 0 m"),
+    (re.compile(r"(viscous_N_m_s_rad|coulomb_N_m|coulomb_smoothing_rad_s)$"), lambda v: v >= 0, ">= 0"),
+    (re.compile(r"motor\.(gear_ratio|torque_constant_N_m_A|armature_resistance_ohm|armature_inductance_H|"
+                r"gear_efficiency|amp_gain_A_V|current_max_A|voltage_gain_V_V|bus_voltage_V|command_max_V)$"),
+     lambda v: v > 0, "> 0"),
+    (re.compile(r"motor\.(back_emf_V_s_rad|rotor_inertia_kg_m2)$"), lambda v: v >= 0, ">= 0"),
+    (re.compile(r"squeeze_force_N$"), lambda v: v >= 0, ">= 0 N"),
+    (re.compile(r"encoder_counts_per_motor_rev$"), lambda v: v > 0, "> 0"),
+    # uncertain_length scenario
+    (re.compile(r"velocity_lag_s$"), lambda v: v >= 0, ">= 0 s (0 = no lag)"),
+    (re.compile(r"excitation_period_s$"), lambda v: v > 0, "> 0 s"),
+]
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "simulation.amp_mode": ("C", "V"),
+    "controller.variant": ("baseline", "proposed"),
+    "controller.tanh_variant": ("add", "replace", "reference"),
+    "controller.coriolis_arg": ("qr", "qo"),
+    # uncertain_length scenario
+    "sensing.mode": ("oracle", "force"),
+    "sensing.force.direction": ("per_robot", "combined"),
+    "object.inertia_rule": ("slender_rod", "explicit"),
+}
+
+
+def scenario_file(scenario: str) -> Path:
+    """Path of a scenario's parameter file (``circle`` or ``uncertain_length``)."""
+    path = DATA_DIR / f"{scenario.replace('-', '_')}.toml"
+    if not path.is_file():
+        known = sorted(p.stem for p in DATA_DIR.glob("*.toml"))
+        raise ParameterError(f"unknown scenario {scenario!r}: no parameter file {path} (known: {known})")
+    return path
+
+
+def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] | None = None,
+         path: Path | None = None) -> dict[str, Any]:
+    """Load, override and validate a scenario's parameters.
+
+    Args:
+        scenario: scenario name; its file is ``coopfmu/data/<scenario>.toml`` unless ``path`` is given.
+        overrides: ``{"object.mass_kg": 0.5}`` or ``["object.mass_kg=0.5", ...]``; every key must
+            already exist in the file and keep its type.
+        path: explicit parameter file.
+
+    Returns:
+        A fresh nested dict (safe to mutate).
+
+    Raises:
+        ParameterError: naming the file and the dotted key that is unknown, mistyped or out of range.
+    """
+    path = Path(path) if path is not None else scenario_file(scenario)
+    try:
+        params = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+    for key, value in _normalize_overrides(overrides).items():
+        set_by_key(params, key, value, source=str(path))
+    validate(params, source=str(path))
+    return params
+
+
+def _normalize_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> dict[str, Any]:
+    if overrides is None:
+        return {}
+    if isinstance(overrides, Mapping):
+        return dict(overrides)
+    result: dict[str, Any] = {}
+    for item in overrides:
+        if "=" not in item:
+            raise ParameterError(f"override {item!r} is not of the form key=value")
+        key, text = item.split("=", 1)
+        result[key.strip()] = parse_value(text.strip(), key=key.strip())
+    return result
+
+
+def parse_value(text: str, key: str = "value") -> Any:
+    """Parse one override value written in TOML syntax; a bare word is taken as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", text):
+            return text
+        raise ParameterError(f"override {key}: cannot parse value {text!r} (use TOML syntax)") from None
+
+
+def get_by_key(params: Mapping[str, Any], key: str) -> Any:
+    node: Any = params
+    for part in key.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            raise ParameterError(f"unknown parameter {key!r}")
+        node = node[part]
+    return node
+
+
+def set_by_key(params: dict[str, Any], key: str, value: Any, source: str = "parameters") -> None:
+    """Set an existing leaf, keeping its type (ints may become floats, list lengths are kept)."""
+    parts = key.split(".")
+    node: Any = params
+    for i, part in enumerate(parts[:-1]):
+        if not isinstance(node, dict) or part not in node:
+            raise ParameterError(f"{source}: unknown parameter {key!r} (no section {'.'.join(parts[:i + 1])!r})")
+        node = node[part]
+    leaf = parts[-1]
+    if not isinstance(node, dict) or leaf not in node or isinstance(node[leaf], dict):
+        raise ParameterError(f"{source}: unknown parameter {key!r}")
+    old = node[leaf]
+    node[leaf] = _coerce(old, value, key, source)
+
+
+def _coerce(old: Any, value: Any, key: str, source: str) -> Any:
+    if isinstance(old, bool):
+        if isinstance(value, bool):
+            return value
+        if value in (0, 1):
+            return bool(value)
+    elif isinstance(old, (int, float)):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value) if isinstance(old, float) else value
+    elif isinstance(old, str):
+        if isinstance(value, str):
+            return value
+    elif isinstance(old, list):
+        if isinstance(value, list) and len(value) == len(old):
+            return [_coerce(o, v, f"{key}[{i}]", source) for i, (o, v) in enumerate(zip(old, value))]
+        raise ParameterError(f"{source}: parameter {key!r} expects a list of {len(old)} values, got {value!r}")
+    raise ParameterError(f"{source}: parameter {key!r} expects {type(old).__name__}, got {value!r}")
+
+
+def _leaves(node: Mapping[str, Any], prefix: str = ""):
+    for k, v in node.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            yield from _leaves(v, key + ".")
+        else:
+            yield key, v
+
+
+def validate(params: Mapping[str, Any], source: str = "parameters") -> None:
+    """Check every leaf: finite numbers, valid ranges, valid choices. Raises ParameterError."""
+    problems: list[str] = []
+    for key, value in _leaves(params):
+        values = value if isinstance(value, list) else [value]
+        for v in values:
+            if isinstance(v, float) and not math.isfinite(v):
+                problems.append(f"{key} = {value!r} is not finite")
+                break
+            if isinstance(v, (int, float)) and not isinstance(v, bool):
+                for pattern, ok, expected in _RANGE_RULES:
+                    if pattern.search(key):
+                        if not ok(v):
+                            problems.append(f"{key} = {value!r} is out of range (expected {expected})")
+                        break
+                else:
+                    continue
+                if problems and problems[-1].startswith(key):
+                    break
+        if key in _CHOICES and value not in _CHOICES[key]:
+            problems.append(f"{key} = {value!r} is not one of {_CHOICES[key]}")
+    if problems:
+        raise ParameterError(f"{source}: " + "; ".join(problems))
+
+
+def flatten(params: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"a.b.c": value}`` view of the nested parameters (used for SSP bindings and docs)."""
+    return dict(_leaves(params))
+
+
+def robot_names(params: Mapping[str, Any]) -> list[str]:
+    """Robot names ordered by their ``index`` (A465 = 1, A255 = 2)."""
+    return sorted(params["robots"], key=lambda name: params["robots"][name]["index"])
+
+
+def deep_copy(params: Mapping[str, Any]) -> dict[str, Any]:
+    return copy.deepcopy(dict(params))

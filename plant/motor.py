@@ -1,0 +1,103 @@
+"""DC motor, amplifier and gear of one joint set (spec §2), vectorized over the three joints.
+
+Mode C (current amplifier, default): i_ref = sat(K_amp u, ±i_max), tau_c di/dt = i_ref - i; back-EMF is
+absorbed by the current loop. Mode V (voltage amplifier): v_a = sat(K_v u, ±V_bus),
+L_a di/dt = v_a - R_a i - K_b r qdot. In both modes the joint torque is tau = eta r K_t i and the command
+is first clipped to ±u_max (the board's analog range).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """Motor, amplifier and gear constants of one robot (identical for its three joints)."""
+
+    gear_ratio: float
+    torque_constant_N_m_A: float
+    back_emf_V_s_rad: float
+    armature_resistance_ohm: float
+    armature_inductance_H: float
+    rotor_inertia_kg_m2: float
+    gear_efficiency: float
+    amp_gain_A_V: float
+    current_max_A: float
+    current_loop_time_constant_s: float
+    voltage_gain_V_V: float
+    bus_voltage_V: float
+    command_max_V: float
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], name: str) -> "MotorParams":
+        m = params["robots"][name]["motor"]
+        return cls(**{f: float(m[f]) for f in cls.__dataclass_fields__})
+
+    @property
+    def torque_per_amp_N_m_A(self) -> float:
+        """Joint torque per motor ampere, eta r K_t."""
+        return self.gear_efficiency * self.gear_ratio * self.torque_constant_N_m_A
+
+
+class Motors:
+    """The three joint drives of one robot. State: motor currents i [A] (3,)."""
+
+    def __init__(self, params: MotorParams, mode: str = "C"):
+        if mode not in ("C", "V"):
+            raise ValueError(f"amplifier mode must be 'C' or 'V', got {mode!r}")
+        self.p = params
+        self.mode = mode
+        self._kt_joint = params.torque_per_amp_N_m_A
+
+    def clip_command(self, u_V: np.ndarray) -> np.ndarray:
+        """Hard saturation of the analog command to ±u_max [V]."""
+        return np.clip(u_V, -self.p.command_max_V, self.p.command_max_V)
+
+    def current_reference(self, u_V: np.ndarray) -> np.ndarray:
+        """Mode C: i_ref = sat(K_amp u) [A]."""
+        return np.clip(self.p.amp_gain_A_V * self.clip_command(u_V), -self.p.current_max_A, self.p.current_max_A)
+
+    def armature_voltage(self, u_V: np.ndarray) -> np.ndarray:
+        """Mode V: v_a = sat(K_v u, ±V_bus) [V]."""
+        return np.clip(self.p.voltage_gain_V_V * self.clip_command(u_V), -self.p.bus_voltage_V, self.p.bus_voltage_V)
+
+    def joint_torque(self, current_A: np.ndarray) -> np.ndarray:
+        """tau = eta r K_t i [N m]."""
+        return self._kt_joint * current_A
+
+    def current_derivative(self, current_A: np.ndarray, held: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """di/dt [A/s]; ``held`` is i_ref (mode C) or v_a (mode V) for the step."""
+        p = self.p
+        if self.mode == "C":
+            return (held - current_A) / p.current_loop_time_constant_s
+        return (held - p.armature_resistance_ohm * current_A
+                - p.back_emf_V_s_rad * p.gear_ratio * qdot) / p.armature_inductance_H
+
+    def held_input(self, u_V: np.ndarray) -> np.ndarray:
+        """What the amplifier holds over a step for command ``u_V``: i_ref (mode C) or v_a (mode V)."""
+        return self.current_reference(u_V) if self.mode == "C" else self.armature_voltage(u_V)
+
+    def current_after(self, current_A: np.ndarray, i_ref: np.ndarray, dt: float) -> np.ndarray:
+        """Mode C exact solution of the current loop over ``dt`` with i_ref held (no stiffness left)."""
+        decay = math.exp(-dt / self.p.current_loop_time_constant_s)
+        return i_ref + (current_A - i_ref) * decay
+
+    def equilibrium_current(self, joint_torque_N_m: np.ndarray) -> np.ndarray:
+        """Current that produces ``joint_torque_N_m`` (used for the gravity-balanced start, spec §3.6)."""
+        return np.asarray(joint_torque_N_m, float) / self._kt_joint
+
+    def command_for_torque(self, tau_cmd_N_m: np.ndarray, qdot_estimate: np.ndarray | None = None) -> np.ndarray:
+        """Controller-side inversion of the drive (spec §2.1), before saturation [V].
+
+        Mode C: u = tau / (eta r K_t K_amp). Mode V: u = (R_a tau / (eta r K_t) + K_b r qdot_hat) / K_v.
+        """
+        p = self.p
+        if self.mode == "C":
+            return tau_cmd_N_m / (self._kt_joint * p.amp_gain_A_V)
+        qd = np.zeros(3) if qdot_estimate is None else qdot_estimate
+        return (p.armature_resistance_ohm * tau_cmd_N_m / self._kt_joint
+                + p.back_emf_V_s_rad * p.gear_ratio * qd) / p.voltage_gain_V_V
