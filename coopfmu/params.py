@@ -3,7 +3,7 @@
 Every model, FMU start value, SSP binding, document and test reads parameters through
 :func:`load`, so a value lives in exactly one place (``coopfmu/data/<scenario>.toml``).
 Keys carry their SI unit (``mass_kg``, ``sample_time_s``). Overrides use dotted keys and TOML
-values, e.g. ``robots.A465.gains.K_R_N_m_s_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
+values, e.g. ``robots.A465.gains.K_R_N_m_s_per_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
 """
 from __future__ import annotations
 
@@ -29,15 +29,17 @@ _RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
     (re.compile(r"\.gains\."), lambda v: v > 0, "> 0 (controller and observer gains must be positive)"),
     (re.compile(r"(step_s|sample_time_s|time_constant_s)$"), lambda v: v > 0, "> 0 s"),
     (re.compile(r"stop_time_s$"), lambda v: v > 0, "> 0 s"),
-    (re.compile(r"(stiffness_N_m|damping_N_s_m|friction_coefficient|friction_epsilon_N)$"),
+    (re.compile(r"controller_stiffness_estimate_N_per_m$"), lambda v: v > 0, "> 0 N/m"),
+    (re.compile(r"(stiffness_N_per_m|damping_N_s_per_m|friction_coefficient|friction_epsilon_N)$"),
      lambda v: v >= 0, ">= 0"),
+    (re.compile(r"(model_scale|slip_ratio)$"), lambda v: v > 0, "> 0"),
     (re.compile(r"(grasp_length_m|length_m|d1_m|a2_m|a3_m|lc2_m|lc3_m|circle_radius_m)$"),
      lambda v: v > 0, "> 0 m"),
-    (re.compile(r"(viscous_N_m_s_rad|coulomb_N_m|coulomb_smoothing_rad_s)$"), lambda v: v >= 0, ">= 0"),
-    (re.compile(r"motor\.(gear_ratio|torque_constant_N_m_A|armature_resistance_ohm|armature_inductance_H|"
-                r"gear_efficiency|amp_gain_A_V|current_max_A|voltage_gain_V_V|bus_voltage_V|command_max_V)$"),
+    (re.compile(r"(viscous_N_m_s_per_rad|coulomb_N_m|coulomb_smoothing_rad_per_s)$"), lambda v: v >= 0, ">= 0"),
+    (re.compile(r"motor\.(gear_ratio|torque_constant_N_m_per_A|armature_resistance_ohm|armature_inductance_H|"
+                r"gear_efficiency|amp_gain_A_per_V|current_max_A|voltage_gain_V_per_V|bus_voltage_V|command_max_V)$"),
      lambda v: v > 0, "> 0"),
-    (re.compile(r"motor\.(back_emf_V_s_rad|rotor_inertia_kg_m2)$"), lambda v: v >= 0, ">= 0"),
+    (re.compile(r"motor\.(back_emf_V_s_per_rad|rotor_inertia_kg_m2)$"), lambda v: v >= 0, ">= 0"),
     (re.compile(r"squeeze_force_N$"), lambda v: v >= 0, ">= 0 N"),
     (re.compile(r"encoder_counts_per_motor_rev$"), lambda v: v > 0, "> 0"),
     # uncertain_length scenario
@@ -190,6 +192,10 @@ def validate(params: Mapping[str, Any], source: str = "parameters") -> None:
                     break
         if key in _CHOICES and value not in _CHOICES[key]:
             problems.append(f"{key} = {value!r} is not one of {_CHOICES[key]}")
+    task = params.get("task", {})
+    if "start_time_s" in task and "end_time_s" in task and not task["start_time_s"] < task["end_time_s"]:
+        problems.append(f"task.start_time_s = {task['start_time_s']!r} must be < task.end_time_s = "
+                        f"{task['end_time_s']!r}")
     if problems:
         raise ParameterError(f"{source}: " + "; ".join(problems))
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 import numpy as np
+import pinocchio as pin
 
 from .integrate import rk4_step, substep_count
 from .motor import MotorParams, Motors
@@ -18,11 +19,25 @@ STATE_SIZE = 9
 
 
 class ArmDynamics:
-    """Right-hand side of one arm; no state of its own."""
+    """Right-hand side of one arm; no state of its own.
+
+    Split in two phases because the contact force depends on both arms' tool tips: ``tip`` gives the
+    tool-tip state (and the Jacobian, reused by ``derivative`` for J^T F_c). This is the innermost loop of
+    every simulation, so it keeps numpy calls on 3-vectors to a minimum (their overhead, not Pinocchio,
+    is the cost).
+    """
 
     def __init__(self, robot: RobotModel, motors: Motors):
         self.robot = robot
         self.motors = motors
+        self._model, self._data, self._frame = robot.model, robot.data, robot.tip_frame
+        p = robot.params
+        self._viscous = p.viscous_N_m_s_per_rad
+        self._coulomb = p.coulomb_N_m
+        self._inv_vs = 1.0 / p.coulomb_smoothing_rad_per_s
+        self._kt_joint = motors.p.torque_per_amp_N_m_per_A
+        self._mode_c = motors.mode == "C"
+        self._inv_tau_c = 1.0 / motors.p.current_loop_time_constant_s
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], name: str) -> "ArmDynamics":
@@ -30,19 +45,22 @@ class ArmDynamics:
         return cls(robot, Motors(MotorParams.from_params(params, name), params["simulation"]["amp_mode"]))
 
     def tip(self, state: np.ndarray):
-        """(tool-tip position [m], velocity [m/s], translational Jacobian) in the world frame."""
-        return self.robot.tip_state(state[0:3], state[3:6])
+        """(tool-tip position [m], velocity [m/s], translational Jacobian (3, 3)) in the world frame."""
+        J = pin.computeFrameJacobian(self._model, self._data, state[0:3], self._frame,
+                                     pin.LOCAL_WORLD_ALIGNED)[:3]
+        return self._data.oMf[self._frame].translation.copy(), J @ state[3:6], J
 
     def derivative(self, state: np.ndarray, held: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
         """d/dt of the state for amplifier input ``held`` (i_ref or v_a) and external joint torque
         ``tau_ext`` = J^T F_c [N m]."""
-        q, v, i = state[0:3], state[3:6], state[6:9]
-        tau = self.motors.joint_torque(i) + tau_ext - self.robot.friction_torque(v)
-        d = np.empty(STATE_SIZE)
-        d[0:3] = v
-        d[3:6] = self.robot.aba(q, v, tau)
-        d[6:9] = self.motors.current_derivative(i, held, v)
-        return d
+        v, i = state[3:6], state[6:9]
+        tau = (self._kt_joint * i + tau_ext) - (self._viscous * v + self._coulomb * np.tanh(v * self._inv_vs))
+        qdd = pin.aba(self._model, self._data, state[0:3], v, tau)
+        if self._mode_c:
+            di = (held - i) * self._inv_tau_c
+        else:
+            di = self.motors.current_derivative(i, held, v)
+        return np.concatenate((v, qdd, di))
 
     def gravity_balanced_state(self, q0: np.ndarray) -> np.ndarray:
         """At rest at ``q0`` with currents balancing gravity, i(0) = g(q0) / (eta r K_t) (spec §3.6)."""

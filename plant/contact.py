@@ -15,12 +15,14 @@ State vector (15,): x_o (3) [m], v_o (3) [m/s], a_1 (3), a_2 (3) [m] (anchors; t
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
 
 from .integrate import rk4_step, substep_count
+from .sensors import ForceSensor
 
 SIGMA = np.array([-1.0, 1.0])          # contact side: A465 (robot index 1) then A255 (index 2)
 E_X = np.array([1.0, 0.0, 0.0])
@@ -35,15 +37,15 @@ class ContactParams:
     mass_kg: float
     grasp_length_m: float
     centre_initial_m: np.ndarray
-    normal_stiffness_N_m: float
-    normal_damping_N_s_m: float
-    tangential_stiffness_N_m: float
-    tangential_damping_N_s_m: float
+    normal_stiffness_N_per_m: float
+    normal_damping_N_s_per_m: float
+    tangential_stiffness_N_per_m: float
+    tangential_damping_N_s_per_m: float
     friction_coefficient: float
     friction_epsilon_N: float
     slip_ratio: float
     release_time_s: float
-    gravity_m_s2: float
+    gravity_m_per_s2: float
     squeeze_force_N: float
 
     @classmethod
@@ -52,12 +54,12 @@ class ContactParams:
         return cls(
             mass_kg=o["mass_kg"], grasp_length_m=o["grasp_length_m"],
             centre_initial_m=np.array(o["centre_initial_m"], float),
-            normal_stiffness_N_m=o["normal_stiffness_N_m"], normal_damping_N_s_m=o["normal_damping_N_s_m"],
-            tangential_stiffness_N_m=o["tangential_stiffness_N_m"],
-            tangential_damping_N_s_m=o["tangential_damping_N_s_m"],
+            normal_stiffness_N_per_m=o["normal_stiffness_N_per_m"], normal_damping_N_s_per_m=o["normal_damping_N_s_per_m"],
+            tangential_stiffness_N_per_m=o["tangential_stiffness_N_per_m"],
+            tangential_damping_N_s_per_m=o["tangential_damping_N_s_per_m"],
             friction_coefficient=o["friction_coefficient"], friction_epsilon_N=o["friction_epsilon_N"],
             slip_ratio=o["slip_ratio"], release_time_s=o["release_time_s"],
-            gravity_m_s2=params["cell"]["gravity_m_s2"], squeeze_force_N=params["task"]["squeeze_force_N"])
+            gravity_m_per_s2=params["cell"]["gravity_m_per_s2"], squeeze_force_N=params["task"]["squeeze_force_N"])
 
     @property
     def normals(self) -> np.ndarray:
@@ -71,7 +73,7 @@ class ContactModel:
     def __init__(self, p: ContactParams):
         self.p = p
         self._half = 0.5 * p.grasp_length_m
-        self._g = np.array([0.0, 0.0, -p.gravity_m_s2])
+        self._g = np.array([0.0, 0.0, -p.gravity_m_per_s2])
 
     def contact_points(self, x_o: np.ndarray) -> np.ndarray:
         """Contact points c_i on the object faces (2, 3) [m]."""
@@ -85,38 +87,61 @@ class ContactModel:
         Returns:
             (dstate (15,), F_c (2, 3) force on each tool tip [N], lambda (2,) [N], delta (2,) [m],
             stick force magnitude |k_t zeta| (2,) [N])
+
+        Written with Python floats: it runs at every integration stage and the arrays are tiny, so numpy's
+        per-call overhead would dominate.
         """
         p = self.p
-        x_o, v_o = state[0:3], state[3:6]
-        anchors = state[6:12].reshape(2, 3)
-        # Normal direction (world x): delta_i = sigma_i (c_i - x_i)_x.
-        c_x = x_o[0] + SIGMA * self._half
-        delta = SIGMA * (c_x - tips_x[:, 0])
-        delta_dot = SIGMA * (v_o[0] - tips_v[:, 0])
-        lam = np.where(delta > 0.0,
-                       np.maximum(0.0, p.normal_stiffness_N_m * delta + p.normal_damping_N_s_m * delta_dot), 0.0)
-        # Tangential (y, z): position-driven stick deflection.
-        rel_x = (tips_x - x_o) * TANGENT
-        v_t = (tips_v - v_o) * TANGENT
-        zeta = rel_x - anchors
-        speed = np.sqrt((v_t * v_t).sum(axis=1))
-        holding = lam > 0.0
-        rate = np.where(holding, p.tangential_stiffness_N_m * speed / (p.friction_coefficient * lam
-                                                                      + p.friction_epsilon_N),
-                        1.0 / p.release_time_s)
-        anchor_dot = rate[:, None] * zeta
-        zeta_dot = v_t - anchor_dot
-        F_t = np.where(holding[:, None],
-                       -p.tangential_stiffness_N_m * zeta - p.tangential_damping_N_s_m * zeta_dot, 0.0)
-        F_c = F_t
-        F_c[:, 0] = lam * SIGMA
-        acc = self._g - (F_c[0] + F_c[1]) / p.mass_kg
-        dstate = np.empty(STATE_SIZE)
-        dstate[0:3] = v_o
-        dstate[3:6] = acc
-        dstate[6:12] = anchor_dot.ravel()
-        dstate[12:15] = 0.0
-        stick = p.tangential_stiffness_N_m * np.sqrt((zeta * zeta).sum(axis=1))
+        kn, bn, kt, bt = p.normal_stiffness_N_per_m, p.normal_damping_N_s_per_m, p.tangential_stiffness_N_per_m, \
+            p.tangential_damping_N_s_per_m
+        mu, eps, half = p.friction_coefficient, p.friction_epsilon_N, self._half
+        xo, yo, zo, vxo, vyo, vzo = state[0:6].tolist()
+        anchors = state[6:12].tolist()
+        X = tips_x.tolist()
+        V = tips_v.tolist()
+        dstate = np.zeros(STATE_SIZE)
+        F_c = np.zeros((2, 3))
+        lam = np.zeros(2)
+        delta = np.zeros(2)
+        stick = np.zeros(2)
+        fx_sum = fy_sum = fz_sum = 0.0
+        for i in (0, 1):
+            sigma = -1.0 if i == 0 else 1.0
+            (xi, yi, zi), (vxi, vyi, vzi) = X[i], V[i]
+            d = sigma * (xo + sigma * half - xi)
+            dd = sigma * (vxo - vxi)
+            li = kn * d + bn * dd if d > 0.0 else 0.0
+            if li < 0.0:
+                li = 0.0
+            # tangential plane (y, z): zeta = P_t (x_i - x_o) - a_i
+            zy = (yi - yo) - anchors[3 * i + 1]
+            zz = (zi - zo) - anchors[3 * i + 2]
+            vty, vtz = vyi - vyo, vzi - vzo
+            if li > 0.0:
+                rate = kt * math.sqrt(vty * vty + vtz * vtz) / (mu * li + eps)
+            else:
+                rate = 1.0 / p.release_time_s
+            ady, adz = rate * zy, rate * zz
+            if li > 0.0:
+                fy = -kt * zy - bt * (vty - ady)
+                fz = -kt * zz - bt * (vtz - adz)
+            else:
+                fy = fz = 0.0
+            fx = li * sigma
+            F_c[i, 0], F_c[i, 1], F_c[i, 2] = fx, fy, fz
+            fx_sum += fx
+            fy_sum += fy
+            fz_sum += fz
+            dstate[6 + 3 * i + 1] = ady
+            dstate[6 + 3 * i + 2] = adz
+            lam[i] = li
+            delta[i] = d
+            stick[i] = kt * math.sqrt(zy * zy + zz * zz)
+        inv_m = 1.0 / p.mass_kg
+        dstate[0], dstate[1], dstate[2] = vxo, vyo, vzo
+        dstate[3] = -fx_sum * inv_m
+        dstate[4] = -fy_sum * inv_m
+        dstate[5] = -p.gravity_m_per_s2 - fz_sum * inv_m
         return dstate, F_c, lam, delta, stick
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
@@ -134,10 +159,10 @@ class ContactModel:
         p = self.p
         state = np.zeros(STATE_SIZE)
         state[0:3] = p.centre_initial_m
-        delta0 = p.squeeze_force_N / p.normal_stiffness_N_m
+        delta0 = p.squeeze_force_N / p.normal_stiffness_N_per_m
         tips = self.contact_points(p.centre_initial_m) - delta0 * p.normals
         # zeta_i(0) = m g0 / (2 k_t) e_z so that F_t,i(0) = -m g0/2 e_z; P_t (x_i - x_o) = 0 at t = 0.
-        zeta0 = p.mass_kg * p.gravity_m_s2 / (2.0 * p.tangential_stiffness_N_m)
+        zeta0 = p.mass_kg * p.gravity_m_per_s2 / (2.0 * p.tangential_stiffness_N_per_m)
         anchors = np.zeros((2, 3))
         anchors[:, 2] = -zeta0
         state[6:12] = anchors.ravel()
@@ -152,22 +177,27 @@ class ObjectContact:
     RK4 with steps of at most ``internal_step_s``.
     """
 
-    def __init__(self, params: ContactParams, internal_step_s: float, extrapolate: bool = True):
+    def __init__(self, params: ContactParams, internal_step_s: float, extrapolate: bool = True,
+                 force_sensors: "list[ForceSensor] | None" = None):
         self.model = ContactModel(params)
         self.internal_step_s = internal_step_s
         self.extrapolate = extrapolate
         self.state, tips = self.model.initial_state()
         self.tips_x = tips
         self.tips_v = np.zeros((2, 3))
+        self.force_sensors = force_sensors
 
     def set_tips(self, tips_x: np.ndarray, tips_v: np.ndarray) -> None:
         self.tips_x = np.array(tips_x, float).reshape(2, 3)
         self.tips_v = np.array(tips_v, float).reshape(2, 3)
 
     def outputs(self):
-        """(F_c (2,3) [N] on each tool tip, lambda (2,) [N], delta (2,) [m], slip (2,), x_o, v_o)."""
+        """(F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,), x_o, v_o)."""
         _, F_c, lam, delta, stick = self.model.evaluate(self.state, self.tips_x, self.tips_v)
-        return F_c, lam, delta, self.model.slip_flags(lam, stick), self.state[0:3].copy(), self.state[3:6].copy()
+        slip = self.model.slip_flags(lam, stick)
+        if self.force_sensors is not None:
+            lam = np.array([s.read(float(v)) for s, v in zip(self.force_sensors, lam)])
+        return F_c, lam, delta, slip, self.state[0:3].copy(), self.state[3:6].copy()
 
     def step(self, dt: float) -> None:
         """Advance the object state by ``dt`` [s] with the current tool-tip inputs."""
@@ -183,17 +213,25 @@ class ObjectContact:
         state = self.state
         for k in range(n):
             state = rk4_step(f, k * h, state, h)
+        if self.force_sensors is not None:
+            for sensor in self.force_sensors:
+                sensor.draw()
         if not np.isfinite(state).all():
             raise FloatingPointError("object/contact state became non-finite")
         self.state = state
         if extrapolate:
             self.tips_x = x0 + v0 * dt
 
-    def get_state(self) -> np.ndarray:
-        return np.concatenate([self.state, self.tips_x.ravel(), self.tips_v.ravel()])
+    def get_state(self) -> dict:
+        """Everything the block's future depends on: object and anchor state, held tool-tip inputs and
+        the force sensors' noise generators."""
+        return {"state": self.state.copy(), "tips_x": self.tips_x.copy(), "tips_v": self.tips_v.copy(),
+                "sensors": None if self.force_sensors is None else [s.get_state() for s in self.force_sensors]}
 
-    def set_state(self, flat: np.ndarray) -> None:
-        flat = np.asarray(flat, float)
-        self.state = flat[:STATE_SIZE].copy()
-        self.tips_x = flat[STATE_SIZE:STATE_SIZE + 6].reshape(2, 3).copy()
-        self.tips_v = flat[STATE_SIZE + 6:STATE_SIZE + 12].reshape(2, 3).copy()
+    def set_state(self, state: dict) -> None:
+        self.state = np.array(state["state"], float)
+        self.tips_x = np.array(state["tips_x"], float).reshape(2, 3)
+        self.tips_v = np.array(state["tips_v"], float).reshape(2, 3)
+        if self.force_sensors is not None:
+            for sensor, s in zip(self.force_sensors, state["sensors"]):
+                sensor.set_state(s)

@@ -19,16 +19,16 @@ class MotorParams:
     """Motor, amplifier and gear constants of one robot (identical for its three joints)."""
 
     gear_ratio: float
-    torque_constant_N_m_A: float
-    back_emf_V_s_rad: float
+    torque_constant_N_m_per_A: float
+    back_emf_V_s_per_rad: float
     armature_resistance_ohm: float
     armature_inductance_H: float
     rotor_inertia_kg_m2: float
     gear_efficiency: float
-    amp_gain_A_V: float
+    amp_gain_A_per_V: float
     current_max_A: float
     current_loop_time_constant_s: float
-    voltage_gain_V_V: float
+    voltage_gain_V_per_V: float
     bus_voltage_V: float
     command_max_V: float
 
@@ -38,9 +38,9 @@ class MotorParams:
         return cls(**{f: float(m[f]) for f in cls.__dataclass_fields__})
 
     @property
-    def torque_per_amp_N_m_A(self) -> float:
+    def torque_per_amp_N_m_per_A(self) -> float:
         """Joint torque per motor ampere, eta r K_t."""
-        return self.gear_efficiency * self.gear_ratio * self.torque_constant_N_m_A
+        return self.gear_efficiency * self.gear_ratio * self.torque_constant_N_m_per_A
 
 
 class Motors:
@@ -51,7 +51,7 @@ class Motors:
             raise ValueError(f"amplifier mode must be 'C' or 'V', got {mode!r}")
         self.p = params
         self.mode = mode
-        self._kt_joint = params.torque_per_amp_N_m_A
+        self._kt_joint = params.torque_per_amp_N_m_per_A
 
     def clip_command(self, u_V: np.ndarray) -> np.ndarray:
         """Hard saturation of the analog command to ±u_max [V]."""
@@ -59,11 +59,11 @@ class Motors:
 
     def current_reference(self, u_V: np.ndarray) -> np.ndarray:
         """Mode C: i_ref = sat(K_amp u) [A]."""
-        return np.clip(self.p.amp_gain_A_V * self.clip_command(u_V), -self.p.current_max_A, self.p.current_max_A)
+        return np.clip(self.p.amp_gain_A_per_V * self.clip_command(u_V), -self.p.current_max_A, self.p.current_max_A)
 
     def armature_voltage(self, u_V: np.ndarray) -> np.ndarray:
         """Mode V: v_a = sat(K_v u, ±V_bus) [V]."""
-        return np.clip(self.p.voltage_gain_V_V * self.clip_command(u_V), -self.p.bus_voltage_V, self.p.bus_voltage_V)
+        return np.clip(self.p.voltage_gain_V_per_V * self.clip_command(u_V), -self.p.bus_voltage_V, self.p.bus_voltage_V)
 
     def joint_torque(self, current_A: np.ndarray) -> np.ndarray:
         """tau = eta r K_t i [N m]."""
@@ -75,7 +75,7 @@ class Motors:
         if self.mode == "C":
             return (held - current_A) / p.current_loop_time_constant_s
         return (held - p.armature_resistance_ohm * current_A
-                - p.back_emf_V_s_rad * p.gear_ratio * qdot) / p.armature_inductance_H
+                - p.back_emf_V_s_per_rad * p.gear_ratio * qdot) / p.armature_inductance_H
 
     def held_input(self, u_V: np.ndarray) -> np.ndarray:
         """What the amplifier holds over a step for command ``u_V``: i_ref (mode C) or v_a (mode V)."""
@@ -83,6 +83,8 @@ class Motors:
 
     def current_after(self, current_A: np.ndarray, i_ref: np.ndarray, dt: float) -> np.ndarray:
         """Mode C exact solution of the current loop over ``dt`` with i_ref held (no stiffness left)."""
+        if self.mode != "C":
+            raise ValueError("current_after is the mode-C (current amplifier) solution; this drive is in mode V")
         decay = math.exp(-dt / self.p.current_loop_time_constant_s)
         return i_ref + (current_A - i_ref) * decay
 
@@ -97,7 +99,9 @@ class Motors:
         """
         p = self.p
         if self.mode == "C":
-            return tau_cmd_N_m / (self._kt_joint * p.amp_gain_A_V)
-        qd = np.zeros(3) if qdot_estimate is None else qdot_estimate
+            return tau_cmd_N_m / (self._kt_joint * p.amp_gain_A_per_V)
+        if qdot_estimate is None:
+            raise ValueError("mode V needs the joint-velocity estimate to compensate the back-EMF")
+        qd = qdot_estimate
         return (p.armature_resistance_ohm * tau_cmd_N_m / self._kt_joint
-                + p.back_emf_V_s_rad * p.gear_ratio * qd) / p.voltage_gain_V_V
+                + p.back_emf_V_s_per_rad * p.gear_ratio * qd) / p.voltage_gain_V_per_V

@@ -44,13 +44,13 @@ class RobotParams:
     m3_kg: float
     lc3_m: float
     I3_kg_m2: np.ndarray
-    viscous_N_m_s_rad: np.ndarray
+    viscous_N_m_s_per_rad: np.ndarray
     coulomb_N_m: np.ndarray
-    coulomb_smoothing_rad_s: float
+    coulomb_smoothing_rad_per_s: float
     joint_min_rad: np.ndarray
     joint_max_rad: np.ndarray
     rotor_inertia_joint_kg_m2: np.ndarray  # r^2 J_m per joint, from the motor parameters
-    gravity_m_s2: float
+    gravity_m_per_s2: float
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], name: str) -> "RobotParams":
@@ -64,12 +64,12 @@ class RobotParams:
             d1_m=r["d1_m"], a2_m=r["a2_m"], a3_m=r["a3_m"], I1z_kg_m2=r["I1z_kg_m2"],
             m2_kg=r["m2_kg"], lc2_m=r["lc2_m"], I2_kg_m2=np.array(r["I2_kg_m2"], float),
             m3_kg=r["m3_kg"], lc3_m=r["lc3_m"], I3_kg_m2=np.array(r["I3_kg_m2"], float),
-            viscous_N_m_s_rad=np.array(r["viscous_N_m_s_rad"], float),
+            viscous_N_m_s_per_rad=np.array(r["viscous_N_m_s_per_rad"], float),
             coulomb_N_m=np.array(r["coulomb_N_m"], float),
-            coulomb_smoothing_rad_s=float(r["coulomb_smoothing_rad_s"]),
+            coulomb_smoothing_rad_per_s=float(r["coulomb_smoothing_rad_per_s"]),
             joint_min_rad=np.array(r["joint_min_rad"], float), joint_max_rad=np.array(r["joint_max_rad"], float),
             rotor_inertia_joint_kg_m2=np.full(3, rotor, float),
-            gravity_m_s2=float(params["cell"]["gravity_m_s2"]),
+            gravity_m_per_s2=float(params["cell"]["gravity_m_per_s2"]),
         )
 
     def scaled(self, factor: float) -> "RobotParams":
@@ -78,7 +78,7 @@ class RobotParams:
             self, I1z_kg_m2=self.I1z_kg_m2 * factor, m2_kg=self.m2_kg * factor, m3_kg=self.m3_kg * factor,
             I2_kg_m2=self.I2_kg_m2 * factor, I3_kg_m2=self.I3_kg_m2 * factor,
             rotor_inertia_joint_kg_m2=self.rotor_inertia_joint_kg_m2 * factor,
-            viscous_N_m_s_rad=self.viscous_N_m_s_rad * factor, coulomb_N_m=self.coulomb_N_m * factor)
+            viscous_N_m_s_per_rad=self.viscous_N_m_s_per_rad * factor, coulomb_N_m=self.coulomb_N_m * factor)
 
 
 def _rot_z(yaw: float) -> np.ndarray:
@@ -90,7 +90,7 @@ def build_pinocchio_model(p: RobotParams) -> tuple[pin.Model, int]:
     """Pinocchio model of the arm and the frame id of its tool tip ("tool_tip")."""
     model = pin.Model()
     model.name = p.name
-    model.gravity = pin.Motion(np.array([0.0, 0.0, -p.gravity_m_s2]), np.zeros(3))
+    model.gravity = pin.Motion(np.array([0.0, 0.0, -p.gravity_m_per_s2]), np.zeros(3))
     base = pin.SE3(_rot_z(p.base_yaw_rad), p.base_position_m.copy())
     j1 = model.addJoint(0, pin.JointModelRZ(), base, "joint1")
     # Link 1 (the column) only contributes I1z: its centre of mass is on the joint-1 axis.
@@ -123,9 +123,9 @@ class RobotModel:
         self.model, self.tip_frame = build_pinocchio_model(params)
         self.data = self.model.createData()
         self._R = _rot_z(params.base_yaw_rad)
-        self._viscous = params.viscous_N_m_s_rad
+        self._viscous = params.viscous_N_m_s_per_rad
         self._coulomb = params.coulomb_N_m
-        self._vs = params.coulomb_smoothing_rad_s
+        self._vs = params.coulomb_smoothing_rad_per_s
 
     # --- kinematics ---------------------------------------------------------------------------
     def fk(self, q: np.ndarray) -> np.ndarray:

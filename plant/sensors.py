@@ -53,3 +53,11 @@ class ForceSensor:
     def set_state(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.noise_N = state["noise_N"]
+
+
+def force_sensors(params: Mapping[str, Any]) -> list[ForceSensor]:
+    """One force sensor per robot, ordered by robot index; seeds ``force_noise_seed + index - 1``."""
+    sim = params["simulation"]
+    robots = sorted(params["robots"].values(), key=lambda r: r["index"])
+    return [ForceSensor(r["sensors"]["force_noise_sigma_N"], bool(sim["force_noise"]),
+                        int(sim["force_noise_seed"]) + int(r["index"]) - 1) for r in robots]

@@ -1,0 +1,208 @@
+"""Desired object motion, grasp faces and per-robot references of the circle task (spec §3.8, §4).
+
+The object centre follows a circle in the world y-z plane, driven by a quintic path angle:
+
+    omega(t) = 2 pi (10 tau^3 - 15 tau^4 + 6 tau^5),   tau = clip((t - t_i) / (t_f - t_i), 0, 1)
+    x_o^d(t) = x_cc + r_c [0, cos omega, sin omega],     x_cc = x_o0 - r_c e_y  (so x_o^d(0) = x_o0)
+
+Robot i grasps the face whose outward normal n_i = sigma_i e_x points towards it (sigma_1 = -1 for the
+A465, +1 for the A255); the face plane passes through x_f,i = x_o0 + sigma_i L_g/2 e_x and the robot's
+holonomic constraint is phi_i(x) = n_i^T (x - x_f,i), positive outside the object. The tool tip is
+commanded delta_d = lambda_d / k_n_hat inside the face, i.e. p_d = -delta_d, the static penetration of the
+compliant contact at the desired squeeze.
+
+All positions are in the world frame W [m]; joint references in rad, rad/s, rad/s^2.
+
+Example::
+
+    params = coopfmu.params.load("circle")
+    task = CircleTask(params)
+    task.check_reachable()                     # raises InverseKinematicsError before a run
+    ref = task.robot_reference("A465", 2.5)    # ref.q_d, ref.qd_dot, ...
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+
+from coopfmu.params import robot_names
+from plant.robot import InverseKinematicsError, RobotModel, robot_models
+
+FULL_TURN_RAD = 2.0 * math.pi
+_E_X = np.array([1.0, 0.0, 0.0])
+
+
+class PathAngle(NamedTuple):
+    """Path angle omega [rad] and its first two time derivatives [rad/s, rad/s^2]."""
+
+    omega_rad: float
+    omega_dot_rad_s: float
+    omega_ddot_rad_s2: float
+
+
+class ObjectReference(NamedTuple):
+    """Desired object-centre position [m], velocity [m/s] and acceleration [m/s^2], world frame."""
+
+    x_o: np.ndarray
+    xo_dot: np.ndarray
+    xo_ddot: np.ndarray
+
+
+class RobotReference(NamedTuple):
+    """Tool-tip path (world frame: m, m/s, m/s^2) and joint references (rad, rad/s, rad/s^2) of one robot."""
+
+    x_d: np.ndarray
+    xd_dot: np.ndarray
+    xd_ddot: np.ndarray
+    q_d: np.ndarray
+    qd_dot: np.ndarray
+    qd_ddot: np.ndarray
+
+
+def quintic_path_angle(t_s: float, start_time_s: float, end_time_s: float,
+                       total_angle_rad: float = FULL_TURN_RAD) -> PathAngle:
+    """Quintic rest-to-rest path angle from 0 (t <= t_i) to ``total_angle_rad`` (t >= t_f).
+
+    Velocity and acceleration vanish at both ends and outside [t_i, t_f].
+    """
+    duration_s = end_time_s - start_time_s
+    if not duration_s > 0.0:
+        raise ValueError(f"the motion must end after it starts (t_i = {start_time_s} s, t_f = {end_time_s} s)")
+    tau = min(max((t_s - start_time_s) / duration_s, 0.0), 1.0)
+    tau2 = tau * tau
+    omega = total_angle_rad * tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
+    omega_dot = total_angle_rad * tau2 * (30.0 - 60.0 * tau + 30.0 * tau2) / duration_s
+    omega_ddot = total_angle_rad * tau * (60.0 - 180.0 * tau + 120.0 * tau2) / duration_s ** 2
+    return PathAngle(omega, omega_dot, omega_ddot)
+
+
+class CircleTask:
+    """The circle task of spec §4 for all robots of a parameter set.
+
+    Args:
+        params: nested parameters from :func:`coopfmu.params.load`.
+        models: kinematic models keyed by robot name; built from ``params`` when omitted. Only their
+            kinematics are used, so a mass-scaled nominal model gives the same references.
+    """
+
+    def __init__(self, params: Mapping[str, Any], models: Mapping[str, RobotModel] | None = None):
+        task = params["task"]
+        obj = params["object"]
+        self.start_time_s = float(task["start_time_s"])
+        self.end_time_s = float(task["end_time_s"])
+        self.circle_radius_m = float(task["circle_radius_m"])
+        self.squeeze_force_N = float(task["squeeze_force_N"])
+        self.stiffness_estimate_N_per_m = float(task["controller_stiffness_estimate_N_per_m"])
+        if not self.stiffness_estimate_N_per_m > 0.0:
+            raise ValueError("task.controller_stiffness_estimate_N_per_m must be > 0 (p_d = -lambda_d / k_n_hat)")
+        self.grasp_length_m = float(obj["grasp_length_m"])
+        self.object_centre_initial_m = np.array(obj["centre_initial_m"], float)
+        self.circle_centre_m = self.object_centre_initial_m - self.circle_radius_m * np.array([0.0, 1.0, 0.0])
+        # Static penetration of the compliant contact at lambda_d; the constraint reference p_d = -delta_d.
+        self.penetration_desired_m = self.squeeze_force_N / self.stiffness_estimate_N_per_m
+        self.constraint_desired_m = -self.penetration_desired_m
+        self.sample_time_s = float(params["cell"]["sample_time_s"])
+        self.stop_time_s = float(params["cell"]["stop_time_s"])
+
+        self.robot_names = robot_names(params)
+        self.models = dict(models) if models is not None else robot_models(params)
+        missing = [n for n in self.robot_names if n not in self.models]
+        if missing:
+            raise ValueError(f"no kinematic model given for robot(s) {missing}")
+        self._sign: dict[str, float] = {}
+        for name in self.robot_names:
+            # The grasp axis is world x; the face robot i holds is the one on the side of its base.
+            side_m = float(params["robots"][name]["base_position_m"][0]) - self.object_centre_initial_m[0]
+            if side_m == 0.0:
+                raise ValueError(f"robot {name}: its base is level with the object centre along x, "
+                                 "so the face it grasps is undefined")
+            self._sign[name] = math.copysign(1.0, side_m)
+
+    # --- geometry -------------------------------------------------------------------------------
+    def face_sign(self, name: str) -> float:
+        """sigma_i: -1 if robot ``name`` holds the -x face of the object (A465), +1 for the +x face (A255)."""
+        try:
+            return self._sign[name]
+        except KeyError:
+            raise KeyError(f"unknown robot {name!r} (known: {self.robot_names})") from None
+
+    def face(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(x_f,i [m], n_i): a point of robot ``name``'s constraint plane and its outward unit normal."""
+        sigma = self.face_sign(name)
+        return self.object_centre_initial_m + sigma * 0.5 * self.grasp_length_m * _E_X, sigma * _E_X
+
+    def constraint(self, name: str, x_m: np.ndarray) -> float:
+        """phi_i(x) = n_i^T (x - x_f,i) [m]; > 0 outside the object, -lambda/k_n at a compliant contact."""
+        point, normal = self.face(name)
+        return float(normal @ (np.asarray(x_m, float) - point))
+
+    # --- references -----------------------------------------------------------------------------
+    def path_angle(self, t_s: float) -> PathAngle:
+        return quintic_path_angle(t_s, self.start_time_s, self.end_time_s)
+
+    def object_reference(self, t_s: float) -> ObjectReference:
+        """Desired object-centre motion at time ``t_s`` [s]."""
+        omega, omega_dot, omega_ddot = self.path_angle(t_s)
+        c, s = math.cos(omega), math.sin(omega)
+        r = self.circle_radius_m
+        x = self.circle_centre_m + r * np.array([0.0, c, s])
+        tangent = np.array([0.0, -s, c])
+        v = r * omega_dot * tangent
+        a = r * omega_ddot * tangent - r * omega_dot ** 2 * np.array([0.0, c, s])
+        return ObjectReference(x, v, a)
+
+    def tool_tip_path(self, name: str, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x_d,i = x_o^d + n_i (L_g/2 - delta_d) and its derivatives (world frame, m, m/s, m/s^2)."""
+        obj = self.object_reference(t_s)
+        _, normal = self.face(name)
+        offset = normal * (0.5 * self.grasp_length_m - self.penetration_desired_m)
+        return obj.x_o + offset, obj.xo_dot.copy(), obj.xo_ddot.copy()
+
+    def robot_reference(self, name: str, t_s: float) -> RobotReference:
+        """Tool-tip path and joint references of robot ``name`` at ``t_s``.
+
+        q_d = IK(x_d), qd_dot = J^-1 xd_dot, qd_ddot = J^-1 (xd_ddot - Jdot(q_d, qd_dot) qd_dot).
+
+        Raises:
+            InverseKinematicsError: naming the robot and the time if x_d is unreachable.
+        """
+        x_d, xd_dot, xd_ddot = self.tool_tip_path(name, t_s)
+        model = self.models[name]
+        try:
+            q_d = model.ik(x_d)
+        except InverseKinematicsError as exc:
+            raise InverseKinematicsError(f"robot {name}: reference at t = {t_s:.4f} s is unreachable: {exc}") from exc
+        J = model.jacobian(q_d)
+        qd_dot = np.linalg.solve(J, xd_dot)
+        qd_ddot = np.linalg.solve(J, xd_ddot - model.jacobian_dot(q_d, qd_dot) @ qd_dot)
+        return RobotReference(x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot)
+
+    def check_reachable(self, times_s: np.ndarray | None = None, max_condition_number: float = 1.0e3) -> None:
+        """Reject a task before a run: every robot's path must be reachable and away from singularities.
+
+        Args:
+            times_s: times to check; default every sample from 0 to ``cell.stop_time_s``.
+            max_condition_number: largest accepted condition number of J(q_d) (J^-1 is used for the rates).
+
+        Raises:
+            InverseKinematicsError: naming the first robot and time that fail.
+        """
+        if times_s is None:
+            n_samples = int(round(self.stop_time_s / self.sample_time_s)) + 1
+            times_s = np.arange(n_samples) * self.sample_time_s
+        for name in self.robot_names:
+            model = self.models[name]
+            for t in np.asarray(times_s, float):
+                x_d, _, _ = self.tool_tip_path(name, float(t))
+                try:
+                    q_d = model.ik(x_d)
+                except InverseKinematicsError as exc:
+                    raise InverseKinematicsError(
+                        f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}") from exc
+                cond = np.linalg.cond(model.jacobian(q_d))
+                if not cond <= max_condition_number:
+                    raise InverseKinematicsError(
+                        f"robot {name}: reference at t = {t:.4f} s is too close to a singularity "
+                        f"(cond(J) = {cond:.3g} > {max_condition_number:.3g}) at q = {np.round(q_d, 4).tolist()} rad")

@@ -1,0 +1,103 @@
+"""Discrete velocity observer of one robot (spec §5.2, §5.8 step 7), for joint-position-only feedback.
+
+Continuous observer (Arteaga-Kelly form), per joint, with the observation error z = q - q_hat:
+
+    d/dt q_hat = w + (Lambda_z + k_d) z,     d/dt w = qrdd + k_d Lambda_z z
+
+Outputs: the velocity estimate q_hat_dot = w + (Lambda_z + k_d) z and the control velocity
+q_o_dot = q_hat_dot - Lambda_z z = w + k_d z.
+
+Discretization: over one sample of length h the innovation z_k and qrdd_k are held (zero-order hold)
+and (q_hat, w) is advanced exactly, x_{k+1} = Phi x_k + Gamma [z_k, qrdd_k]^T with
+
+    Phi = [[1, h], [0, 1]],
+    Gamma = [[h (Lambda_z + k_d) + h^2/2 k_d Lambda_z, h^2/2], [h k_d Lambda_z, h]].
+
+Holding the innovation, not q itself, is what makes ramps and parabolas exact when qrdd equals the true
+acceleration (spec §5.8: holding q biases the estimate by about (Lambda_z + k_d) h / 2).
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+N_JOINTS = 3
+
+
+def zoh_matrices(Lambda_z_per_s: float, k_d_per_s: float, step_size_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) of the held-innovation ZOH step for one joint, state (q_hat, w), input (z, qrdd)."""
+    h = step_size_s
+    Phi = np.array([[1.0, h], [0.0, 1.0]])
+    Gamma = np.array([[h * (Lambda_z_per_s + k_d_per_s) + 0.5 * h * h * k_d_per_s * Lambda_z_per_s, 0.5 * h * h],
+                      [h * k_d_per_s * Lambda_z_per_s, h]])
+    return Phi, Gamma
+
+
+class VelocityObserver:
+    """Observer of the three joint velocities of one robot.
+
+    State layout (``get_state``): ``[q_hat_1..3 (rad), w_1..3 (rad/s)]``; initially q_hat = q0, w = 0.
+
+    Args:
+        Lambda_z_per_s: observer gain Lambda_z [1/s] (pole -Lambda_z of the error dynamics).
+        k_d_per_s: observer gain k_d [1/s] (pole -k_d).
+        step_size_s: sample time h [s].
+        q0_rad: initial joint positions (the first encoder reading), (3,).
+    """
+
+    def __init__(self, Lambda_z_per_s: float, k_d_per_s: float, step_size_s: float, q0_rad: np.ndarray):
+        for label, value in (("Lambda_z", Lambda_z_per_s), ("k_d", k_d_per_s), ("step size", step_size_s)):
+            if not value > 0.0:
+                raise ValueError(f"observer {label} must be > 0, got {value!r}")
+        self.Lambda_z_per_s = float(Lambda_z_per_s)
+        self.k_d_per_s = float(k_d_per_s)
+        self.step_size_s = float(step_size_s)
+        self._Phi, self._Gamma = zoh_matrices(self.Lambda_z_per_s, self.k_d_per_s, self.step_size_s)
+        self.q_hat_rad = self._joint_vector(q0_rad, "q0").copy()
+        self.w_rad_s = np.zeros(N_JOINTS)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], name: str, q0_rad: np.ndarray) -> "VelocityObserver":
+        """Observer of robot ``name`` with its gains and the cell's sample time."""
+        gains = params["robots"][name]["gains"]
+        return cls(gains["Lambda_z_per_s"], gains["k_d_per_s"], params["cell"]["sample_time_s"], q0_rad)
+
+    @staticmethod
+    def _joint_vector(value: np.ndarray, label: str) -> np.ndarray:
+        v = np.asarray(value, float)
+        if v.shape != (N_JOINTS,):
+            raise ValueError(f"{label} must have shape ({N_JOINTS},), got {v.shape}")
+        return v
+
+    def outputs(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_hat [rad], q_hat_dot [rad/s], q_o_dot [rad/s]) from the state and the current reading q.
+
+        Pure: does not change the state.
+        """
+        z = self._joint_vector(q_rad, "q") - self.q_hat_rad
+        qhat_dot = self.w_rad_s + (self.Lambda_z_per_s + self.k_d_per_s) * z
+        qo_dot = self.w_rad_s + self.k_d_per_s * z
+        return self.q_hat_rad.copy(), qhat_dot, qo_dot
+
+    def update(self, q_rad: np.ndarray, qrdd_rad_s2: np.ndarray) -> None:
+        """Advance one sample, holding z_k = q_k - q_hat_k and qrdd_k over it."""
+        z = self._joint_vector(q_rad, "q") - self.q_hat_rad
+        qrdd = self._joint_vector(qrdd_rad_s2, "qrdd")
+        (p11, p12), (p21, p22) = self._Phi
+        (g11, g12), (g21, g22) = self._Gamma
+        q_hat, w = self.q_hat_rad, self.w_rad_s
+        self.q_hat_rad = p11 * q_hat + p12 * w + g11 * z + g12 * qrdd
+        self.w_rad_s = p21 * q_hat + p22 * w + g21 * z + g22 * qrdd
+
+    def get_state(self) -> np.ndarray:
+        """``[q_hat (3), w (3)]`` as a flat float vector (a copy)."""
+        return np.concatenate([self.q_hat_rad, self.w_rad_s])
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Restore a vector from :meth:`get_state`."""
+        s = np.asarray(state, float)
+        if s.shape != (2 * N_JOINTS,):
+            raise ValueError(f"observer state must have shape ({2 * N_JOINTS},), got {s.shape}")
+        self.q_hat_rad = s[:N_JOINTS].copy()
+        self.w_rad_s = s[N_JOINTS:].copy()
