@@ -1,0 +1,215 @@
+"""Monolithic reference of the circle task (spec §8.3, Architecture A): one process, the ground truth.
+
+Both arms with their motors and the object with its contacts are integrated together as one ODE with a
+fixed RK4 step (``simulation.internal_step_s``); each robot's observer and controller are sampled every
+``cell.sample_time_s`` (9 ms) with zero-order hold on the commands (per-sample algorithm of §5.8). The
+blocks are the same pure models the FMUs wrap (plant.arm, plant.contact, observer.velocity,
+controller.hybrid); only their coupling differs: here the plant-object exchange is exact at every RK4
+stage, which is what the co-simulation is checked against.
+
+Signals are logged at every sample under the names the co-simulation records (``coopfmu.circle_signals``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from controller.hybrid import HybridController
+from controller.trajectory import CircleTask
+from observer.velocity import VelocityObserver
+from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
+from plant.contact import ContactModel, ContactParams, STATE_SIZE as OBJECT_STATE
+from plant.integrate import rk4_step, substep_count
+from plant.grasp import initial_joint_angles
+from plant.sensors import Encoder, force_sensors
+
+from . import circle_signals as sig
+from .circle_metrics import circle_summary
+from .params import robot_names
+from .results import CsvRecorder, write_json_atomic
+
+
+class SimulationError(RuntimeError):
+    """The simulation diverged or produced a non-finite value; names the time and the signal."""
+
+
+@dataclass
+class ReferenceResult:
+    summary: dict[str, Any]
+    columns: list[str]
+    data: np.ndarray                      # (samples, 1 + len(columns)), first column time [s]
+    series: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.series = {"time": self.data[:, 0]}
+        self.series.update({c: self.data[:, k + 1] for k, c in enumerate(self.columns)})
+
+
+def _columns(robots: list[str]) -> list[str]:
+    cols: list[str] = []
+    for r in robots:
+        p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
+        cols += [sig.column(p, v) for v in sig.joints("q") + sig.joints("qdot_true") + sig.axes("ee")
+                 + [f"ee_v{a}" for a in sig.AXES] + sig.joints("current") + sig.joints("tau")]
+        cols += [sig.column(o, v) for v in sig.joints("qhat") + sig.joints("qhatdot") + sig.joints("qodot")]
+        cols += [sig.column(c, v) for v in sig.joints("u") + sig.joints("qrdd") + sig.axes("xd")
+                 + ["lambda_d", "dF"] + sig.joints("tau_cmd") + sig.joints("usat")]
+    k = sig.CONTACT_COMPONENT
+    for i in (1, 2):
+        cols += [sig.column(k, sig.contact_port(i, v)) for v in sig.axes("Fc") + ["lambda", "pen", "slip"]]
+    cols += [sig.column(k, v) for v in sig.axes("obj") + [f"obj_v{a}" for a in sig.AXES]]
+    return cols
+
+
+class CircleReference:
+    """The coupled plant + object ODE with sampled controllers and observers."""
+
+    def __init__(self, params: Mapping[str, Any]):
+        self.params = params
+        self.robots = robot_names(params)
+        self.h = float(params["cell"]["sample_time_s"])
+        self.internal_step_s = float(params["simulation"]["internal_step_s"])
+        self.task = CircleTask(params)
+        self.arms = [ArmDynamics.from_params(params, r) for r in self.robots]
+        self.encoders = [Encoder.from_params(params, r) for r in self.robots]
+        self.force_sensors = force_sensors(params)
+        self.contact = ContactModel(ContactParams.from_params(params))
+        self.controllers = [HybridController(params, r) for r in self.robots]
+        obj_state, _ = self.contact.initial_state()
+        arm_states = [arm.gravity_balanced_state(initial_joint_angles(params, r))
+                      for arm, r in zip(self.arms, self.robots)]
+        self.state = np.concatenate([*arm_states, obj_state])
+        self.observers = [VelocityObserver.from_params(params, r, self.encoders[k].read(arm_states[k][0:3]))
+                          for k, r in enumerate(self.robots)]
+        self._arm_slices = [slice(k * ARM_STATE, (k + 1) * ARM_STATE) for k in range(len(self.robots))]
+        self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
+
+    def _rhs(self, held: list[np.ndarray]) -> Callable[[float, np.ndarray], np.ndarray]:
+        """The coupled ODE for commands ``held`` over one sample: both arms, then the object."""
+        (arm1, arm2), contact = self.arms, self.contact
+        s1, s2, so = self._arm_slices[0], self._arm_slices[1], self._obj_slice
+        held1, held2 = held
+        tips_x = np.empty((2, 3))
+        tips_v = np.empty((2, 3))
+
+        def f(_t: float, x: np.ndarray) -> np.ndarray:
+            x1, x2 = x[s1], x[s2]
+            tips_x[0], tips_v[0], J1 = arm1.tip(x1)
+            tips_x[1], tips_v[1], J2 = arm2.tip(x2)
+            d_obj, F_c, _, _, _ = contact.evaluate(x[so], tips_x, tips_v)
+            return np.concatenate((arm1.derivative(x1, held1, F_c[0] @ J1),
+                                   arm2.derivative(x2, held2, F_c[1] @ J2), d_obj))
+
+        return f
+
+    def _sample(self, t: float) -> tuple[list[float], list[np.ndarray], list[float]]:
+        """Evaluate sensors, observers and controllers at sample time ``t``; return the log row."""
+        x = self.state
+        tips = [arm.tip(x[self._arm_slices[k]]) for k, arm in enumerate(self.arms)]
+        tips_x = np.array([tp[0] for tp in tips])
+        tips_v = np.array([tp[1] for tp in tips])
+        _, F_c, lam, delta, stick = self.contact.evaluate(x[self._obj_slice], tips_x, tips_v)
+        slip = self.contact.slip_flags(lam, stick)
+        row: list[float] = []
+        commands: list[np.ndarray] = []
+        lam_meas_all: list[float] = []
+        self._pending_updates = []
+        for k, r in enumerate(self.robots):
+            xs = x[self._arm_slices[k]]
+            q_meas = self.encoders[k].read(xs[0:3])
+            lam_meas = self.force_sensors[k].read(float(lam[k]))
+            qhat, qhatdot, qodot = self.observers[k].outputs(q_meas)
+            out = self.controllers[k].outputs(t, q_meas, lam_meas, qhat, qhatdot, qodot)
+            commands.append(out.u_V)
+            lam_meas_all.append(lam_meas)
+            self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
+            torque = self.arms[k].motors.joint_torque(xs[6:9])
+            row += [*q_meas, *xs[3:6], *tips_x[k], *tips_v[k], *xs[6:9], *torque]
+            row += [*qhat, *qhatdot, *qodot]
+            row += [*out.u_V, *out.qrdd_rad_s2, *out.x_d_m, out.lambda_d_N, out.dF_N_s, *out.tau_cmd_N_m,
+                    *out.usat.astype(float)]
+        for i in range(2):
+            row += [*F_c[i], lam_meas_all[i] if i < len(lam_meas_all) else lam[i], delta[i], slip[i]]
+        row += [*x[self._obj_slice][0:3], *x[self._obj_slice][3:6]]
+        return row, commands, lam_meas_all
+
+    def run(self, stop_time_s: float, recorder: CsvRecorder | None = None,
+            progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+        """Simulate from 0 to ``stop_time_s`` (a whole number of samples); return the logged rows."""
+        h = self.h
+        n_steps = round(stop_time_s / h)
+        if n_steps < 1 or abs(n_steps * h - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
+            raise ValueError(f"stop time {stop_time_s} s is not a whole number of {h} s samples")
+        n_sub = substep_count(h, self.internal_step_s, "reference")
+        dt = h / n_sub
+        rows = []
+        for n in range(n_steps + 1):
+            t = n * h  # t0 + n h on the integer grid, never accumulated
+            row, commands, _ = self._sample(t)
+            if not np.isfinite(row).all():
+                bad = [c for c, v in zip(_columns(self.robots), row) if not math.isfinite(v)]
+                raise SimulationError(f"non-finite signal at t = {t:.6f} s: {', '.join(bad[:5])}")
+            rows.append([t, *row])
+            if recorder is not None:
+                recorder.write(t, row)
+            if progress is not None:
+                progress(n, n_steps)
+            if n == n_steps:
+                break
+            for k, (q_meas, qrdd, lam_meas) in enumerate(self._pending_updates):
+                self.observers[k].update(q_meas, qrdd)
+                self.controllers[k].update(h, lam_meas)
+            held = [arm.motors.held_input(commands[k]) for k, arm in enumerate(self.arms)]
+            f = self._rhs(held)
+            x = self.state
+            for m in range(n_sub):
+                x = rk4_step(f, t + m * dt, x, dt)
+            if not np.isfinite(x).all():
+                raise SimulationError(f"state became non-finite between t = {t:.6f} s and {t + h:.6f} s")
+            self.state = x
+            for sensor in self.force_sensors:  # a new noise draw per sample, as the contact FMU does
+                sensor.draw()
+        return np.array(rows, float)
+
+
+def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_time_s: float | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> ReferenceResult:
+    """Run the reference; with ``out_dir`` write ``results.csv`` (flushed as it goes) and ``summary.json``.
+
+    Every problem that can be found before time zero (parameters, reachability of the whole circle) is
+    raised before any file is created.
+    """
+    stop = float(stop_time_s if stop_time_s is not None else params["cell"]["stop_time_s"])
+    sim = CircleReference(params)
+    sim.task.check_reachable(np.arange(round(stop / sim.h) + 1) * sim.h)
+    columns = _columns(sim.robots)
+    recorder = CsvRecorder(Path(out_dir) / "results.csv", columns) if out_dir is not None else None
+    wall0 = time.perf_counter()
+    base = {"scenario": "circle", "kind": "monolithic-reference", "controller": params["controller"]["variant"],
+            "stop_time_s": stop, "sample_time_s": sim.h, "internal_step_s": sim.internal_step_s}
+    try:
+        data = sim.run(stop, recorder, progress)
+    except BaseException as exc:
+        if recorder is not None:
+            recorder.close()
+            write_json_atomic(Path(out_dir) / "summary.json",
+                              {**base, "status": "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
+                               "error": f"{type(exc).__name__}: {exc}", "samples_written": recorder.rows,
+                               "wall_time_s": time.perf_counter() - wall0})
+        raise
+    wall = time.perf_counter() - wall0
+    if recorder is not None:
+        recorder.close()
+    result = ReferenceResult(summary={}, columns=columns, data=data)
+    summary = {**base, "status": "completed", "simulated_time_s": float(data[-1, 0]), "wall_time_s": wall,
+               "real_time_factor": float(data[-1, 0]) / wall if wall > 0 else None}
+    summary.update(circle_summary(params, result.series))
+    result.summary = summary
+    if out_dir is not None:
+        write_json_atomic(Path(out_dir) / "summary.json", summary)
+    return result
