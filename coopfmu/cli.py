@@ -61,6 +61,30 @@ def _print_summary(summary: dict[str, Any]) -> None:
               f"slip samples {r['slip_samples']}, saturated samples {r['saturated_samples']}")
 
 
+def cmd_build(args: argparse.Namespace) -> int:
+    from fmus.build import build_all
+    for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
+        print(f"{'built  ' if rebuilt else 'current'} {path}")
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from fmus.build import check_fmu
+    folder = Path(args.dir)
+    fmus = sorted(folder.glob("*.fmu")) if folder.is_dir() else [folder]
+    if not fmus:
+        print(f"coopfmu validate: no .fmu files in {folder}", file=sys.stderr)
+        return 1
+    failed = 0
+    for fmu in fmus:
+        problems = check_fmu(fmu)
+        print(f"{'ok     ' if not problems else 'PROBLEM'} {fmu}")
+        for problem in problems:
+            print(f"    {problem}")
+        failed += bool(problems)
+    return 1 if failed else 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_runs
     compare_runs([Path(d) for d in args.dirs], Path(args.out) if args.out else None)
@@ -79,6 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a parameter of coopfmu/data/circle.toml (repeatable)")
     ref.set_defaults(func=cmd_reference)
+
+    build = sub.add_parser("build", help="build every block as an FMI 2.0 co-simulation FMU")
+    build.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
+    build.add_argument("--force", action="store_true", help="rebuild even if the FMUs are current")
+    build.set_defaults(func=cmd_build)
+
+    val = sub.add_parser("validate", help="fmpy validation plus coopfmu's checks (units, dependencies)")
+    val.add_argument("dir", nargs="?", default="build/fmus", help="folder of FMUs, or one FMU")
+    val.set_defaults(func=cmd_validate)
 
     cmp_ = sub.add_parser("compare", help="compare runs (performance indices, plots)")
     cmp_.add_argument("dirs", nargs="+", help="run folders holding summary.json and results.csv")

@@ -1,0 +1,277 @@
+"""What every coopfmu FMU adapter shares: FMI variables bound to a pure block, no physics.
+
+An adapter is composed into a pythonfmu slave (the generated FMU script holds a class deriving directly
+from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call here). It
+
+* exposes parameters taken from the parameter source as FMI parameters (names, SI units, descriptions
+  and start values from ``coopfmu/data/*.toml``), validated with the same rules as the loader;
+* keeps inputs as plain floats and computes outputs lazily from the block's state and the current
+  inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
+* saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
+  ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization;
+* turns every exception into a log message naming the FMI call and the time before re-raising it, so
+  the importer's log shows it (pythonfmu maps any Python exception to fmi2Fatal).
+"""
+from __future__ import annotations
+
+import copy
+import pickle
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from coopfmu import params as P
+
+from .ports import ScalarSpec, parameter_scalars, toml_comments
+
+
+@dataclass(frozen=True)
+class PortSpec:
+    """An input or output port: FMI name, SI unit, description."""
+
+    name: str
+    unit: str
+    description: str
+    kind: str = "Real"
+
+
+class Adapter:
+    """Base of the block adapters. Subclasses define the ports and the calls into their block."""
+
+    #: scenario parameter file the adapter's parameters come from
+    scenario = "circle"
+    #: dotted keys exposed as FMI parameters, and their renaming to FMI names
+    parameter_keys: tuple[str, ...] = ()
+    parameter_rename: Mapping[str, str] = {}
+
+    def __init__(self, slave: Any):
+        self.slave = slave
+        self.time_s = 0.0
+        self.start_time_s = 0.0
+        self.step_count = 0
+        self._grid_step_s: float | None = None
+        self.block: Any = None
+        self._outputs: dict[str, float] | None = None
+        self._defaults = P.load(self.scenario)
+        self.configure(self._defaults)
+        comments = toml_comments(P.scenario_file(self.scenario))
+        self.parameter_specs: list[ScalarSpec] = parameter_scalars(
+            self._defaults, self.parameter_keys, comments, self.parameter_rename)
+        self.parameter_values: dict[str, Any] = {s.name: s.start for s in self.parameter_specs}
+        #: SI unit and description of every variable, for the modelDescription post-processing
+        self.units: dict[str, str] = {s.name: s.unit for s in self.parameter_specs if s.kind == "Real"}
+        self.descriptions: dict[str, str] = {s.name: s.description for s in self.parameter_specs}
+        self.inputs: dict[str, Any] = {}
+        for spec in self.parameter_specs:
+            self._register_parameter(spec)
+        for port, start in self.extra_parameters():
+            self.parameter_values[port.name] = start
+            self._register_parameter(ScalarSpec(port.name, "", None, port.kind, start, port.unit,
+                                                port.description))
+            self.descriptions[port.name] = port.description
+            if port.kind == "Real":
+                self.units[port.name] = port.unit
+        for port in self.input_ports():
+            self.inputs[port.name] = self.input_start(port.name)
+            self._register_input(port)
+            self.units[port.name], self.descriptions[port.name] = port.unit, port.description
+        for port in self.output_ports():
+            self._register_output(port)
+            self.units[port.name], self.descriptions[port.name] = port.unit, port.description
+
+    # --- to be provided by the block adapters -------------------------------------------------
+    def configure(self, defaults: dict[str, Any]) -> None:
+        """Set instance-level choices (e.g. ``parameter_keys``) from the default parameters."""
+
+    def dependencies(self) -> dict[str, list[str]]:
+        """Inputs each output depends on directly (FMI ModelStructure); empty list = state only."""
+        raise NotImplementedError
+
+    def input_ports(self) -> list[PortSpec]:
+        return []
+
+    def output_ports(self) -> list[PortSpec]:
+        return []
+
+    def input_start(self, name: str) -> float:
+        """Start value of an input (the value used until the importer sets one)."""
+        return 0.0
+
+    def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
+        """Parameters not taken from the parameter file (e.g. initial joint angles)."""
+        return []
+
+    def make_block(self, params: dict[str, Any]) -> Any:
+        raise NotImplementedError
+
+    def compute_outputs(self) -> dict[str, float]:
+        raise NotImplementedError
+
+    def step_block(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def block_state(self) -> Any:
+        return self.block.get_state()
+
+    def set_block_state(self, state: Any) -> None:
+        self.block.set_state(state)
+
+    # --- FMI variable registration ------------------------------------------------------------
+    def _register_parameter(self, spec: ScalarSpec) -> None:
+        name = spec.name
+
+        def get() -> Any:
+            return self.parameter_values[name]
+
+        def set_(value: Any) -> None:
+            self.parameter_values[name] = value
+            self.block = None  # rebuilt from the new values
+            self._outputs = None
+
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}[spec.kind]
+        self.slave.register_variable(cls(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                                         description=spec.description or None, getter=get, setter=set_))
+
+    def _register_input(self, port: PortSpec) -> None:
+        name = port.name
+
+        def get() -> Any:
+            return self.inputs[name]
+
+        def set_(value: Any) -> None:
+            self.inputs[name] = value
+            self._outputs = None
+
+        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean}[port.kind]
+        kwargs = {} if port.kind == "Real" else {"variability": Fmi2Variability.discrete}
+        self.slave.register_variable(cls(name, causality=Fmi2Causality.input, description=port.description,
+                                         getter=get, setter=set_, **kwargs))
+
+    def _register_output(self, port: PortSpec) -> None:
+        name = port.name
+
+        def get() -> float:
+            return self._call("fmi2GetReal", lambda: self.outputs()[name])
+
+        self.slave.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                                          description=port.description, getter=get))
+
+    # --- parameters -> model parameters ---------------------------------------------------------
+    def model_parameters(self) -> dict[str, Any]:
+        """The parameter dict of the scenario with this FMU's parameter values applied and validated."""
+        params = copy.deepcopy(self._defaults)
+        for spec in self.parameter_specs:
+            if not spec.key:
+                continue
+            value = self.parameter_values[spec.name]
+            if spec.element is None:
+                P.set_by_key(params, spec.key, value, source=f"FMU parameter {spec.name}")
+            else:
+                current = list(P.get_by_key(params, spec.key))
+                current[spec.element] = value
+                P.set_by_key(params, spec.key, current, source=f"FMU parameter {spec.name}")
+        try:
+            P.validate(params, source="FMU parameters")
+        except P.ParameterError as exc:
+            raise P.ParameterError(self._fmi_names_in(str(exc))) from None
+        return params
+
+    def _fmi_names_in(self, message: str) -> str:
+        """Rewrite dotted parameter keys in a message to this FMU's variable names."""
+        for prefix, new in self.parameter_rename.items():
+            message = message.replace(prefix + ".", new + ".")
+        return message
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def ensure_block(self) -> Any:
+        if self.block is None:
+            self.block = self.make_block(self.model_parameters())
+            self._block_parameters = copy.deepcopy(self.parameter_values)
+            self._outputs = None
+        return self.block
+
+    def outputs(self) -> dict[str, float]:
+        if self._outputs is None:
+            self.ensure_block()
+            self._outputs = self.compute_outputs()
+        return self._outputs
+
+    def setup_experiment(self, start_time: float) -> None:
+        self.time_s = float(start_time)
+        self.start_time_s = float(start_time)
+        self.step_count = 0
+        self._grid_step_s = None
+
+    def _grid_time(self, n: int) -> float:
+        return self.start_time_s + n * self._grid_step_s
+
+    def exit_initialization_mode(self) -> None:
+        self._call("fmi2ExitInitializationMode", self._rebuild)
+
+    def _rebuild(self) -> None:
+        self.block = None
+        self.ensure_block()
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        def step() -> bool:
+            if not step_size > 0.0:
+                raise ValueError(f"communication step size must be > 0 s, got {step_size!r}")
+            self.ensure_block()
+            self.step_block(current_time, step_size)
+            self.step_count += 1
+            # On a uniform grid the time is t0 + n h from the step counter (no accumulated rounding), so
+            # outputs are evaluated at exactly the time the master's grid names.
+            if self._grid_step_s is None:
+                self._grid_step_s = step_size
+            if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
+                self.time_s = self._grid_time(self.step_count)
+            else:
+                self._grid_step_s = float("nan")
+                self.time_s = current_time + step_size
+            self._outputs = None
+            return True
+
+        return self._call("fmi2DoStep", step, current_time)
+
+    def _call(self, what: str, fn: Callable[[], Any], t: float | None = None) -> Any:
+        try:
+            return fn()
+        except Exception as exc:
+            when = self.time_s if t is None else t
+            self.slave.log(f"{what} at t = {when:.6f} s: {type(exc).__name__}: {exc}\n"
+                           f"{traceback.format_exc(limit=4)}", Fmi2Status.error)
+            raise
+
+    # --- FMU state ------------------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        self.ensure_block()
+        return copy.deepcopy({"time_s": self.time_s, "step_count": self.step_count,
+                              "start_time_s": self.start_time_s, "grid_step_s": self._grid_step_s,
+                              "parameters": self.parameter_values, "inputs": self.inputs,
+                              "block": self.block_state()})
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        state = copy.deepcopy(dict(state))
+        if self.block is None or state["parameters"] != self._block_parameters:
+            self.parameter_values = state["parameters"]
+            self.block = None  # a restore to other parameters rebuilds the models (costly, rare)
+        self.inputs = state["inputs"]
+        self.ensure_block()
+        self.set_block_state(state["block"])
+        self.time_s = state["time_s"]
+        self.step_count = state["step_count"]
+        self.start_time_s = state["start_time_s"]
+        self._grid_step_s = state["grid_step_s"]
+        self._outputs = None
+
+
+def state_to_bytes(state: Any) -> bytes:
+    return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def state_from_bytes(data: bytes) -> Any:
+    return pickle.loads(data)
