@@ -53,7 +53,7 @@ def circle_summary(params: Mapping[str, Any], series: Mapping[str, np.ndarray]) 
             "min_normal_force_n": float(np.min(lam)),
             "slip_samples": int(np.count_nonzero(slip > 0.5)),
             "saturated_samples": int(np.count_nonzero(np.any(usat > 0.5, axis=1))),
-            "rms_command_v": perf.l2_index(u),
+            "rms_command_v": float(np.max(perf.rms_per_channel(u))),  # largest per-joint RMS
             "max_command_v": float(np.max(np.abs(u))),
             "observer_rms_velocity_error_rad_s": perf.l2_index(qdot - qhatdot),
             "observer_max_velocity_error_rad_s": float(np.max(np.abs(qdot - qhatdot))),
