@@ -1,0 +1,55 @@
+"""coopfmu master: a generic FMI 2.0 co-simulation master for SSP systems.
+
+It knows FMI and SSP, nothing about what the FMUs model.
+
+Public API::
+
+    from master import run_system, inspect, read_ssp, write_ssp
+    result = run_system("system.ssp", "out/", stop_time=2.0)   # -> RunResult
+    result.summary["status"], result["plant.q1"]
+
+* :func:`run_system` -- check, initialize and co-simulate (``master.run``)
+* :func:`inspect` -- describe an FMU or SSP system (``master.inspect``)
+* :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
+* :func:`load_system` -- only the checks before time zero (``master.system``)
+* :func:`patch_model_description` -- add dependencies/units to a built FMU (``master.fmu_xml``)
+* :class:`SystemCheckError` (``.problems``) and :class:`MasterError` (``master.errors``)
+"""
+
+from .errors import FmuLogMessage, MasterError, Problem, SystemCheckError
+from .fmu_xml import patch_model_description
+from .inspect import format_inspect, inspect
+from .run import ALGORITHMS, RunResult, delay_table, run_system
+from .ssp import (
+    ComponentSpec,
+    ConnectionSpec,
+    ConnectorSpec,
+    ParameterValue,
+    SystemSpec,
+    read_ssp,
+    write_ssp,
+)
+from .system import System, load_system
+
+__all__ = [
+    "run_system",
+    "RunResult",
+    "ALGORITHMS",
+    "delay_table",
+    "inspect",
+    "format_inspect",
+    "read_ssp",
+    "write_ssp",
+    "SystemSpec",
+    "ComponentSpec",
+    "ConnectionSpec",
+    "ConnectorSpec",
+    "ParameterValue",
+    "load_system",
+    "System",
+    "patch_model_description",
+    "SystemCheckError",
+    "MasterError",
+    "Problem",
+    "FmuLogMessage",
+]

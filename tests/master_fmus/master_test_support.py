@@ -33,7 +33,10 @@ PYTHON_FMUS: dict[str, tuple[dict[str, list[str]], dict[str, str]]] = {
     ),
     "coopfmu_test_pd": ({"F": ["x", "v"]}, {"F": "N", "x": "m", "v": "m/s"}),
     "coopfmu_test_faulty": ({"y": []}, {}),
+    "coopfmu_test_latch": ({"y": []}, {}),
 }
+# Initialization Mode dependencies (ModelStructure/InitialUnknowns)
+INITIAL_DEPENDENCIES = {"coopfmu_test_latch": {"y": ["u"]}}
 
 _BUILT: dict[str, dict[str, Path]] = {}
 
@@ -45,7 +48,8 @@ def _build_python(stem: str, dest: Path) -> Path:
 
     fmu = FmuBuilder.build_FMU(HERE / f"{stem}.py", dest=dest, needsExecutionTool=False)
     deps, units = PYTHON_FMUS[stem]
-    patch_model_description(fmu, dependencies=deps, units=units or None)
+    patch_model_description(fmu, dependencies=deps, units=units or None,
+                            initial_dependencies=INITIAL_DEPENDENCIES.get(stem))
     return Path(fmu)
 
 
@@ -100,6 +104,18 @@ def build_c_fmu(dest: Path) -> Path | None:
     return fmu
 
 
+def _strip_initial_unknowns(fmu: Path, target: Path) -> Path:
+    import re
+
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            blob = src.read(item.filename)
+            if item.filename == "modelDescription.xml":
+                blob = re.sub(rb"\s*<InitialUnknowns>.*?</InitialUnknowns>", b"", blob, flags=re.S)
+            dst.writestr(item, blob)
+    return target
+
+
 def build_all(dest: Path) -> dict[str, Path]:
     """Build every test FMU into ``dest`` (once per process).  Keys: 'ramp', 'gain', ...,
     plus 'gain_m'/'gain_s' (gain with units m / s) and 'cerror' (may be None)."""
@@ -114,6 +130,7 @@ def build_all(dest: Path) -> dict[str, Path]:
         out[stem.removeprefix("coopfmu_test_")] = _build_python(stem, dest)
     out["gain_m"] = patch_model_description(out["gain"], units={"u": "m", "y": "m"}, output_path=dest / "gain_m.fmu")
     out["gain_s"] = patch_model_description(out["gain"], units={"u": "s", "y": "s"}, output_path=dest / "gain_s.fmu")
+    out["latch_noinit"] = _strip_initial_unknowns(out["latch"], dest / "latch_noinit.fmu")
     out["cerror"] = build_c_fmu(dest)
     _BUILT[key] = out
     return out

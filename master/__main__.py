@@ -1,0 +1,98 @@
+"""Command line for the master (for testing; the project CLI is ``coopfmu``).
+
+    python -m master run SYSTEM.ssp --out DIR [--stop-time S] [--step-size H]
+                         [--algorithm gauss-seidel|jacobi] [--record comp.var ...]
+                         [--set comp.var=value ...] [--real-time [FACTOR]] [--no-progress]
+    python -m master inspect SYSTEM.ssp|MODEL.fmu [--json]
+
+Exit status: 0 completed, 1 failed during the run, 2 system check failed,
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from .errors import MasterError, SystemCheckError
+from .inspect import format_inspect, inspect
+from .run import ALGORITHMS, run_system
+
+
+def _value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m master", description="FMI 2.0 co-simulation of SSP systems")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="co-simulate a system")
+    r.add_argument("system", help=".ssp archive, folder with SystemStructure.ssd, or .ssd file")
+    r.add_argument("--out", required=True, help="output folder for results.csv and summary.json")
+    r.add_argument("--stop-time", type=float, help="stop time in s (default: SSP DefaultExperiment)")
+    r.add_argument("--step-size", type=float, help="base step in s (default: osp:FixedStepAlgorithm baseStepSize)")
+    r.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
+    r.add_argument("--record", nargs="+", help="variables to record (comp.var or glob); default all outputs")
+    r.add_argument("--set", nargs="+", default=[], metavar="COMP.VAR=VALUE", help="parameter overrides")
+    r.add_argument("--real-time", nargs="?", const=1.0, type=float, default=0.0, metavar="FACTOR",
+                   help="pace to the wall clock (optionally FACTOR times faster)")
+    r.add_argument("--no-progress", action="store_true")
+    i = sub.add_parser("inspect", help="describe an FMU or a system")
+    i.add_argument("path")
+    i.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+
+    if args.cmd == "inspect":
+        try:
+            info = inspect(args.path)
+        except SystemCheckError as e:
+            print(e, file=sys.stderr)
+            return 2
+        print(json.dumps(info, indent=2, default=str) if args.json else format_inspect(info))
+        return 0
+
+    overrides = {}
+    for item in args.set:
+        if "=" not in item:
+            ap.error(f"--set expects COMP.VAR=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        overrides[k] = _value(v)
+    try:
+        res = run_system(
+            args.system,
+            args.out,
+            stop_time=args.stop_time,
+            step_size=args.step_size,
+            algorithm=args.algorithm,
+            record=args.record,
+            progress=False if args.no_progress else None,
+            real_time=args.real_time or False,
+            parameter_overrides=overrides or None,
+        )
+    except SystemCheckError as e:
+        print(e, file=sys.stderr)
+        return 2
+    except MasterError as e:
+        print(f"simulation failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted; results up to the last completed step are in", args.out, file=sys.stderr)
+        return 130
+    s = res.summary
+    print(f"{s['status']}: {s['steps']} steps, {s['simulated_time_s']:.6g} s simulated in "
+          f"{s['wall_time_s']:.3g} s (real-time factor {s['real_time_factor']:.3g}); results in {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

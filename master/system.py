@@ -1,0 +1,538 @@
+"""Check a system before time zero and resolve it into what the master runs.
+
+:func:`load_system` opens every FMU and checks everything that can be checked
+without simulating; it raises **one** :class:`~master.errors.SystemCheckError`
+listing *all* problems (file, component, variable, what was expected).
+
+Rules
+-----
+FMUs
+    Each component's FMU must exist, be a valid zip with a schema-valid FMI 2.0
+    ``modelDescription.xml``, offer ``<CoSimulation>`` and contain a binary for
+    this platform.
+
+Connections (``start -> end``)
+    Both components and variables must exist in the FMUs' model descriptions.
+    Data flows from a variable with ``causality="output"`` to one with
+    ``causality="input"``; as in the SSP standard "start/end" does not imply the
+    direction, so ``input -> output`` is accepted and reversed, while
+    ``output -> output``, ``input -> input`` and anything involving parameters
+    or locals is an error.  Types must be equal (Real, Integer, Boolean,
+    String; Enumeration is not supported).  An input may be the end of at most
+    one connection.  ``ssc:LinearTransformation`` is allowed on Real only.
+    Units: if both ends declare a unit they must be the same string, unless the
+    connection has a linear transformation (which is taken as the unit
+    conversion); if only one end declares a unit that is a *warning*.  SSD
+    connectors, where declared, must agree with the FMU variable in kind, type
+    and unit.
+
+Parameter bindings and overrides
+    Must name an existing variable with causality ``parameter`` (variability
+    fixed or tunable) or ``input``, with the binding's type (``ssv:Real`` for
+    Real, ...).  ``parameter_overrides`` (``{"component.variable": value}``) are
+    checked the same way and win over SSP bindings.
+
+Unconnected inputs -- the rule
+    Every input must get its value from the system: it is **connected**, or
+    **bound** (SSP ParameterBinding or ``parameter_overrides``), or the component
+    carries the annotation ``<cf:UseStartValues inputs="..."/>`` (see
+    :mod:`master.ssp`) naming it (or naming no inputs = all inputs), in which case
+    the FMU's ``start`` value is used -- and it is an error if the FMU declares no
+    start.  Anything else is an error: pythonfmu writes a ``start`` on every input,
+    so "has a start value" cannot tell a forgotten connection from an intended
+    default.
+
+Time grid
+    ``h`` = base step (``osp:FixedStepAlgorithm baseStepSize`` or ``step_size=``).
+    Component step ``osp:StepSizeHint`` must be ``d*h`` with integer ``d >= 1``
+    (within 1e-9 relative).  Macro step ``H = lcm(d)*h``.  ``(stop-start)/H`` must
+    be an integer within 1e-9 relative, else the run is refused before time zero.
+"""
+
+from __future__ import annotations
+
+import difflib
+import fnmatch
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+from .errors import CheckReport
+from .fmu import FmuModel, VariableInfo, load_fmu_model
+from .ssp import ComponentSpec, SystemSpec
+
+__all__ = ["Component", "Connection", "System", "load_system", "split_name", "GRID_RTOL"]
+
+GRID_RTOL = 1e-9  # relative tolerance for "integer number of steps"
+SUPPORTED_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+@dataclass
+class StartValue:
+    """A value written to a variable after ``fmi2Instantiate`` and before initialization."""
+
+    var: VariableInfo
+    value: Any
+    origin: str
+
+
+@dataclass
+class Component:
+    name: str
+    spec: ComponentSpec
+    model: FmuModel
+    decimation: int = 1  # component step = decimation * base step
+    start_values: list[StartValue] = field(default_factory=list)
+    defaulted_inputs: list[str] = field(default_factory=list)  # unconnected inputs kept at start value
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} ({self.model.path.name})"
+
+
+@dataclass
+class Connection:
+    src: str
+    src_var: VariableInfo
+    dst: str
+    dst_var: VariableInfo
+    factor: float | None = None
+    offset: float | None = None
+    label: str = ""
+
+    @property
+    def type(self) -> str:
+        return self.src_var.type
+
+
+@dataclass
+class System:
+    """A checked system, ready to instantiate.  Times in s."""
+
+    spec: SystemSpec
+    components: dict[str, Component]
+    connections: list[Connection]
+    start_time: float
+    stop_time: float
+    base_step: float  # h
+    macro_decimation: int  # D; macro step H = D*h
+    n_steps: int  # number of macro steps from start to stop
+    record: list[tuple[str, VariableInfo]]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def macro_step(self) -> float:
+        return self.macro_decimation * self.base_step
+
+    def time_at(self, tick: int) -> float:
+        """Simulation time of base tick ``tick``: ``t0 + tick*h`` (never accumulated)."""
+        return self.start_time + tick * self.base_step
+
+
+def split_name(full: str, components: Iterable[str]) -> tuple[str, str] | None:
+    """Split ``component.variable`` where the component name may itself contain dots."""
+    names = set(components)
+    parts = full.split(".")
+    for i in range(1, len(parts)):
+        c = ".".join(parts[:i])
+        if c in names:
+            return c, ".".join(parts[i:])
+    return None
+
+
+def _suggest(name: str, options: Iterable[str]) -> str:
+    close = difflib.get_close_matches(name, list(options), n=3)
+    return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+
+
+def _coerce(value: Any, type_: str) -> Any:
+    """Python value -> FMI type; raises TypeError with a readable message."""
+    if type_ == "Real":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(f"expected a number for a Real variable, got {value!r}")
+        return float(value)
+    if type_ == "Integer":
+        if isinstance(value, bool):
+            raise TypeError(f"expected an integer for an Integer variable, got {value!r}")
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if not isinstance(value, int):
+            raise TypeError(f"expected an integer for an Integer variable, got {value!r}")
+        return value
+    if type_ == "Boolean":
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        raise TypeError(f"expected true/false for a Boolean variable, got {value!r}")
+    if type_ == "String":
+        if not isinstance(value, str):
+            raise TypeError(f"expected a string for a String variable, got {value!r}")
+        return value
+    raise TypeError(f"variables of type {type_} cannot be set")
+
+
+def _var_list(model: FmuModel, causality: str) -> list[str]:
+    return [v.name for v in model.variables.values() if v.causality == causality]
+
+
+def _describe_vars(model: FmuModel) -> str:
+    ins, outs, pars = _var_list(model, "input"), _var_list(model, "output"), _var_list(model, "parameter")
+    return f"inputs {ins}, outputs {outs}, parameters {pars}"
+
+
+def load_system(
+    spec: SystemSpec,
+    *,
+    stop_time: float | None = None,
+    step_size: float | None = None,
+    parameter_overrides: Mapping[str, Any] | None = None,
+    record: Sequence[str] | None = None,
+) -> System:
+    """Open the FMUs of ``spec`` and check the whole system (see module docstring).
+
+    Parameters:
+        spec: from :func:`master.ssp.read_ssp` (or built in Python).
+        stop_time: overrides ``DefaultExperiment/@stopTime`` (s).
+        step_size: overrides the base step ``baseStepSize`` (s); component
+            ``StepSizeHint``s (absolute, s) must still be multiples of it.
+        parameter_overrides: ``{"component.variable": value}`` applied after the
+            SSP bindings.
+        record: ``"component.variable"`` names or glob patterns (``"plant.*"``)
+            to record; ``None`` = all outputs of all components.
+
+    Raises:
+        SystemCheckError: with every problem found.
+    """
+    report = CheckReport()
+    ssd = spec.label or (str(spec.ssd_path) if spec.ssd_path else "<system>")
+
+    # ---- components / FMUs ------------------------------------------------
+    models_by_path: dict[Path, FmuModel | None] = {}
+    components: dict[str, Component] = {}
+    for cs in spec.components:
+        if cs.name in components:
+            report.add(f"duplicate component name {cs.name!r}", ssd, cs.name)
+            continue
+        path = Path(cs.fmu_path) if cs.fmu_path else Path(cs.source)
+        if not path.is_absolute() and spec.base_dir is not None:
+            path = spec.base_dir / path
+        path = path.resolve()
+        if path not in models_by_path:
+            display = str(path)
+            if spec.extracted_dir is not None and path.is_relative_to(Path(spec.extracted_dir).resolve()):
+                archive = spec.label.split("!")[0] if "!" in spec.label else "system.ssp"
+                display = f"{archive}!{path.relative_to(Path(spec.extracted_dir).resolve()).as_posix()}"
+            models_by_path[path] = load_fmu_model(path, report, cs.name, display)
+        model = models_by_path[path]
+        if model is None:
+            continue
+        components[cs.name] = Component(cs.name, cs, model)
+
+    all_names = [c.name for c in spec.components]
+    uses: dict[Path, list[str]] = {}
+    for comp in components.values():
+        uses.setdefault(comp.model.path, []).append(comp.name)
+    for path, names in uses.items():
+        cs = models_by_path[path].model_description.coSimulation
+        if len(names) > 1 and getattr(cs, "canBeInstantiatedOnlyOncePerProcess", False):
+            report.add(f"FMU declares canBeInstantiatedOnlyOncePerProcess but is used by components {names}",
+                       str(path))
+
+    # ---- SSD connectors vs FMU variables ------------------------------------
+    kind_ok = {"input": ("input",), "output": ("output",), "parameter": ("parameter",),
+               "calculatedParameter": ("calculatedParameter",), "inout": ("input", "output")}
+    for comp in components.values():
+        for c in comp.spec.connectors:
+            v = comp.model.variables.get(c.name)
+            if v is None:
+                report.add(
+                    f"SSD connector {c.name!r} does not exist in the FMU{_suggest(c.name, comp.model.variables)}; "
+                    f"FMU has {_describe_vars(comp.model)}",
+                    str(comp.model.path), comp.name, c.name,
+                )
+                continue
+            if v.causality not in kind_ok.get(c.kind, ()):
+                report.add(f"SSD connector kind is {c.kind!r} but the FMU variable has causality {v.causality!r}",
+                           str(comp.model.path), comp.name, c.name)
+            if c.type is not None and c.type != v.type:
+                report.add(f"SSD connector type is {c.type} but the FMU variable is {v.type}",
+                           str(comp.model.path), comp.name, c.name)
+            if c.unit and v.unit and c.unit != v.unit:
+                report.add(f"SSD connector unit is {c.unit!r} but the FMU variable's unit is {v.unit!r}",
+                           str(comp.model.path), comp.name, c.name)
+
+    def connector_unit(comp: Component, var: VariableInfo) -> str | None:
+        if var.unit:
+            return var.unit
+        for c in comp.spec.connectors:
+            if c.name == var.name and c.unit:
+                return c.unit
+        return None
+
+    # ---- connections --------------------------------------------------------
+    connections: list[Connection] = []
+    fed_by: dict[tuple[str, str], str] = {}
+    claimed: set[tuple[str, str]] = set()
+    for cs in spec.connections:
+        where = cs.origin or ssd
+        ends = []
+        ok = True
+        for elem, conn in ((cs.start_element, cs.start_connector), (cs.end_element, cs.end_connector)):
+            if elem not in all_names:
+                report.add(f"connection {cs.label}: no component named {elem!r}{_suggest(elem, all_names)}; "
+                           f"components are {all_names}", where)
+                ok = False
+                continue
+            comp = components.get(elem)
+            if comp is None:  # its FMU failed to load: already reported
+                ok = False
+                continue
+            var = comp.model.variables.get(conn)
+            if var is None:
+                report.add(
+                    f"connection {cs.label}: component {elem!r} ({comp.model.path.name}) has no variable {conn!r}"
+                    f"{_suggest(conn, comp.model.variables)}; it has {_describe_vars(comp.model)}",
+                    where, elem, conn,
+                )
+                ok = False
+                continue
+            ends.append((comp, var))
+        if not ok:
+            continue
+        (a, av), (b, bv) = ends
+        if av.causality == "input" and bv.causality == "output":
+            (a, av), (b, bv) = (b, bv), (a, av)
+        if bv.causality == "input":
+            claimed.add((b.name, bv.name))  # not reported again as "unconnected" if rejected below
+        if av.causality != "output" or bv.causality != "input":
+            report.add(
+                f"connection {cs.label}: must connect an output to an input, but start "
+                f"{cs.start_element}.{cs.start_connector} has causality {ends[0][1].causality!r} and end "
+                f"{cs.end_element}.{cs.end_connector} has causality {ends[1][1].causality!r}",
+                where,
+            )
+            continue
+        if av.type not in SUPPORTED_TYPES or bv.type not in SUPPORTED_TYPES:
+            report.add(f"connection {cs.label}: type {av.type if av.type not in SUPPORTED_TYPES else bv.type} "
+                       f"is not supported (Real, Integer, Boolean, String)", where)
+            continue
+        if av.type != bv.type:
+            report.add(
+                f"connection {cs.label}: type mismatch: {a.name}.{av.name} is {av.type}, "
+                f"{b.name}.{bv.name} is {bv.type} (types must be equal)",
+                where,
+            )
+            continue
+        has_lt = cs.factor is not None or cs.offset is not None
+        if has_lt and av.type != "Real":
+            report.add(f"connection {cs.label}: ssc:LinearTransformation is only allowed between Real variables "
+                       f"(this connection is {av.type})", where)
+            continue
+        ua, ub = connector_unit(a, av), connector_unit(b, bv)
+        if ua and ub and ua != ub and not has_lt:
+            report.add(
+                f"connection {cs.label}: unit mismatch: {a.name}.{av.name} is in {ua!r} "
+                f"({a.model.path.name}), {b.name}.{bv.name} expects {ub!r} ({b.model.path.name}); "
+                f"fix the units or add an ssc:LinearTransformation",
+                where,
+            )
+            continue
+        if av.type == "Real" and not has_lt and bool(ua) != bool(ub):
+            missing = f"{b.name}.{bv.name}" if ua else f"{a.name}.{av.name}"
+            report.warn(f"connection {cs.label}: {missing} declares no unit (other end: {ua or ub!r}); not checked", where)
+        key = (b.name, bv.name)
+        if key in fed_by:
+            report.add(f"input {b.name}.{bv.name} is connected twice: by {fed_by[key]} and by {cs.label}", where, b.name, bv.name)
+            continue
+        fed_by[key] = cs.label
+        connections.append(Connection(a.name, av, b.name, bv, cs.factor, cs.offset, cs.label))
+
+    # ---- parameter bindings and overrides ------------------------------------
+    bound: dict[tuple[str, str], StartValue] = {}
+
+    def bind(comp: Component, name: str, value: Any, type_: str | None, origin: str) -> None:
+        var = comp.model.variables.get(name)
+        if var is None:
+            report.add(
+                f"parameter binding names no variable of the FMU{_suggest(name, comp.model.variables)}; "
+                f"FMU has parameters {_var_list(comp.model, 'parameter')} and inputs {_var_list(comp.model, 'input')}",
+                origin, comp.name, name,
+            )
+            return
+        if var.causality not in ("parameter", "input") or var.variability == "constant":
+            report.add(
+                f"cannot bind a value to a variable with causality {var.causality!r} and variability "
+                f"{var.variability!r}; only parameters (fixed/tunable) and inputs can be set",
+                origin, comp.name, name,
+            )
+            return
+        if type_ is not None and type_ != var.type:
+            report.add(f"binding is ssv:{type_} but the variable is {var.type} (use ssv:{var.type})", origin, comp.name, name)
+            return
+        try:
+            v = _coerce(value, var.type)
+        except TypeError as e:
+            report.add(str(e), origin, comp.name, name)
+            return
+        bound[(comp.name, name)] = StartValue(var, v, origin)
+
+    for comp in components.values():
+        for p in comp.spec.parameters:
+            bind(comp, p.name, p.value, p.type or None, p.origin or ssd)
+    for p in spec.system_parameters:
+        sp = split_name(p.name, all_names)
+        if sp is None:
+            report.add(f"system-level parameter {p.name!r} does not start with a component name "
+                       f"(components are {all_names})", p.origin or ssd)
+            continue
+        if sp[0] in components:
+            bind(components[sp[0]], sp[1], p.value, p.type or None, p.origin or ssd)
+    for full, value in (parameter_overrides or {}).items():
+        sp = split_name(full, all_names)
+        if sp is None:
+            report.add(f"parameter override {full!r} is not 'component.variable' (components are {all_names})",
+                       "parameter_overrides")
+            continue
+        if sp[0] in components:
+            bind(components[sp[0]], sp[1], value, None, "parameter_overrides")
+
+    for (cname, vname), sv in bound.items():
+        components[cname].start_values.append(sv)
+        if (cname, vname) in fed_by:
+            report.warn(f"input is both bound (value {sv.value!r}) and connected; the connection wins after "
+                        "initialization", sv.origin, cname, vname)
+
+    # ---- unconnected inputs -------------------------------------------------
+    for comp in components.values():
+        allowed = comp.spec.use_start_values
+        for v in comp.model.inputs:
+            key = (comp.name, v.name)
+            if key in fed_by or key in bound or key in claimed:
+                continue
+            covered = allowed == "all" or (isinstance(allowed, set) and v.name in allowed)
+            if covered and v.start is not None:
+                comp.defaulted_inputs.append(v.name)
+                continue
+            if covered:
+                report.add("input is not connected and has no start value in the FMU; connect it or bind a value",
+                           str(comp.model.path), comp.name, v.name)
+                continue
+            start = f" (the FMU's start value {v.start} is NOT used without the annotation)" if v.start is not None else ""
+            report.add(
+                "input is not connected and has no value: connect it, bind it in ssd:ParameterBindings, "
+                f"or annotate the component with <cf:UseStartValues inputs=\"{v.name}\"/>{start}",
+                ssd, comp.name, v.name,
+            )
+        if isinstance(allowed, set):
+            for n in sorted(allowed - {v.name for v in comp.model.inputs}):
+                report.add(f"cf:UseStartValues names {n!r}, which is not an input of the FMU "
+                           f"(inputs are {_var_list(comp.model, 'input')})", ssd, comp.name, n)
+
+    # ---- time grid ----------------------------------------------------------
+    t0 = float(spec.start_time or 0.0)
+    h = step_size if step_size is not None else spec.step_size
+    stop = stop_time if stop_time is not None else spec.stop_time
+    grid_ok = True
+    if h is None:
+        report.add("no step size: give step_size=... or add <osp:FixedStepAlgorithm baseStepSize=.../> "
+                   "to ssd:DefaultExperiment", ssd)
+        grid_ok = False
+    elif not (math.isfinite(h) and h > 0):
+        report.add(f"step size must be a positive number of seconds, got {h!r}", ssd)
+        grid_ok = False
+    if stop is None:
+        report.add("no stop time: give stop_time=... or ssd:DefaultExperiment stopTime", ssd)
+        grid_ok = False
+    elif not math.isfinite(stop) or stop <= t0:
+        report.add(f"stop time {stop!r} s must be after the start time {t0!r} s", ssd)
+        grid_ok = False
+
+    decimations: list[int] = []
+    if h is not None and math.isfinite(h) and h > 0:
+        for comp in components.values():
+            hint = comp.spec.step_size
+            if hint is None or hint == 0:
+                comp.decimation = 1
+            elif not (math.isfinite(hint) and hint > 0):
+                report.add(f"osp:StepSizeHint must be a positive step in s, got {hint!r}", ssd, comp.name)
+                grid_ok = False
+            else:
+                d = round(hint / h)
+                if d < 1 or abs(d * h - hint) > GRID_RTOL * hint:
+                    report.add(
+                        f"component step {hint!r} s (osp:StepSizeHint) is not an integer multiple of the base "
+                        f"step {h!r} s (ratio {hint / h:.12g})",
+                        ssd, comp.name,
+                    )
+                    grid_ok = False
+                else:
+                    comp.decimation = d
+            decimations.append(comp.decimation)
+    D = math.lcm(*decimations) if decimations else 1
+    n_steps = 0
+    if grid_ok:
+        H = D * h
+        span = stop - t0
+        ratio = span / H
+        n_steps = round(ratio)
+        if n_steps < 1 or abs(n_steps * H - span) > GRID_RTOL * span:
+            lo, hi = math.floor(ratio) * H + t0, math.ceil(ratio) * H + t0
+            report.add(
+                f"the macro step {H!r} s does not divide the simulated span {span!r} s "
+                f"(start {t0!r} s, stop {stop!r} s: {ratio:.12g} steps); use a stop time of "
+                f"{lo:.12g} s or {hi:.12g} s, or a step that divides {span!r} s",
+                ssd,
+            )
+
+    # ---- recording ----------------------------------------------------------
+    rec: list[tuple[str, VariableInfo]] = []
+    if record is None:
+        for comp in components.values():
+            rec += [(comp.name, v) for v in comp.model.outputs if v.type in SUPPORTED_TYPES]
+    else:
+        seen: set[tuple[str, str]] = set()
+        for pattern in record:
+            matched = False
+            if any(ch in pattern for ch in "*?["):
+                for comp in components.values():
+                    for v in comp.model.variables.values():
+                        if fnmatch.fnmatchcase(f"{comp.name}.{v.name}", pattern) and v.type in SUPPORTED_TYPES:
+                            matched = True
+                            if (comp.name, v.name) not in seen:
+                                seen.add((comp.name, v.name))
+                                rec.append((comp.name, v))
+            else:
+                sp = split_name(pattern, all_names)
+                if sp is not None and sp[0] in components and sp[1] in components[sp[0]].model.variables:
+                    v = components[sp[0]].model.variables[sp[1]]
+                    if v.type not in SUPPORTED_TYPES:
+                        report.add(f"cannot record {v.type} variable {pattern!r}", "record")
+                        continue
+                    matched = True
+                    if (sp[0], sp[1]) not in seen:
+                        seen.add((sp[0], sp[1]))
+                        rec.append((sp[0], v))
+                elif sp is not None and sp[0] not in components:
+                    continue  # FMU failed to load: reported already
+                else:
+                    opts = [f"{c.name}.{v}" for c in components.values() for v in c.model.variables]
+                    report.add(f"record: no variable {pattern!r}{_suggest(pattern, opts)}", "record")
+                    continue
+            if not matched:
+                report.add(f"record: pattern {pattern!r} matches no variable", "record")
+
+    report.raise_if_problems()
+    return System(
+        spec=spec,
+        components=components,
+        connections=connections,
+        start_time=t0,
+        stop_time=float(stop),
+        base_step=float(h),
+        macro_decimation=D,
+        n_steps=n_steps,
+        record=rec,
+        warnings=report.warnings,
+    )
