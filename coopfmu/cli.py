@@ -61,6 +61,87 @@ def _print_summary(summary: dict[str, Any]) -> None:
               f"slip samples {r['slip_samples']}, saturated samples {r['saturated_samples']}")
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    """``coopfmu run circle ...`` (a scenario of ours) or ``coopfmu run SYSTEM.ssp ...`` (any system)."""
+    progress = None if sys.stderr.isatty() else False
+    real_time = args.real_time if args.real_time is not None else False
+    if args.target == "circle":
+        from .circle_cosim import run_circle_cosim
+        params = _load_params("circle", args.controller, args.set)
+        result = run_circle_cosim(params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
+                                  progress=progress, real_time=real_time)
+        _print_summary(result.summary)
+        return 0
+    if args.target in ("uncertain-length", "uncertain_length"):
+        from .uncertain_length_cosim import run_uncertain_length_cosim
+        overrides = list(args.set)
+        if args.initial_length is not None:
+            overrides.append(f"task.initial_length_m={args.initial_length}")
+        if args.sensing is not None:
+            overrides.append(f"sensing.mode={args.sensing}")
+        params = P.load("uncertain_length", overrides)
+        result = run_uncertain_length_cosim(params, Path(args.out), Path(args.fmu_dir), args.stop_time,
+                                            args.algorithm, progress=progress, real_time=real_time)
+        print(json.dumps({k: result.summary.get(k) for k in (
+            "scenario", "status", "initial_length_m", "length_estimate_final_m", "length_estimate_at_s",
+            "max_angle_error_deg", "max_internal_force_n", "wall_time_s")}))
+        return 0
+    if args.set:
+        raise SystemExit("coopfmu run SYSTEM.ssp: --set applies to our scenarios; use --param COMPONENT.VAR=VALUE")
+    from master.run import run_system
+    overrides = {}
+    for item in args.param:
+        key, _, text = item.partition("=")
+        overrides[key] = P.parse_value(text, key)
+    result = run_system(args.target, Path(args.out), stop_time=args.stop_time, algorithm=args.algorithm or
+                        "gauss-seidel", progress=progress, real_time=real_time, parameter_overrides=overrides)
+    print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "status", "steps",
+                                                        "simulated_time_s", "wall_time_s", "real_time_factor")}))
+    return 0
+
+
+def cmd_export_ssp(args: argparse.Namespace) -> int:
+    if args.scenario == "circle":
+        from .circle_cosim import ensure_fmus
+        from .circle_system import export_circle_ssp
+        params = _load_params("circle", args.controller, args.set)
+        ensure_fmus(Path(args.fmu_dir))
+        print(export_circle_ssp(params, Path(args.out), Path(args.fmu_dir)))
+        return 0
+    from .uncertain_length_cosim import ensure_fmus as ensure_eh, export_uncertain_length_ssp
+    overrides = list(args.set)
+    if args.initial_length is not None:
+        overrides.append(f"task.initial_length_m={args.initial_length}")
+    if args.sensing is not None:
+        overrides.append(f"sensing.mode={args.sensing}")
+    params = P.load("uncertain_length", overrides)
+    ensure_eh(Path(args.fmu_dir))
+    print(export_uncertain_length_ssp(params, Path(args.out), Path(args.fmu_dir)))
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from master.inspect import format_inspect, inspect
+    print(format_inspect(inspect(args.target)))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The main job: build the FMUs, co-simulate the circle task with both controllers, compare."""
+    from .circle_cosim import run_circle_cosim
+    from .compare import compare_runs
+    out = Path(args.out)
+    progress = None if sys.stderr.isatty() else False
+    dirs = []
+    for controller in ("baseline", "proposed"):
+        params = _load_params("circle", controller, args.set)
+        result = run_circle_cosim(params, out / controller, Path(args.fmu_dir), args.stop_time, progress=progress)
+        _print_summary(result.summary)
+        dirs.append(out / controller)
+    compare_runs(dirs, out)
+    return 0
+
+
 def cmd_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
     for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
@@ -103,6 +184,46 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a parameter of coopfmu/data/circle.toml (repeatable)")
     ref.set_defaults(func=cmd_reference)
+
+    demo = sub.add_parser("demo", help="build the FMUs, co-simulate the circle task with both controllers, "
+                                       "write results, plots and the comparison")
+    demo.add_argument("--out", default="results", help="output folder (default results/)")
+    demo.add_argument("--fmu-dir", default="build/fmus")
+    demo.add_argument("--stop-time", type=float, default=None)
+    demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    demo.set_defaults(func=cmd_demo)
+
+    run = sub.add_parser("run", help="co-simulate a scenario (circle, uncertain-length) or any SSP system")
+    run.add_argument("target", help="'circle', 'uncertain-length', or a .ssp archive / folder with SystemStructure.ssd")
+    run.add_argument("--out", required=True, help="output folder (results.csv, summary.json, plots)")
+    run.add_argument("--stop-time", type=float, default=None, help="simulated time [s]")
+    run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default=None,
+                     help="master algorithm (default: the scenario's, or gauss-seidel for an SSP)")
+    run.add_argument("--real-time", nargs="?", type=float, const=1.0, default=None, metavar="FACTOR",
+                     help="pace the run to the wall clock (optionally FACTOR times faster); overruns are reported")
+    run.add_argument("--controller", choices=["baseline", "proposed"], default="proposed", help="circle only")
+    run.add_argument("--initial-length", type=float, default=None, help="uncertain-length only: d_hat(0) [m]")
+    run.add_argument("--sensing", choices=["oracle", "force"], default=None, help="uncertain-length only")
+    run.add_argument("--fmu-dir", default="build/fmus", help="where our FMUs are built (default build/fmus)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario parameter (repeatable)")
+    run.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
+                     help="SSP systems: override an FMU parameter after the SSP bindings")
+    run.set_defaults(func=cmd_run)
+
+    exp = sub.add_parser("export-ssp", help="write a scenario as a complete SSP archive (FMUs + parameters)")
+    exp.add_argument("scenario", choices=["circle", "uncertain-length"])
+    exp.add_argument("out", help="the .ssp file to write")
+    exp.add_argument("--controller", choices=["baseline", "proposed"], default="proposed", help="circle only")
+    exp.add_argument("--initial-length", type=float, default=None, help="uncertain-length only")
+    exp.add_argument("--sensing", choices=["oracle", "force"], default=None, help="uncertain-length only")
+    exp.add_argument("--fmu-dir", default="build/fmus")
+    exp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    exp.set_defaults(func=cmd_export_ssp)
+
+    ins = sub.add_parser("inspect", help="components, variables, causality and units of an SSP or an FMU")
+    ins.add_argument("target")
+    ins.set_defaults(func=cmd_inspect)
 
     build = sub.add_parser("build", help="build every block as an FMI 2.0 co-simulation FMU")
     build.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")

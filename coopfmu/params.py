@@ -52,6 +52,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "controller.variant": ("baseline", "proposed"),
     "controller.tanh_variant": ("add", "replace", "reference"),
     "controller.coriolis_arg": ("qr", "qo"),
+    "cosimulation.algorithm": ("gauss-seidel", "jacobi"),
     # uncertain_length scenario
     "sensing.mode": ("oracle", "force"),
     "sensing.force.direction": ("per_robot", "combined"),

@@ -1,0 +1,116 @@
+"""The circle task as data: an SSP system of our FMUs with every parameter bound from the parameter file.
+
+Seven components (spec §8.1, Architecture B): ``plant_A465``, ``plant_A255`` (the same plant FMU, bound
+to each robot's values), ``contact`` (object and both contacts), ``observer_<robot>`` and
+``controller_<robot>``. The plants and the contact exchange every ``cosimulation.plant_contact_step_s``
+(a multiple of the 9 ms controller step divides it), because the object's contact mode (316 rad/s at
+k_n = 2e4 N/m) lies above the 9 ms Nyquist frequency (spec §8.3, §8.5); controllers and observers run at
+the 9 ms sample. The step sizes travel in the SSP as libcosim's ``osp:StepSizeHint`` annotations.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
+
+from . import circle_signals as sig
+from .params import robot_names
+
+PLANT_FMU = "CoopfmuPlant.fmu"
+CONTACT_FMU = "CoopfmuObjectContact.fmu"
+OBSERVER_FMU = "CoopfmuVelocityObserver.fmu"
+CONTROLLER_FMU = "CoopfmuHybridController.fmu"
+
+_KIND = {bool: "Boolean", int: "Integer", float: "Real", str: "String"}
+
+
+class _Probe:
+    """Collects nothing: lets us instantiate an adapter to read its parameter list."""
+
+    def register_variable(self, var, nested: bool = True) -> None:
+        pass
+
+    def log(self, *args, **kwargs) -> None:
+        pass
+
+
+def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | None) -> list[ParameterValue]:
+    """Values of every parameter of an adapter's FMU, taken from ``params`` for ``robot``.
+
+    The FMU names its robot section ``robot.*`` (start values from the A465); the key is re-pointed to
+    ``robots.<robot>`` so the same FMU is bound to either robot.
+    """
+    from coopfmu import params as P
+    from plant.grasp import initial_joint_angles
+
+    adapter = adapter_cls(_Probe())
+    values: list[ParameterValue] = []
+    for spec in adapter.parameter_specs:
+        key = spec.key
+        if robot is not None:
+            for prefix in adapter.parameter_rename:
+                if key == prefix or key.startswith(prefix + "."):
+                    key = f"robots.{robot}" + key[len(prefix):]
+        value = P.get_by_key(params, key)
+        if spec.element is not None:
+            value = value[spec.element]
+        values.append(ParameterValue(spec.name, _KIND[type(value)], value, origin=f"parameter {key}"))
+    if robot is not None:
+        q0 = initial_joint_angles(params, robot)
+        for start_name in ("q_start", "qhat_start"):
+            if start_name in {n.split("[")[0] for n in adapter.parameter_values}:
+                values += [ParameterValue(n, "Real", float(q0[j]), origin="grasp equilibrium (spec §3.6)")
+                           for j, n in enumerate(sig.joints(start_name))]
+    return values
+
+
+def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
+    """The circle system of our FMUs in ``fmu_dir`` with ``params`` bound (not yet written)."""
+    from fmus.contact_fmu import ContactAdapter
+    from fmus.controller_fmu import ControllerAdapter
+    from fmus.observer_fmu import ObserverAdapter
+    from fmus.plant_fmu import PlantAdapter
+
+    fmu_dir = Path(fmu_dir)
+    h = float(params["cell"]["sample_time_s"])
+    fast = float(params["cosimulation"]["plant_contact_step_s"])
+    components = [ComponentSpec(sig.CONTACT_COMPONENT, str(fmu_dir / CONTACT_FMU),
+                                parameters=_bindings(ContactAdapter, params, None), step_size=fast)]
+    connections: list[ConnectionSpec] = []
+
+    def connect(a: str, va: str, b: str, vb: str) -> None:
+        connections.append(ConnectionSpec(a, va, b, vb))
+
+    for robot in robot_names(params):
+        i = int(params["robots"][robot]["index"])
+        plant, obs, ctrl = sig.plant_component(robot), sig.observer_component(robot), sig.controller_component(robot)
+        components += [
+            ComponentSpec(plant, str(fmu_dir / PLANT_FMU), parameters=_bindings(PlantAdapter, params, robot),
+                          step_size=fast),
+            ComponentSpec(obs, str(fmu_dir / OBSERVER_FMU), parameters=_bindings(ObserverAdapter, params, robot),
+                          step_size=h),
+            ComponentSpec(ctrl, str(fmu_dir / CONTROLLER_FMU),
+                          parameters=_bindings(ControllerAdapter, params, robot), step_size=h),
+        ]
+        for a in sig.AXES:
+            connect(plant, f"ee_{a}", sig.CONTACT_COMPONENT, sig.contact_port(i, f"ee_{a}"))
+            connect(plant, f"ee_v{a}", sig.CONTACT_COMPONENT, sig.contact_port(i, f"ee_v{a}"))
+            connect(sig.CONTACT_COMPONENT, sig.contact_port(i, f"Fc_{a}"), plant, f"Fc_{a}")
+        connect(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"), ctrl, "lambda")
+        for q, u, rdd in zip(sig.joints("q"), sig.joints("u"), sig.joints("qrdd")):
+            connect(plant, q, obs, q)
+            connect(plant, q, ctrl, q)
+            connect(ctrl, u, plant, u)
+            connect(ctrl, rdd, obs, rdd)
+        for name in ("qhat", "qhatdot", "qodot"):
+            for v in sig.joints(name):
+                connect(obs, v, ctrl, v)
+    return SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
+                      connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
+                      step_size=fast)
+
+
+def export_circle_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path) -> Path:
+    """Write the circle system with its FMUs and every parameter as an ``.ssp`` archive."""
+    return write_ssp(out_path, circle_system(params, fmu_dir))

@@ -1,0 +1,109 @@
+"""The circle task co-simulated from our FMUs by the generic master, against the monolithic reference.
+
+The reference couples plant and object exactly at every RK4 stage; the co-simulation exchanges them every
+1 ms through FMI with the contact FMU extrapolating the tool tips. Both use the same models and
+parameters, so their difference is the coupling error only. Acceptance (issue 4): normal-force RMS
+difference <= 0.05 N, tool-tip position RMS difference <= 0.1 mm, for both robots and controllers, and the
+§9.2 ordering of the indices holds on the co-simulation.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from coopfmu import circle_signals as sig
+from coopfmu import params as P
+from coopfmu.circle_cosim import run_circle_cosim
+from coopfmu.reference import run_reference
+from coopfmu.results import read_csv
+
+FORCE_RMS_TOL_N = 0.05
+POSITION_RMS_TOL_M = 1e-4
+ROBOTS = ("A465", "A255")
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory):
+    from fmus.build import build_all
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs(fmu_dir, tmp_path_factory):
+    """Full 13.005 s co-simulation and reference of both controllers, once per module."""
+    result = {}
+    for controller in ("baseline", "proposed"):
+        params = P.load(overrides={"controller.variant": controller})
+        out = tmp_path_factory.mktemp(f"cosim_{controller}")
+        cosim = run_circle_cosim(params, out, fmu_dir, progress=False, plots=False)
+        reference = run_reference(params)
+        result[controller] = (cosim, reference, out)
+    return result
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a))))
+
+
+@pytest.mark.parametrize("controller", ["baseline", "proposed"])
+def test_cosimulation_matches_reference(runs, controller):
+    cosim, reference, _ = runs[controller]
+    assert cosim.summary["status"] == "completed"
+    c, r = cosim.columns, reference.series
+    # both record every 9 ms sample (the master counts 1 ms ticks, the reference 9 ms samples)
+    assert c["time"].shape == r["time"].shape and np.allclose(c["time"], r["time"], rtol=0, atol=1e-12)
+    for robot in ROBOTS:
+        i = P.load()["robots"][robot]["index"]
+        lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
+        assert _rms(c[lam] - r[lam]) <= FORCE_RMS_TOL_N
+        tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
+        d = np.column_stack([c[n] - r[n] for n in tip])
+        assert _rms(np.linalg.norm(d, axis=1)) <= POSITION_RMS_TOL_M
+
+
+def test_proposed_beats_baseline_on_the_cosimulation(runs):
+    """Spec §9.2 on the co-simulated runs: force index >= 30 % lower, position index within ±5 %."""
+    base, prop = runs["baseline"][0].summary["robots"], runs["proposed"][0].summary["robots"]
+    for robot in ROBOTS:
+        assert prop[robot]["force_index_n"] <= 0.7 * base[robot]["force_index_n"]
+        ratio = prop[robot]["position_index_m"] / base[robot]["position_index_m"]
+        assert 0.95 <= ratio <= 1.05
+        assert prop[robot]["slip_samples"] == 0 and base[robot]["slip_samples"] == 0
+        assert prop[robot]["min_normal_force_n"] > 0.0
+
+
+def test_cosimulation_files_describe_the_run(runs):
+    """results.csv holds every recorded sample; summary.json has the reference's keys plus the master's."""
+    cosim, _, out = runs["proposed"]
+    data = read_csv(out / "results.csv")
+    n = round(13.005 / 0.009) + 1
+    assert data["time"].size == n
+    assert np.allclose(data["time"], np.arange(n) * 0.009, rtol=0, atol=1e-12)
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("scenario", "controller", "simulated_time_s", "wall_time_s", "robots", "algorithm", "steps",
+                "fmu_calls", "real_time_factor"):
+        assert key in summary
+    for robot in ROBOTS:
+        for key in ("position_index_m", "force_index_n", "max_force_error_n", "slip_samples"):
+            assert key in summary["robots"][robot]
+    # the exported system is a complete SSP: its FMUs and bindings are inside the archive
+    assert (out / "circle.ssp").is_file()
+
+
+def test_stiff_contact_stays_stable_and_accurate(fmu_dir, tmp_path):
+    """k_n = k_t = 1e5 N/m: the object mode (707 rad/s) is far above the 9 ms Nyquist frequency; the 1 ms
+    multi-rate exchange stays stable and matches the reference."""
+    stiff = {"object.normal_stiffness_N_per_m": 1e5, "object.tangential_stiffness_N_per_m": 1e5}
+    params = P.load(overrides=stiff)
+    stop = 3.006
+    cosim = run_circle_cosim(params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False)
+    reference = run_reference(params, stop_time_s=stop)
+    for i in (1, 2):
+        lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
+        assert np.all(np.isfinite(cosim.columns[lam]))
+        assert _rms(cosim.columns[lam] - reference.series[lam]) <= FORCE_RMS_TOL_N
+        assert np.min(cosim.columns[lam]) > 0.0
