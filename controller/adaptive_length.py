@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -66,8 +66,8 @@ def desired_rotation_rate_rad_s(t_s: float, amplitude_rad_s: float, period_s: fl
 
 def interaction_force_and_rotation_speed(
         angle_error1_rad: float, angle_error2_rad: float, length_estimate_m: float,
-        rotation_rate_rad_s: float, translation_speed_m_s: float,
-        k_p1_m_N_s: float, k_p2_m_N_s: float, desired_force_N: float = 0.0) -> tuple[float, float]:
+        rotation_rate_rad_s: float, translation_speed_m_per_s: float,
+        k_p1_m_per_N_s: float, k_p2_m_per_N_s: float, desired_force_N: float = 0.0) -> tuple[float, float]:
     """Closed-form internal force ``f`` (N, > 0 compressed) and ``psi`` (m/s) of §7.3.
 
     ``psi = n(c_o)^T (v_2^r - v_1^r)`` is the relative end-effector speed across the object, so
@@ -81,22 +81,22 @@ def interaction_force_and_rotation_speed(
     s1, c1 = math.sin(angle_error1_rad), math.cos(angle_error1_rad)
     s2, c2 = math.sin(angle_error2_rad), math.cos(angle_error2_rad)
     half_rotation_m_s = 0.5 * length_estimate_m * rotation_rate_rad_s
-    denominator = k_p1_m_N_s * c1 * c1 + k_p2_m_N_s * c2 * c2
-    if not denominator > 1e-12 * (k_p1_m_N_s + k_p2_m_N_s):
+    denominator = k_p1_m_per_N_s * c1 * c1 + k_p2_m_per_N_s * c2 * c2
+    if not denominator > 1e-12 * (k_p1_m_per_N_s + k_p2_m_per_N_s):
         raise AdaptiveLengthError(
             f"internal force undefined: angular errors {angle_error1_rad!r}, {angle_error2_rad!r} rad "
             "make both estimated axes perpendicular to the object")
-    force_N = ((s1 + s2) * half_rotation_m_s + (s2 - s1) * translation_speed_m_s
-               - desired_force_N * (k_p1_m_N_s * c1 + k_p2_m_N_s * c2)) / denominator
-    psi_m_s = ((c1 + c2) * half_rotation_m_s + (c2 - c1) * translation_speed_m_s
-               + force_N * (k_p1_m_N_s * s1 * c1 + k_p2_m_N_s * s2 * c2)
-               + desired_force_N * (k_p1_m_N_s * s1 + k_p2_m_N_s * s2))
+    force_N = ((s1 + s2) * half_rotation_m_s + (s2 - s1) * translation_speed_m_per_s
+               - desired_force_N * (k_p1_m_per_N_s * c1 + k_p2_m_per_N_s * c2)) / denominator
+    psi_m_s = ((c1 + c2) * half_rotation_m_s + (c2 - c1) * translation_speed_m_per_s
+               + force_N * (k_p1_m_per_N_s * s1 * c1 + k_p2_m_per_N_s * s2 * c2)
+               + desired_force_N * (k_p1_m_per_N_s * s1 + k_p2_m_per_N_s * s2))
     return force_N, psi_m_s
 
 
 def robot_reference_velocity(robot: int, angle_estimate_rad: float, length_estimate_m: float,
-                             rotation_rate_rad_s: float, translation_speed_m_s: float,
-                             force_N: Sequence[float], k_p_m_N_s: float,
+                             rotation_rate_rad_s: float, translation_speed_m_per_s: float,
+                             force_N: Sequence[float], k_p_m_per_N_s: float,
                              desired_force_N: float) -> tuple[float, float]:
     """Reference velocity ``v_i^r = v_i^d + v_i^f`` of robot 1 or 2 (m/s, W frame), §7.2.
 
@@ -105,22 +105,22 @@ def robot_reference_velocity(robot: int, angle_estimate_rad: float, length_estim
         angle_estimate_rad: ``phi_hat_i``.
         length_estimate_m: ``d_hat``.
         rotation_rate_rad_s: ``dphi_o^d/dt``.
-        translation_speed_m_s: ``v_o^d`` along ``n(c_o)``.
+        translation_speed_m_per_s: ``v_o^d`` along ``n(c_o)``.
         force_N: measured force on this end effector from the object (W frame).
-        k_p_m_N_s: ``k_p,i``.
+        k_p_m_per_N_s: ``k_p,i``.
         desired_force_N: ``f^d`` (``-F_sq``).
     """
     cx, cy = math.cos(angle_estimate_rad), math.sin(angle_estimate_rad)
     nx, ny = -cy, cx
     if robot == 1:
-        feedforward_m_s = translation_speed_m_s - 0.5 * length_estimate_m * rotation_rate_rad_s
+        feedforward_m_s = translation_speed_m_per_s - 0.5 * length_estimate_m * rotation_rate_rad_s
         force_error_N = cx * force_N[0] + cy * force_N[1] - desired_force_N
     elif robot == 2:
-        feedforward_m_s = translation_speed_m_s + 0.5 * length_estimate_m * rotation_rate_rad_s
+        feedforward_m_s = translation_speed_m_per_s + 0.5 * length_estimate_m * rotation_rate_rad_s
         force_error_N = cx * force_N[0] + cy * force_N[1] + desired_force_N
     else:
         raise ValueError(f"robot must be 1 or 2, got {robot!r}")
-    feedback_m_s = k_p_m_N_s * force_error_N
+    feedback_m_s = k_p_m_per_N_s * force_error_N
     return nx * feedforward_m_s + cx * feedback_m_s, ny * feedforward_m_s + cy * feedback_m_s
 
 
@@ -169,12 +169,12 @@ class AdaptiveLengthParameters:
     """Parameters of both robots' laws and the central adaptation (spec §7.2–§7.5).
 
     Attributes:
-        k_p_m_N_s: ``(k_p,1, k_p,2)`` force-feedback gains, m/(N s).
-        k_eps_1_s: ``(k_eps,1, k_eps,2)`` angular-error gains, 1/s.
-        gamma_1_rad_m2: adaptation gain ``gamma = k_delta``, 1/(rad m^2).
-        excitation_amplitude_rad_s: amplitude of ``dphi_o^d/dt`` (rad/s).
+        k_p_m_per_N_s: ``(k_p,1, k_p,2)`` force-feedback gains, m/(N s).
+        k_eps_per_s: ``(k_eps,1, k_eps,2)`` angular-error gains, 1/s.
+        gamma_per_rad_m2: adaptation gain ``gamma = k_delta``, 1/(rad m^2).
+        excitation_amplitude_rad_per_s: amplitude of ``dphi_o^d/dt`` (rad/s).
         excitation_period_s: its period (s).
-        translation_speed_m_s: ``v_o^d`` along ``n(c_o)`` (m/s).
+        translation_speed_m_per_s: ``v_o^d`` along ``n(c_o)`` (m/s).
         initial_length_m: ``d_hat(0)`` (m), > 0.
         initial_angle_estimates_rad: ``(phi_hat_1(0), phi_hat_2(0))``.
         sensing_mode: ``"oracle"`` or ``"force"``.
@@ -182,13 +182,13 @@ class AdaptiveLengthParameters:
         force_direction: ``"per_robot"`` or ``"combined"`` (force mode only).
     """
 
-    k_p_m_N_s: tuple[float, float]
-    k_eps_1_s: tuple[float, float]
-    gamma_1_rad_m2: float
-    excitation_amplitude_rad_s: float
+    k_p_m_per_N_s: tuple[float, float]
+    k_eps_per_s: tuple[float, float]
+    gamma_per_rad_m2: float
+    excitation_amplitude_rad_per_s: float
     excitation_period_s: float
     initial_length_m: float
-    translation_speed_m_s: float = 0.0
+    translation_speed_m_per_s: float = 0.0
     initial_angle_estimates_rad: tuple[float, float] = (0.0, 0.0)
     sensing_mode: str = "oracle"
     squeeze_force_N: float = 0.0
@@ -199,21 +199,21 @@ class AdaptiveLengthParameters:
             if not (isinstance(value, (int, float)) and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
 
-        for name in ("k_p_m_N_s", "k_eps_1_s", "initial_angle_estimates_rad"):
+        for name in ("k_p_m_per_N_s", "k_eps_per_s", "initial_angle_estimates_rad"):
             pair = getattr(self, name)
             if len(pair) != 2:
                 raise ValueError(f"{name} needs one value per robot (2), got {pair!r}")
             object.__setattr__(self, name, (float(pair[0]), float(pair[1])))
             for i, v in enumerate(getattr(self, name)):
                 finite(f"{name}[{i}]", v)
-        for name in ("gamma_1_rad_m2", "excitation_amplitude_rad_s", "excitation_period_s",
-                     "translation_speed_m_s", "initial_length_m", "squeeze_force_N"):
+        for name in ("gamma_per_rad_m2", "excitation_amplitude_rad_per_s", "excitation_period_s",
+                     "translation_speed_m_per_s", "initial_length_m", "squeeze_force_N"):
             finite(name, getattr(self, name))
-        for name in ("k_p_m_N_s", "k_eps_1_s"):
+        for name in ("k_p_m_per_N_s", "k_eps_per_s"):
             if min(getattr(self, name)) <= 0.0:
                 raise ValueError(f"{name} must be > 0 for both robots, got {getattr(self, name)!r}")
-        if self.gamma_1_rad_m2 <= 0.0:
-            raise ValueError(f"gamma_1_rad_m2 must be > 0, got {self.gamma_1_rad_m2!r}")
+        if self.gamma_per_rad_m2 <= 0.0:
+            raise ValueError(f"gamma_per_rad_m2 must be > 0, got {self.gamma_per_rad_m2!r}")
         if self.excitation_period_s <= 0.0:
             raise ValueError(f"excitation_period_s must be > 0 s, got {self.excitation_period_s!r}")
         if self.initial_length_m <= 0.0:
@@ -228,6 +228,24 @@ class AdaptiveLengthParameters:
             raise ValueError("squeeze_force_N must be > 0 N with sensing_mode 'force': at zero internal force "
                              "the force direction, hence the angular error, is undefined")
 
+    @classmethod
+    def from_scenario(cls, params: Mapping[str, Any]) -> "AdaptiveLengthParameters":
+        """From the scenario parameters (``controller.gains``, ``task``, ``sensing``).
+
+        Raises:
+            ValueError: naming the field (e.g. ``squeeze_force_N`` with force sensing at zero squeeze).
+        """
+        gains, task, sensing = params["controller"]["gains"], params["task"], params["sensing"]
+        return cls(
+            k_p_m_per_N_s=tuple(gains["k_p_m_per_N_s"]), k_eps_per_s=tuple(gains["k_eps_per_s"]),
+            gamma_per_rad_m2=gains["gamma_per_rad_m2"],
+            excitation_amplitude_rad_per_s=task["excitation_amplitude_rad_per_s"],
+            excitation_period_s=task["excitation_period_s"], initial_length_m=task["initial_length_m"],
+            translation_speed_m_per_s=task["translation_speed_m_per_s"],
+            initial_angle_estimates_rad=tuple(task["initial_angle_estimates_rad"]),
+            sensing_mode=sensing["mode"], squeeze_force_N=active_squeeze_force_N(params),
+            force_direction=sensing["force"]["direction"])
+
     @property
     def desired_force_N(self) -> float:
         """``f^d = -F_sq`` (N)."""
@@ -235,7 +253,16 @@ class AdaptiveLengthParameters:
 
     def rotation_rate_rad_s(self, t_s: float) -> float:
         """``dphi_o^d/dt`` at ``t_s``."""
-        return desired_rotation_rate_rad_s(t_s, self.excitation_amplitude_rad_s, self.excitation_period_s)
+        return desired_rotation_rate_rad_s(t_s, self.excitation_amplitude_rad_per_s, self.excitation_period_s)
+
+
+def active_squeeze_force_N(params: Mapping[str, Any]) -> float:
+    """The squeeze ``F_sq`` (N) of the selected sensing mode, ``sensing.<mode>.squeeze_force_N`` (f^d = -F_sq)."""
+    sensing = params["sensing"]
+    mode = sensing["mode"]
+    if mode not in SENSING_MODES:
+        raise ValueError(f"sensing.mode must be one of {SENSING_MODES}, got {mode!r}")
+    return float(sensing[mode]["squeeze_force_N"])
 
 
 class ControllerOutputs(NamedTuple):
@@ -245,7 +272,7 @@ class ControllerOutputs(NamedTuple):
     reference_velocity2_m_s: tuple[float, float]   #: v_2^r, W frame
     angle_estimates_rad: tuple[float, float]       #: (phi_hat_1, phi_hat_2)
     angle_errors_rad: tuple[float, float]          #: (eps_1, eps_2) as sensed
-    delta_hat_1_m: float                           #: delta_hat
+    delta_hat_per_m: float                           #: delta_hat
     length_estimate_m: float                       #: d_hat = 1 / delta_hat
     psi_m_s: float                                 #: closed-form psi
     interaction_force_N: float                     #: closed-form f (> 0 compressed)
@@ -300,13 +327,13 @@ class AdaptiveLengthController:
         eps1, eps2 = wrap_angle_rad(phi_hat1 - measured1), wrap_angle_rad(phi_hat2 - measured2)
         length_estimate_m = 1.0 / delta_hat
         rate = par.rotation_rate_rad_s(t_s)
-        speed = par.translation_speed_m_s
+        speed = par.translation_speed_m_per_s
         force_N, psi_m_s = interaction_force_and_rotation_speed(
-            eps1, eps2, length_estimate_m, rate, speed, par.k_p_m_N_s[0], par.k_p_m_N_s[1], par.desired_force_N)
+            eps1, eps2, length_estimate_m, rate, speed, par.k_p_m_per_N_s[0], par.k_p_m_per_N_s[1], par.desired_force_N)
         v1 = robot_reference_velocity(1, phi_hat1, length_estimate_m, rate, speed, self._force1_N,
-                                      par.k_p_m_N_s[0], par.desired_force_N)
+                                      par.k_p_m_per_N_s[0], par.desired_force_N)
         v2 = robot_reference_velocity(2, phi_hat2, length_estimate_m, rate, speed, self._force2_N,
-                                      par.k_p_m_N_s[1], par.desired_force_N)
+                                      par.k_p_m_per_N_s[1], par.desired_force_N)
         out = ControllerOutputs(v1, v2, (phi_hat1, phi_hat2), (eps1, eps2), delta_hat, length_estimate_m,
                                 psi_m_s, force_N, rate)
         self._cache = (t_s, out)
@@ -321,9 +348,9 @@ class AdaptiveLengthController:
         eps1, eps2 = out.angle_errors_rad
         psi = out.psi_m_s
         phi_hat1, phi_hat2, delta_hat = self._state
-        new_state = [phi_hat1 + dt_s * (delta_hat * psi - par.k_eps_1_s[0] * eps1),
-                     phi_hat2 + dt_s * (delta_hat * psi - par.k_eps_1_s[1] * eps2),
-                     delta_hat - dt_s * par.gamma_1_rad_m2 * (eps1 + eps2) * psi]
+        new_state = [phi_hat1 + dt_s * (delta_hat * psi - par.k_eps_per_s[0] * eps1),
+                     phi_hat2 + dt_s * (delta_hat * psi - par.k_eps_per_s[1] * eps2),
+                     delta_hat - dt_s * par.gamma_per_rad_m2 * (eps1 + eps2) * psi]
         t_end = t_s + dt_s
         if not all(math.isfinite(v) for v in new_state):
             raise FloatingPointError(f"adaptive controller: state not finite at t = {t_end:.6f} s: {new_state!r}")
@@ -352,11 +379,11 @@ class AdaptiveLengthController:
 # Reduced kinematic model (a), spec §7.5: rigid object, exact velocity tracking, oracle eps.
 
 def lyapunov_function(angle_error1_rad: np.ndarray | float, angle_error2_rad: np.ndarray | float,
-                      delta_hat_1_m: np.ndarray | float, true_delta_1_m: float,
-                      gamma_1_rad_m2: float) -> np.ndarray | float:
+                      delta_hat_per_m: np.ndarray | float, true_delta_per_m: float,
+                      gamma_per_rad_m2: float) -> np.ndarray | float:
     """``V = (eps_1^2 + eps_2^2)/2 + (delta_hat - delta)^2 / (2 gamma)`` of §7.4."""
     return (0.5 * (np.square(angle_error1_rad) + np.square(angle_error2_rad))
-            + np.square(np.asarray(delta_hat_1_m) - true_delta_1_m) / (2.0 * gamma_1_rad_m2))
+            + np.square(np.asarray(delta_hat_per_m) - true_delta_per_m) / (2.0 * gamma_per_rad_m2))
 
 
 def reduced_model_rhs(t_s: float, state: Sequence[float], parameters: AdaptiveLengthParameters,
@@ -365,12 +392,12 @@ def reduced_model_rhs(t_s: float, state: Sequence[float], parameters: AdaptiveLe
     phi_o, phi_hat1, phi_hat2, delta_hat = state
     eps1, eps2 = wrap_angle_rad(phi_hat1 - phi_o), wrap_angle_rad(phi_hat2 - phi_o)
     _, psi = interaction_force_and_rotation_speed(
-        eps1, eps2, 1.0 / delta_hat, parameters.rotation_rate_rad_s(t_s), parameters.translation_speed_m_s,
-        parameters.k_p_m_N_s[0], parameters.k_p_m_N_s[1], parameters.desired_force_N)
+        eps1, eps2, 1.0 / delta_hat, parameters.rotation_rate_rad_s(t_s), parameters.translation_speed_m_per_s,
+        parameters.k_p_m_per_N_s[0], parameters.k_p_m_per_N_s[1], parameters.desired_force_N)
     return [psi / true_length_m,
-            delta_hat * psi - parameters.k_eps_1_s[0] * eps1,
-            delta_hat * psi - parameters.k_eps_1_s[1] * eps2,
-            -parameters.gamma_1_rad_m2 * (eps1 + eps2) * psi]
+            delta_hat * psi - parameters.k_eps_per_s[0] * eps1,
+            delta_hat * psi - parameters.k_eps_per_s[1] * eps2,
+            -parameters.gamma_per_rad_m2 * (eps1 + eps2) * psi]
 
 
 @dataclass(frozen=True)
@@ -380,7 +407,7 @@ class ReducedModelSolution:
     time_s: np.ndarray
     object_angle_rad: np.ndarray
     angle_estimates_rad: np.ndarray      #: shape (2, n)
-    delta_hat_1_m: np.ndarray
+    delta_hat_per_m: np.ndarray
     angle_errors_rad: np.ndarray         #: shape (2, n)
     psi_m_s: np.ndarray
     interaction_force_N: np.ndarray
@@ -388,7 +415,7 @@ class ReducedModelSolution:
 
     @property
     def length_estimate_m(self) -> np.ndarray:
-        return 1.0 / self.delta_hat_1_m
+        return 1.0 / self.delta_hat_per_m
 
 
 def simulate_reduced_model(parameters: AdaptiveLengthParameters, true_length_m: float, stop_time_s: float,
@@ -428,7 +455,7 @@ def simulate_reduced_model(parameters: AdaptiveLengthParameters, true_length_m: 
     psi = np.empty(sol.t.size)
     for k, t in enumerate(sol.t):
         force[k], psi[k] = interaction_force_and_rotation_speed(
-            eps[0, k], eps[1, k], 1.0 / y[3, k], parameters.rotation_rate_rad_s(t), parameters.translation_speed_m_s,
-            parameters.k_p_m_N_s[0], parameters.k_p_m_N_s[1], parameters.desired_force_N)
-    lyapunov = lyapunov_function(eps[0], eps[1], y[3], 1.0 / true_length_m, parameters.gamma_1_rad_m2)
+            eps[0, k], eps[1, k], 1.0 / y[3, k], parameters.rotation_rate_rad_s(t), parameters.translation_speed_m_per_s,
+            parameters.k_p_m_per_N_s[0], parameters.k_p_m_per_N_s[1], parameters.desired_force_N)
+    lyapunov = lyapunov_function(eps[0], eps[1], y[3], 1.0 / true_length_m, parameters.gamma_per_rad_m2)
     return ReducedModelSolution(sol.t, y[0], y[1:3], y[3], eps, psi, force, lyapunov)

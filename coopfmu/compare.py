@@ -75,8 +75,26 @@ CIRCLE = ScenarioComparison(
     notes=("indices are RMS values over the whole run; 'motion' = over the circle motion [t_i, t_f]",),
 )
 
+def _length_figures(summaries, dirs, out: Path) -> list[Path]:
+    from .uncertain_length_cosim import plot_length_overlay
+    return [plot_length_overlay(list(dirs.values()), out / "length_overlay.png")]
+
+
+UNCERTAIN_LENGTH = ScenarioComparison(
+    indices=(
+        Index("initial_length_m", "initial length estimate", "mm", 1e3, ".1f", required=True),
+        Index("length_estimate_final_m", "final length estimate", "mm", 1e3, ".2f", required=True),
+        Index("max_angle_error_deg", "max |angle error|", "deg", 1.0, ".3f"),
+        Index("max_internal_force_n", "max |internal force|", "N", 1.0, ".3f"),
+    ),
+    figures=_length_figures,
+    per_robot=False,
+    notes=("the true length is the summary's true_length_m; force sensing converges to the compressed "
+           "grasp length d - 2 F_sq / k_g",),
+)
+
 # summary["scenario"] (with '_' read as '-') -> how its runs are compared
-SCENARIOS: dict[str, ScenarioComparison] = {"circle": CIRCLE}
+SCENARIOS: dict[str, ScenarioComparison] = {"circle": CIRCLE, "uncertain-length": UNCERTAIN_LENGTH}
 
 
 # --- reading ------------------------------------------------------------------------------------------
@@ -182,16 +200,18 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
 
     labels = _labels(dirs, summaries)
     by_label = dict(zip(labels, summaries))
-    robots = list(summaries[0]["robots"])
-    for p, s in zip(paths, summaries):
-        if list(s["robots"]) != robots:
-            raise ComparisonError(f"{p}: robots {list(s['robots'])} differ from those of {paths[0]} {robots}")
+    # a scenario without per-robot figures compares the top level of the summaries as one row group
+    groups = {lab: (s["robots"] if spec.per_robot else {"run": s}) for lab, s in by_label.items()}
+    robots = list(groups[labels[0]])
+    for p, lab in zip(paths, labels):
+        if list(groups[lab]) != robots:
+            raise ComparisonError(f"{p}: robots {list(groups[lab])} differ from those of {paths[0]} {robots}")
 
     ref = labels[0]
     indices: dict[str, dict[str, dict[str, Any]]] = {}
     changes: dict[str, dict[str, dict[str, float | None]]] = {}
     for robot in robots:
-        indices[robot] = {i.key: {lab: by_label[lab]["robots"][robot].get(i.key) for lab in labels}
+        indices[robot] = {i.key: {lab: groups[lab][robot].get(i.key) for lab in labels}
                           for i in spec.indices}
         changes[robot] = {i.key: {lab: relative_change_pct(indices[robot][i.key][lab], indices[robot][i.key][ref])
                                   for lab in labels[1:]}

@@ -1,15 +1,16 @@
-"""Writing run results: a CSV that is flushed as the run goes, and an atomically written summary."""
+"""Writing run results: a CSV that is flushed as the run goes; summaries are written atomically with
+the master's :func:`master.run.write_json_atomic` (re-exported here)."""
 from __future__ import annotations
 
 import csv
-import json
-import math
-import os
-import tempfile
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
+
+from master.run import write_json_atomic
+
+__all__ = ["CsvRecorder", "read_csv", "write_json_atomic"]
 
 
 class CsvRecorder:
@@ -69,36 +70,3 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
         rows = [[float(v) for v in row] for row in reader if row]
     data = np.array(rows, float).reshape(-1, len(header))
     return {name: data[:, k] for k, name in enumerate(header)}
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
-    """Write JSON through a temporary file and a rename, so a reader never sees half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(_jsonable(data), f, indent=2, sort_keys=False)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

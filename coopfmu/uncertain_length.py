@@ -1,7 +1,8 @@
 """In-process (monolithic) reference of the Erhart–Hirche scenario, compliant model (b) (spec §7.5).
 
 Three blocks exchange signals once per communication step ``h`` (9 ms), in the order of
-spec §8.4, exactly as the FMU co-simulation (EH_Object, EH_Ctrl, EH_Plant) will:
+spec §8.4, exactly as the FMU co-simulation (EH_Object, EH_Ctrl, EH_Plant; coopfmu.uncertain_length_cosim)
+does under the master's jacobi algorithm (identical results to round-off):
 
 1. **object** (:class:`plant.planar_object.PlanarGraspedObject`): gets the end-effector positions
    and velocities at ``t_k`` and outputs the forces on the end effectors and ``phi_o``;
@@ -37,9 +38,11 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthParameters
+from controller.adaptive_length import (AdaptiveLengthController, AdaptiveLengthParameters,
+                                        active_squeeze_force_N)
 from coopfmu import params as params_mod
-from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, slender_rod_inertia_kg_m2
+from plant import planar_object
+from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
 from plant.velocity_effector import VelocityEffectors
 
 SCENARIO = "uncertain_length"
@@ -49,47 +52,22 @@ SUMMARY_TIMES_S = (10.0, 20.0, 40.0, 60.0)
 
 def object_parameters(params: Mapping[str, Any]) -> PlanarObjectParameters:
     """Object parameters from the scenario parameters (inertia by ``object.inertia_rule``)."""
-    obj = params["object"]
-    rule = obj["inertia_rule"]
-    if rule == "slender_rod":
-        inertia_kg_m2 = slender_rod_inertia_kg_m2(obj["mass_kg"], obj["true_length_m"])
-    elif rule == "explicit":
-        inertia_kg_m2 = obj["inertia_kg_m2"]
-    else:
-        raise ValueError(f"object.inertia_rule must be 'slender_rod' or 'explicit', got {rule!r}")
-    return PlanarObjectParameters(
-        length_m=obj["true_length_m"], mass_kg=obj["mass_kg"], inertia_kg_m2=inertia_kg_m2,
-        grasp_stiffness_N_m=obj["grasp_stiffness_N_m"], grasp_damping_N_s_m=obj["grasp_damping_N_s_m"],
-        internal_step_s=obj["internal_step_s"])
+    return PlanarObjectParameters.from_scenario(params)
 
 
 def squeeze_force_N(params: Mapping[str, Any]) -> float:
     """The active squeeze ``F_sq`` (N) of the selected sensing mode (``f^d = -F_sq``)."""
-    sensing = params["sensing"]
-    return float(sensing[sensing["mode"]]["squeeze_force_N"])
+    return active_squeeze_force_N(params)
 
 
 def controller_parameters(params: Mapping[str, Any]) -> AdaptiveLengthParameters:
     """Controller + adaptation parameters from the scenario parameters."""
-    gains, task, sensing = params["controller"]["gains"], params["task"], params["sensing"]
-    return AdaptiveLengthParameters(
-        k_p_m_N_s=tuple(gains["k_p_m_N_s"]), k_eps_1_s=tuple(gains["k_eps_1_s"]),
-        gamma_1_rad_m2=gains["gamma_1_rad_m2"],
-        excitation_amplitude_rad_s=math.radians(task["excitation_amplitude_deg_s"]),
-        excitation_period_s=task["excitation_period_s"], initial_length_m=task["initial_length_m"],
-        translation_speed_m_s=task["translation_speed_m_s"],
-        initial_angle_estimates_rad=tuple(task["initial_angle_estimates_rad"]),
-        sensing_mode=sensing["mode"], squeeze_force_N=squeeze_force_N(params),
-        force_direction=sensing["force"]["direction"])
+    return AdaptiveLengthParameters.from_scenario(params)
 
 
 def initial_grasp_points_m(params: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
     """``p_1(0), p_2(0) = x_o(0) -/+ d/2 c(phi_o(0))`` in W (m)."""
-    obj = params["object"]
-    half = 0.5 * obj["true_length_m"]
-    (x, y), phi = obj["centre_initial_m"], obj["angle_initial_rad"]
-    c, s = math.cos(phi), math.sin(phi)
-    return (x - half * c, y - half * s), (x + half * c, y + half * s)
+    return planar_object.initial_grasp_points_m(params)
 
 
 def initial_effector_positions_m(params: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -99,11 +77,33 @@ def initial_effector_positions_m(params: Mapping[str, Any]) -> tuple[tuple[float
     (static equilibrium), so the run starts grasped and force sensing has a direction at once.
     These are the EH_Plant "initial grasp points" parameters.
     """
-    (p1x, p1y), (p2x, p2y) = initial_grasp_points_m(params)
-    preload_m = squeeze_force_N(params) / params["object"]["grasp_stiffness_N_m"]
-    phi = params["object"]["angle_initial_rad"]
-    c, s = math.cos(phi), math.sin(phi)
-    return (p1x + preload_m * c, p1y + preload_m * s), (p2x - preload_m * c, p2y - preload_m * s)
+    return planar_object.initial_effector_positions_m(params, squeeze_force_N(params))
+
+
+def check_parameters(params: Mapping[str, Any]) -> None:
+    """Reject, before time zero, parameters that would make the run meaningless, naming the key.
+
+    ``coopfmu.params.load`` already checks ranges (e.g. ``task.initial_length_m > 0``); this adds the
+    cross-field rules of the models: force sensing needs a squeeze (the force direction is undefined
+    at zero force), and the object and controller parameters must build.
+
+    Raises:
+        coopfmu.params.ParameterError: naming the dotted key.
+    """
+    sensing = params["sensing"]
+    if sensing["mode"] == "force" and not float(sensing["force"]["squeeze_force_N"]) > 0.0:
+        raise params_mod.ParameterError(
+            f"sensing.force.squeeze_force_N = {sensing['force']['squeeze_force_N']!r} N: force sensing needs a "
+            "squeeze > 0 N (at zero internal force the force direction, hence the angular error, is undefined)")
+    if not float(params["task"]["initial_length_m"]) > 0.0:
+        raise params_mod.ParameterError(
+            f"task.initial_length_m = {params['task']['initial_length_m']!r} m: the initial length estimate "
+            "must be > 0 m (delta_hat = 1/d_hat)")
+    for build, what in ((object_parameters, "object"), (controller_parameters, "controller/task/sensing")):
+        try:
+            build(params)
+        except ValueError as exc:
+            raise params_mod.ParameterError(f"{what} parameters: {exc}") from None
 
 
 def step_count(params: Mapping[str, Any]) -> int:
@@ -128,7 +128,7 @@ class UncertainLengthResult:
 
 
 SERIES_NAMES = (
-    "length_estimate_m", "delta_hat_1_m", "eps1_rad", "eps2_rad", "phi_hat1_rad", "phi_hat2_rad",
+    "length_estimate_m", "delta_hat_per_m", "eps1_rad", "eps2_rad", "phi_hat1_rad", "phi_hat2_rad",
     "object_angle_rad", "psi_m_s", "interaction_force_closed_form_N", "internal_force_N",
     "grasp_distance_m", "f1x_N", "f1y_N", "f2x_N", "f2y_N", "vr1x_m_s", "vr1y_m_s", "vr2x_m_s", "vr2y_m_s",
     "x1_m", "y1_m", "x2_m", "y2_m", "rotation_rate_rad_s",
@@ -151,6 +151,7 @@ def run(params: Mapping[str, Any] | None = None,
         params = params_mod.load(SCENARIO, overrides)
     elif overrides:
         raise ValueError("give either loaded params or overrides, not both")
+    check_parameters(params)
     wall_start = time.perf_counter()
     sim = params["simulation"]
     t0_s, h_s = float(sim["start_time_s"]), float(sim["sample_time_s"])
@@ -183,7 +184,7 @@ def run(params: Mapping[str, Any] | None = None,
         obj.set_effector_velocities(effectors.velocity_m_s(0), effectors.velocity_m_s(1))
 
         for name, value in (
-                ("length_estimate_m", c.length_estimate_m), ("delta_hat_1_m", c.delta_hat_1_m),
+                ("length_estimate_m", c.length_estimate_m), ("delta_hat_per_m", c.delta_hat_per_m),
                 ("eps1_rad", c.angle_errors_rad[0]), ("eps2_rad", c.angle_errors_rad[1]),
                 ("phi_hat1_rad", c.angle_estimates_rad[0]), ("phi_hat2_rad", c.angle_estimates_rad[1]),
                 ("object_angle_rad", o.angle_rad), ("psi_m_s", c.psi_m_s),

@@ -30,12 +30,23 @@ State vector layout (``get_state`` / ``set_state``)::
 ``phi_o`` is not wrapped (continuous). The end-effector positions and velocities are inputs,
 not state, and are kept as set (a step does not move them): set the values for the new time
 (``set_effectors``) before reading outputs or stepping again.
+
+Sampled force at a communication point (how the scenario uses it, spec §7.5 b). With
+velocity-held end effectors the end-effector velocity jumps at ``t_k`` when the new reference
+takes effect. The force a sampled sensor reads at ``t_k`` is the left limit: the positions
+``x_i(t_k)`` and the velocities held over the step that just ended. So, per step: set the new
+positions only (:meth:`set_effector_positions`, the velocities keep the last step's values),
+read :meth:`outputs`, and only then set the velocities held over the coming step
+(:meth:`set_effector_velocities`) and :meth:`step`. Reading the force with the new velocity
+instead closes an algebraic loop force -> controller -> velocity -> damper force, and its
+(non-causal) solution biases the force-sensed length estimate by about -2 mm.
+:meth:`effector_inputs` / :meth:`set_effector_inputs` save and restore these held inputs.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -53,16 +64,16 @@ class PlanarObjectParameters:
         length_m: d, distance between the two grasp points (m).
         mass_kg: m_o (kg).
         inertia_kg_m2: I_o about the centre, normal to the plane (kg m^2).
-        grasp_stiffness_N_m: k_g of each isotropic grasp spring (N/m).
-        grasp_damping_N_s_m: b_g of each isotropic grasp damper (N s/m).
+        grasp_stiffness_N_per_m: k_g of each isotropic grasp spring (N/m).
+        grasp_damping_N_s_per_m: b_g of each isotropic grasp damper (N s/m).
         internal_step_s: largest RK4 sub-step (s).
     """
 
     length_m: float
     mass_kg: float
     inertia_kg_m2: float
-    grasp_stiffness_N_m: float
-    grasp_damping_N_s_m: float
+    grasp_stiffness_N_per_m: float
+    grasp_damping_N_s_per_m: float
     internal_step_s: float = 0.0005
 
     def __post_init__(self) -> None:
@@ -70,15 +81,54 @@ class PlanarObjectParameters:
             "length_m": self.length_m > 0.0,
             "mass_kg": self.mass_kg > 0.0,
             "inertia_kg_m2": self.inertia_kg_m2 > 0.0,
-            "grasp_stiffness_N_m": self.grasp_stiffness_N_m > 0.0,
-            "grasp_damping_N_s_m": self.grasp_damping_N_s_m >= 0.0,
+            "grasp_stiffness_N_per_m": self.grasp_stiffness_N_per_m > 0.0,
+            "grasp_damping_N_s_per_m": self.grasp_damping_N_s_per_m >= 0.0,
             "internal_step_s": self.internal_step_s > 0.0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
-                bound = ">= 0" if name == "grasp_damping_N_s_m" else "> 0"
+                bound = ">= 0" if name == "grasp_damping_N_s_per_m" else "> 0"
                 raise ValueError(f"object parameter {name} must be finite and {bound}, got {value!r}")
+
+    @classmethod
+    def from_scenario(cls, params: Mapping[str, Any]) -> "PlanarObjectParameters":
+        """From the scenario parameters (``object.*``; the inertia by ``object.inertia_rule``)."""
+        obj = params["object"]
+        rule = obj["inertia_rule"]
+        if rule == "slender_rod":
+            inertia_kg_m2 = slender_rod_inertia_kg_m2(obj["mass_kg"], obj["true_length_m"])
+        elif rule == "explicit":
+            inertia_kg_m2 = obj["inertia_kg_m2"]
+        else:
+            raise ValueError(f"object.inertia_rule must be 'slender_rod' or 'explicit', got {rule!r}")
+        return cls(length_m=obj["true_length_m"], mass_kg=obj["mass_kg"], inertia_kg_m2=inertia_kg_m2,
+                   grasp_stiffness_N_per_m=obj["grasp_stiffness_N_per_m"],
+                   grasp_damping_N_s_per_m=obj["grasp_damping_N_s_per_m"], internal_step_s=obj["internal_step_s"])
+
+
+def initial_grasp_points_m(params: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``p_1(0), p_2(0) = x_o(0) -/+ d/2 c(phi_o(0))`` in W (m), from the scenario parameters."""
+    obj = params["object"]
+    half = 0.5 * obj["true_length_m"]
+    (x, y), phi = obj["centre_initial_m"], obj["angle_initial_rad"]
+    c, s = math.cos(phi), math.sin(phi)
+    return (x - half * c, y - half * s), (x + half * c, y + half * s)
+
+
+def initial_effector_positions_m(params: Mapping[str, Any], squeeze_force_N: float
+                                 ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Initial end-effector points (m, W): the grasp points moved inwards by ``F_sq / k_g`` each.
+
+    Then the springs carry exactly the squeeze ``F_sq`` (N) at t = 0 with the object at rest
+    (static equilibrium), so the run starts grasped and force sensing has a direction at once.
+    These are the EH_Plant "initial grasp points" parameters.
+    """
+    (p1x, p1y), (p2x, p2y) = initial_grasp_points_m(params)
+    preload_m = squeeze_force_N / params["object"]["grasp_stiffness_N_per_m"]
+    phi = params["object"]["angle_initial_rad"]
+    c, s = math.cos(phi), math.sin(phi)
+    return (p1x + preload_m * c, p1y + preload_m * s), (p2x - preload_m * c, p2y - preload_m * s)
 
 
 class ObjectOutputs(NamedTuple):
@@ -135,6 +185,16 @@ class PlanarGraspedObject:
         e = self._effectors
         self.set_effectors((e[0], e[1]), velocity1_m_s, (e[4], e[5]), velocity2_m_s)
 
+    def effector_inputs(self) -> tuple[float, ...]:
+        """The end-effector inputs as set: ``(x1, y1, vx1, vy1, x2, y2, vx2, vy2)`` (m, m/s)."""
+        return tuple(self._effectors)
+
+    def set_effector_inputs(self, values: Sequence[float]) -> None:
+        """Restore a tuple from :meth:`effector_inputs`."""
+        if len(values) != 8:
+            raise ValueError(f"end-effector inputs need 8 values, got {len(values)}")
+        self.set_effectors(values[0:2], values[2:4], values[4:6], values[6:8])
+
     # -- outputs ------------------------------------------------------------------------------
     def grasp_points_m(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """``(p_1, p_2)`` in W (m)."""
@@ -161,7 +221,7 @@ class PlanarGraspedObject:
     def _effector_forces(self, state: Sequence[float], elapsed_s: float) -> tuple[float, float, float, float]:
         """Forces on both end effectors at ``elapsed_s`` after the inputs' time (EEs extrapolated)."""
         par = self.parameters
-        k, b, half = par.grasp_stiffness_N_m, par.grasp_damping_N_s_m, 0.5 * par.length_m
+        k, b, half = par.grasp_stiffness_N_per_m, par.grasp_damping_N_s_per_m, 0.5 * par.length_m
         x, y, phi, vx, vy, w = state
         x1, y1, v1x, v1y, x2, y2, v2x, v2y = self._effectors
         x1 += v1x * elapsed_s

@@ -79,7 +79,7 @@ def test_reduced_model_lyapunov_function_decreases_as_derived(initial_length_m):
     # dV/dt = -k_eps1 eps1^2 - k_eps2 eps2^2 (spec §7.4), against finite differences
     v_dot_fd = np.gradient(v, t, edge_order=2)
     eps1, eps2 = sol.angle_errors_rad
-    v_dot = -par.k_eps_1_s[0] * eps1**2 - par.k_eps_1_s[1] * eps2**2
+    v_dot = -par.k_eps_per_s[0] * eps1**2 - par.k_eps_per_s[1] * eps2**2
     np.testing.assert_allclose(v_dot_fd, v_dot, atol=1e-4 * np.max(np.abs(v_dot)))
 
 
@@ -131,15 +131,15 @@ def test_closed_form_force_and_psi_match_rigidity_constraint():
 
 def test_no_excitation_leaves_estimate_unchanged():
     """Without desired rotation psi = 0: no information on the length (persistent excitation)."""
-    par = _ctrl_params(0.7, excitation_amplitude_rad_s=0.0, initial_angle_estimates_rad=(0.05, -0.03))
+    par = _ctrl_params(0.7, excitation_amplitude_rad_per_s=0.0, initial_angle_estimates_rad=(0.05, -0.03))
     t = np.linspace(0.0, 60.0, 601)
     sol = simulate_reduced_model(par, 0.48, 60.0, time_s=t)
-    assert np.all(sol.delta_hat_1_m == 1.0 / 0.7)
+    assert np.all(sol.delta_hat_per_m == 1.0 / 0.7)
     # the angular errors still decay with their own gain: eps_i = eps_i(0) exp(-k_eps,i t)
-    np.testing.assert_allclose(sol.angle_errors_rad[0], 0.05 * np.exp(-par.k_eps_1_s[0] * t), atol=1e-9)
-    np.testing.assert_allclose(sol.angle_errors_rad[1], -0.03 * np.exp(-par.k_eps_1_s[1] * t), atol=1e-9)
+    np.testing.assert_allclose(sol.angle_errors_rad[0], 0.05 * np.exp(-par.k_eps_per_s[0] * t), atol=1e-9)
+    np.testing.assert_allclose(sol.angle_errors_rad[1], -0.03 * np.exp(-par.k_eps_per_s[1] * t), atol=1e-9)
     for mode in ("oracle", "force"):
-        result = scenario.run(overrides={"sensing.mode": mode, "task.excitation_amplitude_deg_s": 0.0,
+        result = scenario.run(overrides={"sensing.mode": mode, "task.excitation_amplitude_rad_per_s": 0.0,
                                          "simulation.stop_time_s": 9.0})
         assert np.all(result.series["length_estimate_m"] == result.series["length_estimate_m"][0])
 
@@ -185,7 +185,7 @@ def test_compliant_force_sensing_converges_to_compressed_grasp_length(initial_le
     """
     p = _params(sensing__mode="force")
     squeeze_N = p["sensing"]["force"]["squeeze_force_N"]
-    k_g = p["object"]["grasp_stiffness_N_m"]
+    k_g = p["object"]["grasp_stiffness_N_per_m"]
     true_length_m = p["object"]["true_length_m"]
     compressed_length_m = true_length_m - 2.0 * squeeze_N / k_g
 
@@ -205,7 +205,7 @@ def test_compliant_force_sensing_converges_to_compressed_grasp_length(initial_le
 
 def _object(phi_rad: float = 0.3, damping: float = 100.0) -> PlanarGraspedObject:
     par = scenario.object_parameters(_params())
-    par = dataclasses.replace(par, grasp_damping_N_s_m=damping)
+    par = dataclasses.replace(par, grasp_damping_N_s_per_m=damping)
     return PlanarGraspedObject(par, centre_m=(0.1, -0.2), angle_rad=phi_rad)
 
 
@@ -226,7 +226,7 @@ def test_object_at_rest_on_still_effectors_feels_no_force():
 def test_object_stretch_gives_equal_opposite_axial_forces(stretch_m):
     phi = 0.7
     obj = _object(phi)
-    k_g = obj.parameters.grasp_stiffness_N_m
+    k_g = obj.parameters.grasp_stiffness_N_per_m
     axis = np.array([math.cos(phi), math.sin(phi)])
     p1, p2 = (np.array(p) for p in obj.grasp_points_m())
     obj.set_effectors(p1 - stretch_m * axis, (0.0, 0.0), p2 + stretch_m * axis, (0.0, 0.0))
@@ -254,7 +254,7 @@ def test_object_momentum_and_energy_balance():
     def energy():
         x, y, phi, vx, vy, w = obj.get_state()
         q1, q2 = (np.array(q) for q in obj.grasp_points_m())
-        spring = 0.5 * par.grasp_stiffness_N_m * (np.sum((q1 - x1) ** 2) + np.sum((q2 - x2) ** 2))
+        spring = 0.5 * par.grasp_stiffness_N_per_m * (np.sum((q1 - x1) ** 2) + np.sum((q2 - x2) ** 2))
         return 0.5 * par.mass_kg * (vx * vx + vy * vy) + 0.5 * par.inertia_kg_m2 * w * w + spring
 
     dt = 1e-4
@@ -342,7 +342,7 @@ def test_controller_at_squeeze_equilibrium_commands_only_feedforward():
     ctrl = AdaptiveLengthController(_ctrl_params(0.5, sensing_mode="force", squeeze_force_N=5.0))
     ctrl.set_inputs((-5.0, 0.0), (5.0, 0.0))        # compressed along +x, phi_o = 0
     out = ctrl.outputs(5.0)                           # rate = A sin(pi/2) = A
-    rate = _ctrl_params(0.5).excitation_amplitude_rad_s
+    rate = _ctrl_params(0.5).excitation_amplitude_rad_per_s
     assert out.angle_errors_rad == (0.0, 0.0)
     assert out.reference_velocity1_m_s == pytest.approx((0.0, -0.25 * rate), abs=1e-15)
     assert out.reference_velocity2_m_s == pytest.approx((0.0, 0.25 * rate), abs=1e-15)
@@ -374,7 +374,7 @@ def test_runtime_failures_raise_naming_the_time():
         ctrl.outputs(1.234)
     # an adaptation gain far too large for the 9 ms sample diverges: an error, never a NaN run
     with pytest.raises((AdaptiveLengthError, FloatingPointError), match=r"t = \d+\.\d+ s"):
-        scenario.run(overrides={"controller.gains.gamma_1_rad_m2": 1e6, "simulation.stop_time_s": 9.0})
+        scenario.run(overrides={"controller.gains.gamma_per_rad_m2": 1e6, "simulation.stop_time_s": 9.0})
     # an object sub-step far too long for its stiffness
     par = PlanarObjectParameters(0.48, 2.0, 0.0384, 5e7, 0.0, internal_step_s=0.009)
     obj = PlanarGraspedObject(par)

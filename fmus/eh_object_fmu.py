@@ -1,0 +1,121 @@
+"""FMU adapter ``EH_Object``: the planar rigid object and its two grasp spring-dampers
+(plant.planar_object.PlanarGraspedObject, spec §7.5 b, §8.4).
+
+Ports (world frame W; robot i = 1, 2):
+
+* inputs ``eh_x{i}_{x,y}`` [m], ``eh_v{i}_{x,y}`` [m/s]: end-effector position and velocity at t_k;
+* outputs ``eh_f{i}_{x,y}`` [N]: force on end effector i from the object, as a sampled force sensor
+  reads it at t_k; ``eh_phio`` [rad]: object angle (oracle, unwrapped); ``eh_dist`` [m]: distance
+  between the end effectors; ``eh_fint`` [N]: internal force c_o^T (f_2 - f_1)/2, > 0 compressed.
+
+Inside a step the object moves the end effectors linearly from the inputs at the step start,
+x_i(t_k) + v_i(t_k) (t - t_k) -- exact for velocity-held end effectors -- and sub-steps itself with
+RK4 at ``object.internal_step_s`` (0.5 ms) inside the 9 ms exchange step.
+
+**Which velocity the force output uses (the true feedthrough).** The end-effector velocity jumps at
+t_k when the new reference takes effect; the force a sensor samples at t_k is the left limit, with
+the positions x_i(t_k) and the velocity the object integrated with over the step that just ended
+(kept as state, zero at t0: the run starts at rest). So ``eh_f{i}_*`` depends directly on
+``eh_x{i}_*`` only, ``eh_dist``/``eh_fint`` on all four positions, ``eh_phio`` on none; the
+``eh_v`` inputs act only through the step (they are what the extrapolation over the coming step
+uses). Had the outputs used the current ``eh_v`` (right limit), the ports would form a true
+algebraic loop object -> controller (force feedback) -> plant (eh_v = eh_vr) -> object (damper),
+which the master solves by fixed-point iteration (loop gain k_p b_g = 0.2, about 15 sweeps per step)
+to a non-causal solution that biases the force-sensed length estimate by about -2 mm (0.4759 m
+instead of 0.4779 m at 60 s, measured in-process). The left limit reproduces the exchange order of
+the in-process reference (coopfmu.uncertain_length) exactly.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from controller.adaptive_length import active_squeeze_force_N
+from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
+
+from .adapter import Adapter, PortSpec
+
+AXES = ("x", "y")
+ROBOTS = (1, 2)
+
+
+def x(i: int, a: str) -> str:
+    return f"eh_x{i}_{a}"
+
+
+def v(i: int, a: str) -> str:
+    return f"eh_v{i}_{a}"
+
+
+def f(i: int, a: str) -> str:
+    return f"eh_f{i}_{a}"
+
+
+class EhObjectAdapter(Adapter):
+    description = ("EH_Object: planar rigid object held at two grasp points by isotropic spring-dampers "
+                   "(RK4 sub-steps), Erhart-Hirche scenario")
+    scenario = "uncertain_length"
+    parameter_keys = ("object",)
+
+    def configure(self, defaults: dict[str, Any]) -> None:
+        self._start = initial_effector_positions_m(defaults, active_squeeze_force_N(defaults))
+
+    def input_ports(self) -> list[PortSpec]:
+        return ([PortSpec(x(i, a), "m", f"position of end effector {i}, world {a}") for i in ROBOTS for a in AXES]
+                + [PortSpec(v(i, a), "m/s", f"velocity of end effector {i}, world {a}, held over the coming step")
+                   for i in ROBOTS for a in AXES])
+
+    def input_start(self, name: str) -> float:
+        # the end effectors at rest on their initial points, so outputs before the first exchange are valid
+        for i in ROBOTS:
+            for k, a in enumerate(AXES):
+                if name == x(i, a):
+                    return float(self._start[i - 1][k])
+        return 0.0
+
+    def output_ports(self) -> list[PortSpec]:
+        return ([PortSpec(f(i, a), "N", f"force on end effector {i} from the object, world {a}, as sampled at the "
+                          "communication point (velocity of the step just ended)") for i in ROBOTS for a in AXES]
+                + [PortSpec("eh_phio", "rad", "object angle phi_o of the grasp axis (oracle; unwrapped)"),
+                   PortSpec("eh_dist", "m", "distance |x_2 - x_1| between the end effectors"),
+                   PortSpec("eh_fint", "N", "internal force c_o^T (f_2 - f_1) / 2 along the object axis "
+                            "(> 0 compressed)")])
+
+    def dependencies(self) -> dict[str, list[str]]:
+        positions = [x(i, a) for i in ROBOTS for a in AXES]
+        deps = {f(i, a): [x(i, b) for b in AXES] for i in ROBOTS for a in AXES}
+        deps.update({"eh_phio": [], "eh_dist": positions, "eh_fint": positions})
+        return deps
+
+    def make_block(self, params: dict[str, Any]) -> PlanarGraspedObject:
+        obj = params["object"]
+        block = PlanarGraspedObject(PlanarObjectParameters.from_scenario(params), obj["centre_initial_m"],
+                                    obj["angle_initial_rad"])
+        # at rest at t0 (the left limit of the velocity at the first sample)
+        block.set_effectors(self._positions()[0], (0.0, 0.0), self._positions()[1], (0.0, 0.0))
+        return block
+
+    def _positions(self) -> list[list[float]]:
+        return [[self.inputs[x(i, a)] for a in AXES] for i in ROBOTS]
+
+    def compute_outputs(self) -> dict[str, float]:
+        p1, p2 = self._positions()
+        self.block.set_effector_positions(p1, p2)  # velocities: those held over the step just ended
+        o = self.block.outputs()
+        values = {f(1, a): float(o.force1_N[k]) for k, a in enumerate(AXES)}
+        values.update({f(2, a): float(o.force2_N[k]) for k, a in enumerate(AXES)})
+        values.update({"eh_phio": float(o.angle_rad), "eh_dist": float(o.grasp_distance_m),
+                       "eh_fint": float(o.internal_force_N)})
+        return values
+
+    def step_block(self, t: float, h: float) -> None:
+        (p1, p2), vel = self._positions(), [[self.inputs[v(i, a)] for a in AXES] for i in ROBOTS]
+        self.block.set_effectors(p1, vel[0], p2, vel[1])
+        self.block.step(t, h)
+
+    def block_state(self) -> Any:
+        return {"object": self.block.get_state(), "effectors": self.block.effector_inputs()}
+
+    def set_block_state(self, state: Any) -> None:
+        self.block.set_state(state["object"])
+        self.block.set_effector_inputs(state["effectors"])
+
