@@ -39,6 +39,10 @@ class PortSpec:
     kind: str = "Real"
 
 
+class ValueReferenceError(LookupError):
+    """An FMI call named a value reference that is not a variable of the requested type."""
+
+
 class Adapter:
     """Base of the block adapters. Subclasses define the ports and the calls into their block."""
 
@@ -56,9 +60,12 @@ class Adapter:
         self._grid_step_s: float | None = None
         self.block: Any = None
         self._outputs: dict[str, float] | None = None
-        self._defaults = P.load(self.scenario)
+        #: an input was set since the block last took the inputs (see :meth:`take_inputs`)
+        self._inputs_changed = True
+        parameter_file = self.parameter_file(getattr(slave, "resources", None))
+        self._defaults = P.load(self.scenario, path=parameter_file)
         self.configure(self._defaults)
-        comments = toml_comments(P.scenario_file(self.scenario))
+        comments = toml_comments(parameter_file)
         self.parameter_specs: list[ScalarSpec] = parameter_scalars(
             self._defaults, self.parameter_keys, comments, self.parameter_rename)
         self.parameter_values: dict[str, Any] = {s.name: s.start for s in self.parameter_specs}
@@ -82,6 +89,23 @@ class Adapter:
         for port in self.output_ports():
             self._register_output(port)
             self.units[port.name], self.descriptions[port.name] = port.unit, port.description
+
+    @classmethod
+    def parameter_file(cls, resources: str | None) -> Path:
+        """The scenario's parameter file shipped in *this* FMU's resources.
+
+        Inside an FMU our packages are relocated to ``coopfmu_<hash>``; modules of that name are shared by
+        every FMU of the process built from the same sources, and their ``__file__`` may point into
+        another instance's (possibly already deleted) extraction folder. Each instance therefore reads
+        the file from the resources folder the importer gave it.
+        """
+        package = __name__.split(".")[0]
+        if resources and package.startswith("coopfmu_"):
+            path = Path(resources) / package / "coopfmu" / "data" / f"{cls.scenario}.toml"
+            if path.is_file():
+                return path
+            raise FileNotFoundError(f"FMU resources {resources} hold no parameter file {path}")
+        return P.scenario_file(cls.scenario)
 
     # --- to be provided by the block adapters -------------------------------------------------
     def configure(self, defaults: dict[str, Any]) -> None:
@@ -144,6 +168,7 @@ class Adapter:
 
         def set_(value: Any) -> None:
             self.inputs[name] = value
+            self._inputs_changed = True
             self._outputs = None
 
         cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean}[port.kind]
@@ -191,8 +216,16 @@ class Adapter:
         if self.block is None:
             self.block = self.make_block(self.model_parameters())
             self._block_parameters = copy.deepcopy(self.parameter_values)
+            self._inputs_changed = True  # a new block has not seen the inputs yet
             self._outputs = None
         return self.block
+
+    def take_inputs(self) -> bool:
+        """True once after each change of the inputs (or a new block): for blocks that keep their own copy
+        of the inputs and advance it inside a step (the contact block extrapolates the tool tips), so that
+        outputs read after ``fmi2DoStep`` without new inputs describe the block's state, not stale inputs."""
+        changed, self._inputs_changed = self._inputs_changed, False
+        return changed
 
     def outputs(self) -> dict[str, float]:
         if self._outputs is None:
@@ -235,11 +268,88 @@ class Adapter:
             self._outputs = None
             return True
 
-        return self._call("fmi2DoStep", step, current_time)
+        return self._call("fmi2DoStep", step, t=current_time)
 
-    def _call(self, what: str, fn: Callable[[], Any], t: float | None = None) -> Any:
+    # --- Real access by value reference (the exchange hot path) ----------------------------------
+    _PARAMETER, _INPUT, _OUTPUT = 0, 1, 2
+
+    def _real_table(self) -> dict[int, tuple[int, str]]:
+        """value reference -> (parameter | input | output, name) for the Real variables."""
+        table: dict[int, tuple[int, str]] = {}
+        for vr, var in self.slave.vars.items():
+            if isinstance(var, Real):
+                kind = {Fmi2Causality.parameter: self._PARAMETER, Fmi2Causality.input: self._INPUT,
+                        Fmi2Causality.output: self._OUTPUT}[var.causality]
+                table[vr] = (kind, var.name)
+        return table
+
+    def get_real(self, vrs: list[int]) -> list[float]:
+        """Values of Real variables; outputs are computed once for all the references asked."""
+        table = self.__dict__.get("_table") or self.__dict__.setdefault("_table", self._real_table())
         try:
-            return fn()
+            entries = [table[vr] for vr in vrs]
+        except KeyError:
+            self.check_references("fmi2GetReal", vrs, "Real")
+            raise
+        outputs = None
+        values = []
+        for kind, name in entries:
+            if kind == self._OUTPUT:
+                if outputs is None:
+                    outputs = self._outputs if self._outputs is not None else self._call("fmi2GetReal", self.outputs)
+                values.append(outputs[name])
+            elif kind == self._INPUT:
+                values.append(self.inputs[name])
+            else:
+                values.append(self.parameter_values[name])
+        return values
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """Set Real inputs (outputs are invalidated) or parameters (the block is rebuilt)."""
+        table = self.__dict__.get("_table") or self.__dict__.setdefault("_table", self._real_table())
+        try:
+            entries = [table[vr] for vr in vrs]
+        except KeyError:
+            self.check_references("fmi2SetReal", vrs, "Real")
+            raise
+        for (kind, name), value in zip(entries, values):
+            if kind == self._INPUT:
+                self.inputs[name] = value
+            elif kind == self._PARAMETER:
+                self.parameter_values[name] = value
+                self.block = None
+            else:
+                self._call("fmi2SetReal", self._refuse_output_set, name)
+        self._inputs_changed = True
+        self._outputs = None
+
+    @staticmethod
+    def _refuse_output_set(name: str) -> None:
+        raise ValueError(f"{name!r} is an output; FMI 2.0 does not allow setting it")
+
+    def check_references(self, what: str, vrs: Any, kind: str) -> None:
+        """Raise (and log) a clear error if a value reference is not a variable of type ``kind``.
+
+        pythonfmu itself fails with a bare ``KeyError`` (logged as ``(vr,)``) on an unknown reference.
+        """
+        def check() -> None:
+            variables = self.slave.vars
+            for vr in vrs:
+                var = variables.get(vr)
+                if var is None:
+                    known = sorted(variables)
+                    span = f"{known[0]}..{known[-1]}" if known else "none"
+                    raise ValueReferenceError(f"no variable has value reference {vr} "
+                                              f"(this FMU's value references are {span})")
+                if type(var).__name__ != kind:
+                    raise ValueReferenceError(f"value reference {vr} is {var.name!r}, a {type(var).__name__} "
+                                              f"variable, not {kind}")
+
+        self._call(what, check)
+
+    def _call(self, what: str, fn: Callable[..., Any], *args: Any, t: float | None = None) -> Any:
+        try:
+            return fn(*args)
         except Exception as exc:
             when = self.time_s if t is None else t
             self.slave.log(f"{what} at t = {when:.6f} s: {type(exc).__name__}: {exc}\n"
@@ -252,7 +362,7 @@ class Adapter:
         return copy.deepcopy({"time_s": self.time_s, "step_count": self.step_count,
                               "start_time_s": self.start_time_s, "grid_step_s": self._grid_step_s,
                               "parameters": self.parameter_values, "inputs": self.inputs,
-                              "block": self.block_state()})
+                              "inputs_changed": self._inputs_changed, "block": self.block_state()})
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         state = copy.deepcopy(dict(state))
@@ -266,6 +376,7 @@ class Adapter:
         self.step_count = state["step_count"]
         self.start_time_s = state["start_time_s"]
         self._grid_step_s = state["grid_step_s"]
+        self._inputs_changed = state.get("inputs_changed", True)
         self._outputs = None
 
 

@@ -1,9 +1,10 @@
 """FMU adapter of the grasped object and both contacts with their force sensors (plant.contact).
 
 Inputs are the two tool-tip states; inside a step the tool tips move linearly from them
-(``extrapolate_inputs``), which removes the drag a held position would add (spec §8.5). Contact forces,
-normal forces, penetrations and slip flags depend directly on the tool-tip inputs; the object state does
-not.
+(``extrapolate_inputs``), which removes the drag a held position would add (spec §8.5). Outputs read after a
+step, before new inputs are set, are those of the extrapolated tips (the block's own state). Contact i's force,
+normal force, penetration and slip flag depend directly on tool tip i's inputs (not on the other tip's);
+the object state does not depend on any input.
 """
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ from plant.sensors import force_sensors
 
 from .adapter import Adapter, PortSpec
 
+_CONTACT_OUTPUTS = [([sig.contact_port(i, f"Fc_{a}") for a in sig.AXES], sig.contact_port(i, "lambda"),
+                     sig.contact_port(i, "pen"), sig.contact_port(i, "slip")) for i in (1, 2)]
+_OBJ, _OBJ_V = sig.axes("obj"), [f"obj_v{a}" for a in sig.AXES]
 _TIP_INPUTS = {i: sig.axes(sig.contact_port(i, "ee")) + [sig.contact_port(i, f"ee_v{a}") for a in sig.AXES]
                for i in (1, 2)}
 
@@ -66,8 +70,8 @@ class ContactAdapter(Adapter):
         return out
 
     def dependencies(self) -> dict[str, list[str]]:
-        tips = _TIP_INPUTS[1] + _TIP_INPUTS[2]
-        deps = {p.name: tips for i in (1, 2) for p in self._force_outputs(i)}
+        # contact i's force, sensed force, penetration and slip depend on its own tool tip (and the state)
+        deps = {p.name: _TIP_INPUTS[i] for i in (1, 2) for p in self._force_outputs(i)}
         deps.update({p.name: [] for p in self.output_ports() if p.name.startswith("obj_")})
         return deps
 
@@ -77,6 +81,9 @@ class ContactAdapter(Adapter):
                              force_sensors=force_sensors(params))
 
     def _set_tips(self) -> None:
+        # Only new inputs move the tips: after a step the block holds the tips where it extrapolated them to.
+        if not self.take_inputs():
+            return
         x = [[self.inputs[n] for n in _TIP_INPUTS[i][:3]] for i in (1, 2)]
         v = [[self.inputs[n] for n in _TIP_INPUTS[i][3:]] for i in (1, 2)]
         self.block.set_tips(np.array(x), np.array(v))
@@ -85,13 +92,13 @@ class ContactAdapter(Adapter):
         self._set_tips()
         F_c, lam, delta, slip, x_o, v_o = self.block.outputs()
         values: dict[str, float] = {}
-        for i in (1, 2):
-            values.update(zip([sig.contact_port(i, f"Fc_{a}") for a in sig.AXES], map(float, F_c[i - 1])))
-            values[sig.contact_port(i, "lambda")] = float(lam[i - 1])
-            values[sig.contact_port(i, "pen")] = float(delta[i - 1])
-            values[sig.contact_port(i, "slip")] = float(slip[i - 1])
-        values.update(zip(sig.axes("obj"), map(float, x_o)))
-        values.update(zip([f"obj_v{a}" for a in sig.AXES], map(float, v_o)))
+        for i, (forces, lam_name, pen_name, slip_name) in enumerate(_CONTACT_OUTPUTS):
+            values.update(zip(forces, F_c[i].tolist()))
+            values[lam_name] = float(lam[i])
+            values[pen_name] = float(delta[i])
+            values[slip_name] = float(slip[i])
+        values.update(zip(_OBJ, x_o.tolist()))
+        values.update(zip(_OBJ_V, v_o.tolist()))
         return values
 
     def step_block(self, t: float, h: float) -> None:

@@ -17,6 +17,10 @@ from plant.grasp import initial_joint_angles
 from .adapter import Adapter, PortSpec
 
 ROBOT = "A465"  # the robot whose values are the start values
+_U, _FC = sig.joints("u"), sig.axes("Fc")
+_OUTPUT_NAMES = (("q", sig.joints("q")), ("qdot_true", sig.joints("qdot_true")), ("ee", sig.axes("ee")),
+                 ("ee_v", [f"ee_v{a}" for a in sig.AXES]), ("current", sig.joints("current")),
+                 ("tau", sig.joints("tau")))
 
 
 def _robot_keys(params: dict[str, Any]) -> tuple[str, ...]:
@@ -69,16 +73,14 @@ class PlantAdapter(Adapter):
     def compute_outputs(self) -> dict[str, float]:
         o = self.block.outputs()
         values: dict[str, float] = {}
-        for key, names in (("q", sig.joints("q")), ("qdot_true", sig.joints("qdot_true")),
-                           ("ee", sig.axes("ee")), ("ee_v", [f"ee_v{a}" for a in sig.AXES]),
-                           ("current", sig.joints("current")), ("tau", sig.joints("tau"))):
-            values.update(zip(names, map(float, o[key])))
+        for key, names in _OUTPUT_NAMES:
+            values.update(zip(names, o[key].tolist()))
         return values
 
     def step_block(self, t: float, h: float) -> None:
-        plant = self.block
-        plant.command_V = np.array([self.inputs[n] for n in sig.joints("u")], float)
-        plant.contact_force_N = np.array([self.inputs[n] for n in sig.axes("Fc")], float)
+        plant, inputs = self.block, self.inputs
+        plant.command_V = np.array([inputs[n] for n in _U], float)
+        plant.contact_force_N = np.array([inputs[n] for n in _FC], float)
         plant.step(h)
 
     def block_state(self) -> Any:

@@ -39,6 +39,34 @@ def unit_from_key(key: str) -> str:
     return f"{top}/({bottom})" if len(den) > 1 else f"{top}/{bottom}"
 
 
+# SI base-unit exponents of each unit token (FMI 2.0 BaseUnit attributes)
+_BASE = {"m": {"m": 1}, "m2": {"m": 2}, "s": {"s": 1}, "s2": {"s": 2}, "kg": {"kg": 1},
+         "N": {"kg": 1, "m": 1, "s": -2}, "rad": {"rad": 1}, "A": {"A": 1},
+         "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+         "H": {"kg": 1, "m": 2, "s": -2, "A": -2}}
+
+
+def base_unit(unit: str) -> dict[str, int]:
+    """SI exponents of a unit written as by :func:`unit_from_key` ("N.m.s/rad" -> kg m2 s-1 rad-1)."""
+    if unit in ("", "1"):
+        return {}
+    top, _, bottom = unit.partition("/")
+    exponents: dict[str, int] = {}
+
+    def add(tokens: str, sign: int) -> None:
+        for token in tokens.strip("()").split("."):
+            if token in ("", "1"):
+                continue
+            if token not in _BASE:
+                raise ValueError(f"unit {unit!r}: unknown token {token!r}")
+            for base, e in _BASE[token].items():
+                exponents[base] = exponents.get(base, 0) + sign * e
+
+    add(top, 1)
+    add(bottom, -1)
+    return {k: v for k, v in exponents.items() if v}
+
+
 _COMMENT = re.compile(r"^\s*([A-Za-z0-9_]+)\s*=\s*(.*?)\s*#\s*(.+?)\s*$")
 _SECTION = re.compile(r"^\s*\[([^\]]+)\]\s*(?:#\s*(.+))?$")
 

@@ -134,6 +134,7 @@ def patch_model_description(
     descriptions: Mapping[str, str] | None = None,
     initial_dependencies: Mapping[str, Sequence[str]] | None = None,
     output_path: str | os.PathLike | None = None,
+    base_units: Mapping[str, Mapping[str, float]] | None = None,
 ) -> Path:
     """Add feedthrough dependencies, units and descriptions to an FMU's XML.
 
@@ -151,6 +152,9 @@ def patch_model_description(
             ``initial="approx"/"calculated"`` (and calculated parameters, states):
             leave ``None`` for FMUs whose outputs are ``initial="exact"``.
         output_path: write the result here instead of replacing ``fmu_path``.
+        base_units: ``{unit_name: {"kg": 1, "m": 2, "s": -2, ...}}``: SI exponents written as the
+            ``<BaseUnit>`` of each unit definition (FMI 2.0 attributes kg, m, s, A, K, mol, cd, rad,
+            factor, offset).
 
     Returns:
         The path of the written FMU.
@@ -186,7 +190,12 @@ def patch_model_description(
                 raise ValueError(f"{fmu}: variable {name!r} is {kind}; FMI 2.0 allows units on Real variables only")
             real.set("unit", unit)
             if unit not in known:
-                etree.SubElement(unit_defs, "Unit", name=unit)
+                definition = etree.SubElement(unit_defs, "Unit", name=unit)
+                exponents = (base_units or {}).get(unit)
+                if exponents:
+                    etree.SubElement(definition, "BaseUnit",
+                                     {k: (str(int(v)) if float(v).is_integer() else repr(float(v)))
+                                      for k, v in exponents.items() if v})
                 known.add(unit)
 
     if dependencies or initial_dependencies:

@@ -16,3 +16,25 @@ def params():
 @pytest.fixture(scope="session")
 def task(params):
     return CircleTask(params)
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory):
+    """Every coopfmu FMU, built once per session with ``coopfmu build --force`` into a temporary folder.
+
+    Returns ``{model_name: path}``. The build runs in a subprocess, so the test process never imports the
+    vendored copies pythonfmu loads while it builds.
+    """
+    import subprocess
+    import sys
+
+    from fmus.build import BLOCKS
+
+    out = tmp_path_factory.mktemp("fmus")
+    proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "build", "--out", str(out), "--force"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"coopfmu build failed:\n{proc.stdout}\n{proc.stderr}"
+    paths = {block.model_name: out / f"{block.model_name}.fmu" for block in BLOCKS}
+    missing = [name for name, path in paths.items() if not path.is_file()]
+    assert not missing, f"coopfmu build did not write {missing}:\n{proc.stdout}"
+    return paths

@@ -1,0 +1,69 @@
+"""Co-simulation of the circle task against the monolithic reference, measured in one run.
+
+Prints, for the chosen controller and stop time: wall time of the reference and of the co-simulation
+(FMUs already built), their ratio, both real-time factors, the master's FMU call counts, and the
+coupling error (RMS differences of normal force and tool-tip position). Optionally for several
+plant/contact exchange steps.
+
+    python benchmarks/bench_cosim.py [--controller proposed] [--stop-time 13.005] [--exchange 0.001 0.003]
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from coopfmu import circle_signals as sig
+from coopfmu import params as P
+from coopfmu.circle_cosim import run_circle_cosim
+from coopfmu.reference import run_reference
+from fmus.build import build_all
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--controller", default="proposed", choices=["baseline", "proposed"])
+    parser.add_argument("--stop-time", type=float, default=13.005)
+    parser.add_argument("--exchange", type=float, nargs="+", default=[0.001],
+                        help="plant/contact exchange steps to measure [s]")
+    parser.add_argument("--stiffness", type=float, default=None, help="k_n = k_t [N/m] (default: parameter file)")
+    args = parser.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fmu_dir = Path(tmp) / "fmus"
+        build_all(fmu_dir)
+        base = {"controller.variant": args.controller}
+        if args.stiffness is not None:
+            base.update({"object.normal_stiffness_N_per_m": args.stiffness,
+                         "object.tangential_stiffness_N_per_m": args.stiffness})
+        params = P.load(overrides=base)
+        t0 = time.perf_counter()
+        reference = run_reference(params, stop_time_s=args.stop_time)
+        ref_wall = time.perf_counter() - t0
+        print(f"circle, {args.controller}, {args.stop_time} s simulated")
+        print(f"reference:      wall {ref_wall:7.2f} s   real-time factor {args.stop_time / ref_wall:6.2f}")
+        for exchange in args.exchange:
+            p = P.load(overrides={**base, "cosimulation.plant_contact_step_s": exchange})
+            t0 = time.perf_counter()
+            cosim = run_circle_cosim(p, Path(tmp) / f"run_{exchange}", fmu_dir, args.stop_time, progress=False,
+                                     plots=False)
+            wall = time.perf_counter() - t0
+            calls = sum(sum(c.values()) for c in cosim.summary["fmu_calls"].values())
+            print(f"co-simulation (exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "
+                  f"{args.stop_time / wall:6.2f}   ratio to reference {wall / ref_wall:5.2f}   "
+                  f"FMU calls {calls} ({calls / max(cosim.summary['steps'], 1):.0f} per 9 ms step)")
+            for robot in P.robot_names(p):
+                i = p["robots"][robot]["index"]
+                lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
+                tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
+                d_lam = cosim.columns[lam] - reference.series[lam]
+                d_tip = np.linalg.norm(np.column_stack([cosim.columns[n] - reference.series[n] for n in tip]), axis=1)
+                print(f"    {robot}: normal force RMS diff {np.sqrt(np.mean(d_lam ** 2)):.2e} N "
+                      f"(max {np.max(np.abs(d_lam)):.2e}),  tool tip RMS diff {np.sqrt(np.mean(d_tip ** 2)) * 1e3:.2e} mm")
+
+
+if __name__ == "__main__":
+    main()
