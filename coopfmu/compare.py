@@ -129,6 +129,11 @@ def scenario_key(summary: Mapping[str, Any]) -> str:
 def _check(summary: Mapping[str, Any], spec: ScenarioComparison, path: Path) -> None:
     """Required indices are present and numeric, so the table and the plot cannot fail half-way."""
     if not spec.per_robot:
+        for index in spec.indices:
+            value = summary.get(index.key)
+            if index.required and not _is_number(value):
+                raise ComparisonError(f"{path}: malformed summary, {index.key} is "
+                                      f"{'missing' if value is None else repr(value)}, expected a number")
         return
     robots = summary.get("robots")
     if not isinstance(robots, dict) or not robots:

@@ -194,7 +194,11 @@ def test_compare_runs_mixed_or_unsupported_scenarios(tmp_path):
                                            "length_estimate_final_m": 0.31})
     with pytest.raises(ComparisonError, match="different scenarios"):
         compare_runs([circle, other], tmp_path, print_table=False)
-    with pytest.raises(ComparisonError, match="uncertain-length.*not supported yet"):
+    unknown = write_summary(tmp_path / "x", {"scenario": "juggling", "controller": "none"})
+    with pytest.raises(ComparisonError, match="juggling.*not supported yet"):
+        compare_runs([unknown], tmp_path, print_table=False)
+    # an uncertain-length summary without its required figure is malformed, named by file and key
+    with pytest.raises(ComparisonError, match="initial_length_m"):
         compare_runs([other], tmp_path, print_table=False)
     assert not (tmp_path / "comparison.json").exists()
 
