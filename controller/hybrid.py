@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple
 
 import numpy as np
+import pinocchio as pin
 
 from controller.trajectory import CircleTask
 from plant.motor import MotorParams, Motors
@@ -161,6 +162,15 @@ class HybridController:
         self.p_d_m = self.task.constraint_desired_m
         self._viscous = self.model.params.viscous_N_m_s_per_rad
         self.dF_N_s = 0.0
+        # Python-float copies for the per-sample path (numpy's per-call overhead dominates on 3-vectors).
+        self._normal_f = tuple(float(v) for v in self.face_normal)
+        self._face_f = tuple(float(v) for v in self.face_point_m)
+        self._viscous_f = tuple(float(v) for v in self._viscous)
+        self._K_R_f = tuple(float(v) for v in self.gains.K_R_N_m_s_per_rad)
+        self._mode_c = self.motors.mode == "C"
+        mp = self.motors.p
+        self._volts_per_N_m = mp.torque_per_amp_N_m_per_A * mp.amp_gain_A_per_V   # mode C: u = tau / this
+        self._u_max = float(mp.command_max_V)
 
     # --- the tanh variants ------------------------------------------------------------------------
     def _reference_force_integral(self, dF: float, dlambda: float) -> tuple[float, float]:
@@ -193,46 +203,86 @@ class HybridController:
             qhat_rad, qhat_dot_rad_s, qo_dot_rad_s: observer outputs at t_k (3,) each.
         """
         q = np.asarray(q_rad, float)
-        qhat = np.asarray(qhat_rad, float)
-        qhat_dot = np.asarray(qhat_dot_rad_s, float)
-        qo_dot = np.asarray(qo_dot_rad_s, float)
+        qo_dot_arr = np.asarray(qo_dot_rad_s, float)
+        qh0, qh1, qh2 = np.asarray(qhat_rad, float).tolist()
+        qhd0, qhd1, qhd2 = np.asarray(qhat_dot_rad_s, float).tolist()
+        qo0, qo1, qo2 = qo_dot_arr.tolist()
         g = self.gains
-        n = self.face_normal
-        ref = self.task.robot_reference(self.name, t_s)
+        lam_q, beta, xi = g.Lambda_per_s, g.beta_per_s, g.xi_m_per_N_s2
+        x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot = self.task.robot_reference_floats(self.name, t_s)
+        qd0, qd1, qd2 = q_d.tolist()
+        qdd0, qdd1, qdd2 = qd_dot
+        qddd0, qddd1, qddd2 = qd_ddot
 
-        x, _, J = self.model.tip_state(q, qo_dot)
-        proj = constraint_projection(J, n)
-        a_dot = self.model.jacobian_dot(q, qo_dot).T @ n
-        P_dot, J_phi_pinv_dot = projection_derivatives(proj.a, a_dot)
-        Q_dot = -P_dot
+        # One kinematics pass of the nominal model gives x = FK(q), J(q) and Jdot(q, q_o_dot).
+        model, data, frame = self.model.model, self.model.data, self.model.tip_frame
+        pin.computeJointJacobiansTimeVariation(model, data, q, qo_dot_arr)
+        x = pin.updateFramePlacement(model, data, frame).translation.tolist()
+        J = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
+        Jd = pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
+        n0, n1, n2 = self._normal_f
+        # a = J_phi^T = J^T n and a_dot = Jdot^T n (spec §3.8)
+        a0, a1, a2 = (n0 * J[0][0] + n1 * J[1][0] + n2 * J[2][0], n0 * J[0][1] + n1 * J[1][1] + n2 * J[2][1],
+                      n0 * J[0][2] + n1 * J[1][2] + n2 * J[2][2])
+        b0, b1, b2 = (n0 * Jd[0][0] + n1 * Jd[1][0] + n2 * Jd[2][0], n0 * Jd[0][1] + n1 * Jd[1][1] + n2 * Jd[2][1],
+                      n0 * Jd[0][2] + n1 * Jd[1][2] + n2 * Jd[2][2])
+        aa = a0 * a0 + a1 * a1 + a2 * a2
+        if not aa > 0.0:
+            raise ValueError("the constraint Jacobian J_phi = n^T J is zero: the arm cannot move along the normal")
+        p0, p1, p2 = a0 / aa, a1 / aa, a2 / aa                      # J_phi^+ = a / (a^T a)
+        ab = a0 * b0 + a1 * b1 + a2 * b2
+        c2 = 2.0 * ab / (aa * aa)
+        pd0, pd1, pd2 = b0 / aa - c2 * a0, b1 / aa - c2 * a1, b2 / aa - c2 * a2   # J_phi^+dot
 
-        delta_p = float(n @ (x - self.face_point_m)) - self.p_d_m
+        f0, f1, f2 = self._face_f
+        delta_p = (n0 * (x[0] - f0) + n1 * (x[1] - f1) + n2 * (x[2] - f2)) - self.p_d_m
         delta_lambda = float(lambda_meas_N) - self.lambda_d_N
         dF = self.dF_N_s
         F, F_dot = self._reference_force_integral(dF, delta_lambda)
         # p_d is constant (spec §3.8), so pd_dot = pd_ddot = 0.
-        a_t = ref.qd_dot - g.Lambda_per_s * (qhat - ref.q_d)
-        a_f = -g.beta_per_s * delta_p + g.xi_m_per_N_s2 * F
-        qr_dot = proj.Q @ a_t + proj.J_phi_pinv * a_f
-        qr_ddot = (Q_dot @ a_t + proj.Q @ (ref.qd_ddot - g.Lambda_per_s * (qhat_dot - ref.qd_dot))
-                   + J_phi_pinv_dot * a_f
-                   + proj.J_phi_pinv * (-g.beta_per_s * float(proj.a @ qo_dot) + g.xi_m_per_N_s2 * F_dot))
-        s_o = qo_dot - qr_dot
+        at0, at1, at2 = qdd0 - lam_q * (qh0 - qd0), qdd1 - lam_q * (qh1 - qd1), qdd2 - lam_q * (qh2 - qd2)
+        a_f = -beta * delta_p + xi * F
+        # Q w = w - J_phi^+ (a^T w); Qdot w = -Pdot w with
+        # Pdot w = (a_dot (a^T w) + a (a_dot^T w)) / aa - 2 (a^T a_dot)(a^T w) a / aa^2 (spec §3.8).
+        a_at = a0 * at0 + a1 * at1 + a2 * at2
+        b_at = b0 * at0 + b1 * at1 + b2 * at2
+        w0, w1, w2 = (qddd0 - lam_q * (qhd0 - qdd0), qddd1 - lam_q * (qhd1 - qdd1), qddd2 - lam_q * (qhd2 - qdd2))
+        a_w = a0 * w0 + a1 * w1 + a2 * w2
+        normal_acc = -beta * (a0 * qo0 + a1 * qo1 + a2 * qo2) + xi * F_dot
+        qr_dot = [at0 - p0 * a_at + p0 * a_f, at1 - p1 * a_at + p1 * a_f, at2 - p2 * a_at + p2 * a_f]
+        qr_ddot = [-((b0 * a_at + a0 * b_at) / aa - c2 * a_at * a0) + (w0 - p0 * a_w) + pd0 * a_f + p0 * normal_acc,
+                   -((b1 * a_at + a1 * b_at) / aa - c2 * a_at * a1) + (w1 - p1 * a_w) + pd1 * a_f + p1 * normal_acc,
+                   -((b2 * a_at + a2 * b_at) / aa - c2 * a_at * a2) + (w2 - p2 * a_w) + pd2 * a_f + p2 * normal_acc]
+        s_o = [qo0 - qr_dot[0], qo1 - qr_dot[1], qo2 - qr_dot[2]]
+        qr_dot_arr, qr_ddot_arr = np.array(qr_dot), np.array(qr_ddot)
 
         if self.coriolis_arg == "qr":
-            dynamics = self.model.rnea(q, qr_dot, qr_ddot)   # H qr_ddot + C(q, qr_dot) qr_dot + g
+            dynamics = pin.rnea(model, data, q, qr_dot_arr, qr_ddot_arr).tolist()  # H qrdd + C(q, qr_dot) qr_dot + g
         else:
-            dynamics = self.model.rnea(q, np.zeros(N_JOINTS), qr_ddot) + self.model.coriolis_matrix(q, qo_dot) @ qr_dot
+            dynamics = (self.model.rnea(q, np.zeros(N_JOINTS), qr_ddot_arr)
+                        + self.model.coriolis_matrix(q, qo_dot_arr) @ qr_dot_arr).tolist()
         f_n = self._normal_force_command(dF)
-        tau = dynamics + self._viscous * qr_dot - g.K_R_N_m_s_per_rad * s_o - proj.a * f_n
+        visc, K_R = self._viscous_f, self._K_R_f
+        tau = [dynamics[0] + visc[0] * qr_dot[0] - K_R[0] * s_o[0] - a0 * f_n,
+               dynamics[1] + visc[1] * qr_dot[1] - K_R[1] * s_o[1] - a1 * f_n,
+               dynamics[2] + visc[2] * qr_dot[2] - K_R[2] * s_o[2] - a2 * f_n]
+        tau_arr = np.array(tau)
 
-        u_raw = self.motors.command_for_torque(tau, qhat_dot)
-        u = self.motors.clip_command(u_raw)
+        if self._mode_c:
+            k, u_max = self._volts_per_N_m, self._u_max
+            u_raw = [tau[0] / k, tau[1] / k, tau[2] / k]
+            u_l = [-u_max if v < -u_max else (u_max if v > u_max else v) for v in u_raw]   # np.clip semantics
+            u = np.array(u_l)
+            usat = np.array([a != b for a, b in zip(u_l, u_raw)])
+        else:
+            u_raw_arr = self.motors.command_for_torque(tau_arr, np.asarray(qhat_dot_rad_s, float))
+            u = self.motors.clip_command(u_raw_arr)
+            usat = u != u_raw_arr
         return ControllerOutput(
-            u_V=u, usat=u != u_raw, tau_cmd_N_m=tau, qrdd_rad_s2=qr_ddot, qr_dot_rad_s=qr_dot, s_o_rad_s=s_o,
-            x_m=x, x_d_m=ref.x_d, xd_dot_m_s=ref.xd_dot, q_d_rad=ref.q_d, qd_dot_rad_s=ref.qd_dot,
-            qd_ddot_rad_s2=ref.qd_ddot, lambda_d_N=self.lambda_d_N, delta_lambda_N=delta_lambda, dF_N_s=dF,
-            delta_p_m=delta_p, normal_force_cmd_N=f_n)
+            u_V=u, usat=usat, tau_cmd_N_m=tau_arr, qrdd_rad_s2=qr_ddot_arr, qr_dot_rad_s=qr_dot_arr,
+            s_o_rad_s=np.array(s_o), x_m=np.array(x), x_d_m=np.array(x_d), xd_dot_m_s=np.array(xd_dot), q_d_rad=q_d,
+            qd_dot_rad_s=np.array(qd_dot), qd_ddot_rad_s2=np.array(qd_ddot), lambda_d_N=self.lambda_d_N,
+            delta_lambda_N=delta_lambda, dF_N_s=dF, delta_p_m=delta_p, normal_force_cmd_N=f_n)
 
     def update(self, step_size_s: float, lambda_meas_N: float) -> None:
         """Advance the force-error integral over one sample: dF <- dF + h (lambda_k - lambda_d)."""

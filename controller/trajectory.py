@@ -119,6 +119,13 @@ class CircleTask:
                 raise ValueError(f"robot {name}: its base is level with the object centre along x, "
                                  "so the face it grasps is undefined")
             self._sign[name] = math.copysign(1.0, side_m)
+        # Python-float copies for the per-sample path (numpy's per-call overhead dominates on 3-vectors).
+        self._centre_f = tuple(float(c) for c in self.circle_centre_m)
+        self._offset_f = {name: tuple(float(v) for v in self.face(name)[1]
+                                      * (0.5 * self.grasp_length_m - self.penetration_desired_m))
+                          for name in self.robot_names}
+        # IK solutions found by the last check_reachable, reused by robot_reference at the same times.
+        self._ik_memo: dict[tuple[str, float], list[float]] = {}
 
     # --- geometry -------------------------------------------------------------------------------
     def face_sign(self, name: str) -> float:
@@ -142,23 +149,59 @@ class CircleTask:
     def path_angle(self, t_s: float) -> PathAngle:
         return quintic_path_angle(t_s, self.start_time_s, self.end_time_s)
 
-    def object_reference(self, t_s: float) -> ObjectReference:
-        """Desired object-centre motion at time ``t_s`` [s]."""
+    def _object_reference_floats(self, t_s: float) -> tuple[list, list, list]:
+        """:meth:`object_reference` as three lists of Python floats (same arithmetic)."""
         omega, omega_dot, omega_ddot = self.path_angle(t_s)
         c, s = math.cos(omega), math.sin(omega)
         r = self.circle_radius_m
-        x = self.circle_centre_m + r * np.array([0.0, c, s])
-        tangent = np.array([0.0, -s, c])
-        v = r * omega_dot * tangent
-        a = r * omega_ddot * tangent - r * omega_dot ** 2 * np.array([0.0, c, s])
-        return ObjectReference(x, v, a)
+        cx, cy, cz = self._centre_f
+        rv = r * omega_dot
+        ra, rw2 = r * omega_ddot, r * omega_dot ** 2
+        # x = x_cc + r [0, c, s]; v = r omega_dot [0, -s, c]; a = r omega_ddot [0, -s, c] - r omega_dot^2 [0, c, s]
+        return ([cx + r * 0.0, cy + r * c, cz + r * s], [rv * 0.0, rv * -s, rv * c],
+                [ra * 0.0 - rw2 * 0.0, ra * -s - rw2 * c, ra * c - rw2 * s])
+
+    def object_reference(self, t_s: float) -> ObjectReference:
+        """Desired object-centre motion at time ``t_s`` [s]."""
+        x, v, a = self._object_reference_floats(t_s)
+        return ObjectReference(np.array(x), np.array(v), np.array(a))
+
+    def _tool_tip_path_floats(self, name: str, t_s: float) -> tuple[list, list, list]:
+        x, v, a = self._object_reference_floats(t_s)
+        try:
+            o0, o1, o2 = self._offset_f[name]
+        except KeyError:
+            raise KeyError(f"unknown robot {name!r} (known: {self.robot_names})") from None
+        return [x[0] + o0, x[1] + o1, x[2] + o2], v, a
 
     def tool_tip_path(self, name: str, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x_d,i = x_o^d + n_i (L_g/2 - delta_d) and its derivatives (world frame, m, m/s, m/s^2)."""
-        obj = self.object_reference(t_s)
-        _, normal = self.face(name)
-        offset = normal * (0.5 * self.grasp_length_m - self.penetration_desired_m)
-        return obj.x_o + offset, obj.xo_dot.copy(), obj.xo_ddot.copy()
+        x, v, a = self._tool_tip_path_floats(name, t_s)
+        return np.array(x), np.array(v), np.array(a)
+
+    def _inverse_kinematics(self, name: str, t_s: float, x_d: list) -> np.ndarray:
+        q = self._ik_memo.get((name, t_s))
+        if q is not None:
+            return np.array(q)
+        try:
+            return self.models[name].ik(np.array(x_d))
+        except InverseKinematicsError as exc:
+            raise InverseKinematicsError(f"robot {name}: reference at t = {t_s:.4f} s is unreachable: {exc}") from exc
+
+    def robot_reference_floats(self, name: str, t_s: float) -> tuple[list, list, list, np.ndarray, list, list]:
+        """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), Python floats
+        except q_d (the controllers' per-sample path)."""
+        x_d, xd_dot, xd_ddot = self._tool_tip_path_floats(name, t_s)
+        model = self.models[name]
+        q_d = self._inverse_kinematics(name, t_s, x_d)
+        solve = _Solve3(model.jacobian(q_d))
+        qd_dot = solve(xd_dot)
+        (k0, k1, k2) = model.jacobian_dot(q_d, np.array(qd_dot)).tolist()
+        v0, v1, v2 = qd_dot
+        rhs = [xd_ddot[0] - (k0[0] * v0 + k0[1] * v1 + k0[2] * v2),
+               xd_ddot[1] - (k1[0] * v0 + k1[1] * v1 + k1[2] * v2),
+               xd_ddot[2] - (k2[0] * v0 + k2[1] * v1 + k2[2] * v2)]
+        return x_d, xd_dot, xd_ddot, q_d, qd_dot, solve(rhs)
 
     def robot_reference(self, name: str, t_s: float) -> RobotReference:
         """Tool-tip path and joint references of robot ``name`` at ``t_s``.
@@ -168,16 +211,9 @@ class CircleTask:
         Raises:
             InverseKinematicsError: naming the robot and the time if x_d is unreachable.
         """
-        x_d, xd_dot, xd_ddot = self.tool_tip_path(name, t_s)
-        model = self.models[name]
-        try:
-            q_d = model.ik(x_d)
-        except InverseKinematicsError as exc:
-            raise InverseKinematicsError(f"robot {name}: reference at t = {t_s:.4f} s is unreachable: {exc}") from exc
-        J = model.jacobian(q_d)
-        qd_dot = np.linalg.solve(J, xd_dot)
-        qd_ddot = np.linalg.solve(J, xd_ddot - model.jacobian_dot(q_d, qd_dot) @ qd_dot)
-        return RobotReference(x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot)
+        x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot = self.robot_reference_floats(name, t_s)
+        return RobotReference(np.array(x_d), np.array(xd_dot), np.array(xd_ddot), q_d, np.array(qd_dot),
+                              np.array(qd_ddot))
 
     def check_reachable(self, times_s: np.ndarray | None = None, max_condition_number: float = 1.0e3) -> None:
         """Reject a task before a run: every robot's path must be reachable and away from singularities.
@@ -192,17 +228,60 @@ class CircleTask:
         if times_s is None:
             n_samples = int(round(self.stop_time_s / self.sample_time_s)) + 1
             times_s = np.arange(n_samples) * self.sample_time_s
+        times = [float(t) for t in np.asarray(times_s, float).ravel()]
+        self._ik_memo = {}
+        memo: dict[tuple[str, float], list[float]] = {}
         for name in self.robot_names:
             model = self.models[name]
-            for t in np.asarray(times_s, float):
-                x_d, _, _ = self.tool_tip_path(name, float(t))
+            jacobians, solutions, ik_error = [], [], None
+            for t in times:
+                x_d, _, _ = self._tool_tip_path_floats(name, t)
                 try:
-                    q_d = model.ik(x_d)
+                    q_d = model.ik(np.array(x_d))
                 except InverseKinematicsError as exc:
+                    ik_error = InverseKinematicsError(f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}")
+                    ik_error.__cause__ = exc
+                    break
+                solutions.append(q_d)
+                jacobians.append(model.jacobian(q_d))
+            # The first failing time wins, whether it fails on the condition number or on reach.
+            if jacobians:
+                conds = np.linalg.cond(np.array(jacobians))
+                bad = np.flatnonzero(~(conds <= max_condition_number))
+                if bad.size:
+                    k = int(bad[0])
                     raise InverseKinematicsError(
-                        f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}") from exc
-                cond = np.linalg.cond(model.jacobian(q_d))
-                if not cond <= max_condition_number:
-                    raise InverseKinematicsError(
-                        f"robot {name}: reference at t = {t:.4f} s is too close to a singularity "
-                        f"(cond(J) = {cond:.3g} > {max_condition_number:.3g}) at q = {np.round(q_d, 4).tolist()} rad")
+                        f"robot {name}: reference at t = {times[k]:.4f} s is too close to a singularity "
+                        f"(cond(J) = {conds[k]:.3g} > {max_condition_number:.3g}) at q = "
+                        f"{np.round(solutions[k], 4).tolist()} rad")
+            if ik_error is not None:
+                raise ik_error
+            memo.update({(name, t): q.tolist() for t, q in zip(times, solutions)})
+        self._ik_memo = memo
+
+
+class _Solve3:
+    """b -> J^-1 b for a 3x3 array ``J`` and 3 floats ``b``, by the cofactor inverse (J is well conditioned
+    on the task: check_reachable bounds its condition number). A singular J falls back to LAPACK, which
+    raises as np.linalg.solve does."""
+
+    __slots__ = ("J", "inverse")
+
+    def __init__(self, J: np.ndarray):
+        self.J = J
+        (a, b, c), (d, e, f), (g, h, i) = J.tolist()
+        A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+        det = a * A + b * B + c * C
+        if not (det != 0.0 and math.isfinite(det)):
+            self.inverse = None
+            return
+        inv = 1.0 / det
+        self.inverse = ((A * inv, (c * h - b * i) * inv, (b * f - c * e) * inv),
+                        (B * inv, (a * i - c * g) * inv, (c * d - a * f) * inv),
+                        (C * inv, (b * g - a * h) * inv, (a * e - b * d) * inv))
+
+    def __call__(self, rhs: list) -> list:
+        if self.inverse is None:
+            return np.linalg.solve(self.J, np.array(rhs)).tolist()
+        x, y, z = rhs
+        return [r0 * x + r1 * y + r2 * z for r0, r1, r2 in self.inverse]

@@ -27,7 +27,7 @@ _RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
     (re.compile(r"_kg_m2$"), lambda v: v >= 0, ">= 0 kg m^2"),
     (re.compile(r"\.gains\.K_T_N$"), lambda v: v >= 0, ">= 0 N"),
     (re.compile(r"\.gains\."), lambda v: v > 0, "> 0 (controller and observer gains must be positive)"),
-    (re.compile(r"(step_s|sample_time_s|time_constant_s)$"), lambda v: v > 0, "> 0 s"),
+    (re.compile(r"(step_s|sample_time_s|time_constant_s|release_time_s)$"), lambda v: v > 0, "> 0 s"),
     (re.compile(r"stop_time_s$"), lambda v: v > 0, "> 0 s"),
     (re.compile(r"controller_stiffness_estimate_N_per_m$"), lambda v: v > 0, "> 0 N/m"),
     (re.compile(r"(stiffness_N_per_m|damping_N_s_per_m|friction_coefficient|friction_epsilon_N)$"),
@@ -150,9 +150,15 @@ def _coerce(old: Any, value: Any, key: str, source: str) -> Any:
             return value
         if value in (0, 1):
             return bool(value)
-    elif isinstance(old, (int, float)):
+    elif isinstance(old, float):
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value) if isinstance(old, float) else value
+            return float(value)
+    elif isinstance(old, int):
+        # a count or an index: an integral float (1.0 from a master) is accepted, 1.5 is not
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
     elif isinstance(old, str):
         if isinstance(value, str):
             return value

@@ -79,7 +79,9 @@ class CircleReference:
         self.encoders = [Encoder.from_params(params, r) for r in self.robots]
         self.force_sensors = force_sensors(params)
         self.contact = ContactModel(ContactParams.from_params(params))
-        self.controllers = [HybridController(params, r) for r in self.robots]
+        # The controllers share the task, so the IK solutions of run_reference's reachability check are
+        # reused by their per-sample references.
+        self.controllers = [HybridController(params, r, self.task) for r in self.robots]
         obj_state, _ = self.contact.initial_state()
         arm_states = [arm.gravity_balanced_state(initial_joint_angles(params, r))
                       for arm, r in zip(self.arms, self.robots)]
@@ -90,61 +92,86 @@ class CircleReference:
         self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
 
     def _rhs(self, held: list[np.ndarray]) -> Callable[[float, np.ndarray], np.ndarray]:
-        """The coupled ODE for commands ``held`` over one sample: both arms, then the object."""
+        """The coupled ODE for commands ``held`` over one sample: both arms, then the object.
+
+        The innermost loop of the reference: Python floats between the Pinocchio calls (one Jacobian and one
+        ABA per arm and stage), because numpy's per-call overhead on 3-vectors is the cost.
+        """
         (arm1, arm2), contact = self.arms, self.contact
         s1, s2, so = self._arm_slices[0], self._arm_slices[1], self._obj_slice
-        held1, held2 = held
-        tips_x = np.empty((2, 3))
-        tips_v = np.empty((2, 3))
+        q1s, v1s = slice(s1.start, s1.start + 3), slice(s1.start + 3, s1.start + 6)
+        q2s, v2s = slice(s2.start, s2.start + 3), slice(s2.start + 3, s2.start + 6)
+        held1, held2 = (np.asarray(h, float).tolist() for h in held)
+        tip1, tip2, deriv1, deriv2 = arm1.tip_floats, arm2.tip_floats, arm1.derivative_floats, arm2.derivative_floats
+        evaluate = contact.evaluate_floats
 
         def f(_t: float, x: np.ndarray) -> np.ndarray:
-            x1, x2 = x[s1], x[s2]
-            tips_x[0], tips_v[0], J1 = arm1.tip(x1)
-            tips_x[1], tips_v[1], J2 = arm2.tip(x2)
-            d_obj, F_c, _, _, _ = contact.evaluate(x[so], tips_x, tips_v)
-            return np.concatenate((arm1.derivative(x1, held1, F_c[0] @ J1),
-                                   arm2.derivative(x2, held2, F_c[1] @ J2), d_obj))
+            xl = x.tolist()
+            a1, a2 = xl[s1], xl[s2]
+            q1, q2 = x[q1s], x[q2s]
+            p1, w1, J1 = tip1(q1, a1[3:6])
+            p2, w2, J2 = tip2(q2, a2[3:6])
+            d_obj, (F0, F1, F2, G0, G1, G2), _, _, _ = evaluate(xl[so], p1 + p2, w1 + w2)
+            # J^T F_c, the joint torque of the contact force on each tool tip
+            r0, r1, r2 = J1[0], J1[1], J1[2]
+            c0, c1, c2 = J2[0], J2[1], J2[2]
+            tau1 = [F0 * r0[0] + F1 * r1[0] + F2 * r2[0], F0 * r0[1] + F1 * r1[1] + F2 * r2[1],
+                    F0 * r0[2] + F1 * r1[2] + F2 * r2[2]]
+            tau2 = [G0 * c0[0] + G1 * c1[0] + G2 * c2[0], G0 * c0[1] + G1 * c1[1] + G2 * c2[1],
+                    G0 * c0[2] + G1 * c1[2] + G2 * c2[2]]
+            return np.array(deriv1(q1, x[v1s], a1, held1, tau1) + deriv2(q2, x[v2s], a2, held2, tau2) + d_obj)
 
         return f
 
     def _sample(self, t: float) -> tuple[list[float], list[np.ndarray], list[float]]:
         """Evaluate sensors, observers and controllers at sample time ``t``; return the log row."""
         x = self.state
-        tips = [arm.tip(x[self._arm_slices[k]]) for k, arm in enumerate(self.arms)]
-        tips_x = np.array([tp[0] for tp in tips])
-        tips_v = np.array([tp[1] for tp in tips])
-        _, F_c, lam, delta, stick = self.contact.evaluate(x[self._obj_slice], tips_x, tips_v)
-        slip = self.contact.slip_flags(lam, stick)
+        xl = x.tolist()
+        tips = [arm.tip_floats(x[sl.start:sl.start + 3], xl[sl.start + 3:sl.start + 6])
+                for arm, sl in zip(self.arms, self._arm_slices)]
+        obj = xl[self._obj_slice]
+        _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0] + tips[1][0],
+                                                                 tips[0][1] + tips[1][1])
+        slip = [self.contact.slip_flag(lam[i], stick[i]) for i in range(2)]
         row: list[float] = []
         commands: list[np.ndarray] = []
         lam_meas_all: list[float] = []
         self._pending_updates = []
         for k, r in enumerate(self.robots):
-            xs = x[self._arm_slices[k]]
+            sl = self._arm_slices[k]
+            xs, xsl = x[sl], xl[sl]
             q_meas = self.encoders[k].read(xs[0:3])
-            lam_meas = self.force_sensors[k].read(float(lam[k]))
+            lam_meas = self.force_sensors[k].read(lam[k])
             qhat, qhatdot, qodot = self.observers[k].outputs(q_meas)
             out = self.controllers[k].outputs(t, q_meas, lam_meas, qhat, qhatdot, qodot)
             commands.append(out.u_V)
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
-            torque = self.arms[k].motors.joint_torque(xs[6:9])
-            row += [*q_meas, *xs[3:6], *tips_x[k], *tips_v[k], *xs[6:9], *torque]
-            row += [*qhat, *qhatdot, *qodot]
-            row += [*out.u_V, *out.qrdd_rad_s2, *out.x_d_m, out.lambda_d_N, out.dF_N_s, *out.tau_cmd_N_m,
-                    *out.usat.astype(float)]
+            tip_x, tip_v, _ = tips[k]
+            # plant: q, qdot_true, ee, ee_v, current, tau; observer: qhat, qhatdot, qodot;
+            # controller: u, qrdd, xd, lambda_d, dF, tau_cmd, usat (the order of _columns)
+            row += [*q_meas.tolist(), *xsl[3:6], *tip_x, *tip_v, *xsl[6:9],
+                    *self.arms[k].motors.joint_torque(xs[6:9]).tolist(),
+                    *qhat.tolist(), *qhatdot.tolist(), *qodot.tolist(),
+                    *out.u_V.tolist(), *out.qrdd_rad_s2.tolist(), *out.x_d_m.tolist(), out.lambda_d_N, out.dF_N_s,
+                    *out.tau_cmd_N_m.tolist(), *out.usat.astype(float).tolist()]
         for i in range(2):
-            row += [*F_c[i], lam_meas_all[i] if i < len(lam_meas_all) else lam[i], delta[i], slip[i]]
-        row += [*x[self._obj_slice][0:3], *x[self._obj_slice][3:6]]
+            row += [*F_c[3 * i:3 * i + 3], lam_meas_all[i] if i < len(lam_meas_all) else lam[i], delta[i], slip[i]]
+        row += obj[0:6]
         return row, commands, lam_meas_all
+
+    def sample_count(self, stop_time_s: float) -> int:
+        """Number of samples (steps of h) to ``stop_time_s``; raises ValueError unless it is a whole number."""
+        n_steps = round(stop_time_s / self.h)
+        if n_steps < 1 or abs(n_steps * self.h - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
+            raise ValueError(f"stop time {stop_time_s} s is not a whole number of {self.h} s samples")
+        return n_steps
 
     def run(self, stop_time_s: float, recorder: CsvRecorder | None = None,
             progress: Callable[[int, int], None] | None = None) -> np.ndarray:
         """Simulate from 0 to ``stop_time_s`` (a whole number of samples); return the logged rows."""
         h = self.h
-        n_steps = round(stop_time_s / h)
-        if n_steps < 1 or abs(n_steps * h - stop_time_s) > 1e-9 * max(1.0, stop_time_s):
-            raise ValueError(f"stop time {stop_time_s} s is not a whole number of {h} s samples")
+        n_steps = self.sample_count(stop_time_s)
         n_sub = substep_count(h, self.internal_step_s, "reference")
         dt = h / n_sub
         rows = []
@@ -186,7 +213,7 @@ def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_t
     """
     stop = float(stop_time_s if stop_time_s is not None else params["cell"]["stop_time_s"])
     sim = CircleReference(params)
-    sim.task.check_reachable(np.arange(round(stop / sim.h) + 1) * sim.h)
+    sim.task.check_reachable(np.arange(sim.sample_count(stop) + 1) * sim.h)
     columns = _columns(sim.robots)
     recorder = CsvRecorder(Path(out_dir) / "results.csv", columns) if out_dir is not None else None
     wall0 = time.perf_counter()

@@ -54,6 +54,9 @@ class VelocityObserver:
         self.k_d_per_s = float(k_d_per_s)
         self.step_size_s = float(step_size_s)
         self._Phi, self._Gamma = zoh_matrices(self.Lambda_z_per_s, self.k_d_per_s, self.step_size_s)
+        # The same coefficients as Python floats for the per-sample update.
+        self._coefficients = tuple(float(c) for c in (*self._Phi.ravel(), *self._Gamma.ravel()))
+        self._gain_hat = self.Lambda_z_per_s + self.k_d_per_s
         self.q_hat_rad = self._joint_vector(q0_rad, "q0").copy()
         self.w_rad_s = np.zeros(N_JOINTS)
 
@@ -76,19 +79,20 @@ class VelocityObserver:
         Pure: does not change the state.
         """
         z = self._joint_vector(q_rad, "q") - self.q_hat_rad
-        qhat_dot = self.w_rad_s + (self.Lambda_z_per_s + self.k_d_per_s) * z
+        qhat_dot = self.w_rad_s + self._gain_hat * z
         qo_dot = self.w_rad_s + self.k_d_per_s * z
         return self.q_hat_rad.copy(), qhat_dot, qo_dot
 
     def update(self, q_rad: np.ndarray, qrdd_rad_s2: np.ndarray) -> None:
         """Advance one sample, holding z_k = q_k - q_hat_k and qrdd_k over it."""
-        z = self._joint_vector(q_rad, "q") - self.q_hat_rad
-        qrdd = self._joint_vector(qrdd_rad_s2, "qrdd")
-        (p11, p12), (p21, p22) = self._Phi
-        (g11, g12), (g21, g22) = self._Gamma
-        q_hat, w = self.q_hat_rad, self.w_rad_s
-        self.q_hat_rad = p11 * q_hat + p12 * w + g11 * z + g12 * qrdd
-        self.w_rad_s = p21 * q_hat + p22 * w + g21 * z + g22 * qrdd
+        q = self._joint_vector(q_rad, "q").tolist()
+        qrdd = self._joint_vector(qrdd_rad_s2, "qrdd").tolist()
+        p11, p12, p21, p22, g11, g12, g21, g22 = self._coefficients
+        q_hat, w = self.q_hat_rad.tolist(), self.w_rad_s.tolist()
+        z = [q[j] - q_hat[j] for j in range(N_JOINTS)]
+        # Per joint, on Python floats (numpy's per-call overhead dominates on 3-vectors).
+        self.q_hat_rad = np.array([p11 * q_hat[j] + p12 * w[j] + g11 * z[j] + g12 * qrdd[j] for j in range(N_JOINTS)])
+        self.w_rad_s = np.array([p21 * q_hat[j] + p22 * w[j] + g21 * z[j] + g22 * qrdd[j] for j in range(N_JOINTS)])
 
     def get_state(self) -> np.ndarray:
         """``[q_hat (3), w (3)]`` as a flat float vector (a copy)."""

@@ -74,6 +74,12 @@ class ContactModel:
         self.p = p
         self._half = 0.5 * p.grasp_length_m
         self._g = np.array([0.0, 0.0, -p.gravity_m_per_s2])
+        self._g0 = float(p.gravity_m_per_s2)
+        self._inv_m = 1.0 / p.mass_kg
+        self._consts = tuple(float(v) for v in (
+            p.normal_stiffness_N_per_m, p.normal_damping_N_s_per_m, p.tangential_stiffness_N_per_m,
+            p.tangential_damping_N_s_per_m, p.friction_coefficient, p.friction_epsilon_N, self._half,
+            1.0 / p.release_time_s))
 
     def contact_points(self, x_o: np.ndarray) -> np.ndarray:
         """Contact points c_i on the object faces (2, 3) [m]."""
@@ -87,67 +93,79 @@ class ContactModel:
         Returns:
             (dstate (15,), F_c (2, 3) force on each tool tip [N], lambda (2,) [N], delta (2,) [m],
             stick force magnitude |k_t zeta| (2,) [N])
-
-        Written with Python floats: it runs at every integration stage and the arrays are tiny, so numpy's
-        per-call overhead would dominate.
         """
-        p = self.p
-        kn, bn, kt, bt = p.normal_stiffness_N_per_m, p.normal_damping_N_s_per_m, p.tangential_stiffness_N_per_m, \
-            p.tangential_damping_N_s_per_m
-        mu, eps, half = p.friction_coefficient, p.friction_epsilon_N, self._half
-        xo, yo, zo, vxo, vyo, vzo = state[0:6].tolist()
-        anchors = state[6:12].tolist()
-        X = tips_x.tolist()
-        V = tips_v.tolist()
-        dstate = np.zeros(STATE_SIZE)
-        F_c = np.zeros((2, 3))
-        lam = np.zeros(2)
-        delta = np.zeros(2)
-        stick = np.zeros(2)
-        fx_sum = fy_sum = fz_sum = 0.0
-        for i in (0, 1):
-            sigma = -1.0 if i == 0 else 1.0
-            (xi, yi, zi), (vxi, vyi, vzi) = X[i], V[i]
-            d = sigma * (xo + sigma * half - xi)
-            dd = sigma * (vxo - vxi)
-            li = kn * d + bn * dd if d > 0.0 else 0.0
-            if li < 0.0:
-                li = 0.0
-            # tangential plane (y, z): zeta = P_t (x_i - x_o) - a_i
-            zy = (yi - yo) - anchors[3 * i + 1]
-            zz = (zi - zo) - anchors[3 * i + 2]
-            vty, vtz = vyi - vyo, vzi - vzo
-            if li > 0.0:
-                rate = kt * math.sqrt(vty * vty + vtz * vtz) / (mu * li + eps)
-            else:
-                rate = 1.0 / p.release_time_s
-            ady, adz = rate * zy, rate * zz
-            if li > 0.0:
-                fy = -kt * zy - bt * (vty - ady)
-                fz = -kt * zz - bt * (vtz - adz)
-            else:
-                fy = fz = 0.0
-            fx = li * sigma
-            F_c[i, 0], F_c[i, 1], F_c[i, 2] = fx, fy, fz
-            fx_sum += fx
-            fy_sum += fy
-            fz_sum += fz
-            dstate[6 + 3 * i + 1] = ady
-            dstate[6 + 3 * i + 2] = adz
-            lam[i] = li
-            delta[i] = d
-            stick[i] = kt * math.sqrt(zy * zy + zz * zz)
-        inv_m = 1.0 / p.mass_kg
-        dstate[0], dstate[1], dstate[2] = vxo, vyo, vzo
-        dstate[3] = -fx_sum * inv_m
-        dstate[4] = -fy_sum * inv_m
-        dstate[5] = -p.gravity_m_per_s2 - fz_sum * inv_m
-        return dstate, F_c, lam, delta, stick
+        dstate, F, lam, delta, stick = self.evaluate_floats(
+            np.asarray(state, float).tolist(), np.asarray(tips_x, float).reshape(6).tolist(),
+            np.asarray(tips_v, float).reshape(6).tolist())
+        return (np.array(dstate), np.array(F).reshape(2, 3), np.array(lam), np.array(delta), np.array(stick))
+
+    def evaluate_floats(self, state: list, tips_x: list, tips_v: list):
+        """:meth:`evaluate` on Python floats: the innermost loop of every simulation with the object.
+
+        Args:
+            state: the 15 state values (list of floats).
+            tips_x, tips_v: tool-tip positions and velocities, 6 floats each (tip 1 x, y, z, tip 2 x, y, z).
+
+        Returns:
+            (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
+            as Python floats. The arrays are tiny, so numpy's per-call overhead would dominate.
+        """
+        kn, bn, kt, bt, mu, eps, half, release_rate = self._consts
+        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
+        # contact 1 (A465 side, sigma = -1) and contact 2 (A255 side, sigma = +1); the same expressions
+        # with sigma written out.
+        x1, y1, z1, x2, y2, z2 = tips_x
+        vx1, vy1, vz1, vx2, vy2, vz2 = tips_v
+        d1 = -1.0 * (xo + -1.0 * half - x1)
+        dd1 = -1.0 * (vxo - vx1)
+        d2 = 1.0 * (xo + 1.0 * half - x2)
+        dd2 = 1.0 * (vxo - vx2)
+        l1 = kn * d1 + bn * dd1 if d1 > 0.0 else 0.0
+        if l1 < 0.0:
+            l1 = 0.0
+        l2 = kn * d2 + bn * dd2 if d2 > 0.0 else 0.0
+        if l2 < 0.0:
+            l2 = 0.0
+        # tangential plane (y, z): zeta = P_t (x_i - x_o) - a_i
+        zy1 = (y1 - yo) - ay1
+        zz1 = (z1 - zo) - az1
+        zy2 = (y2 - yo) - ay2
+        zz2 = (z2 - zo) - az2
+        vty1, vtz1 = vy1 - vyo, vz1 - vzo
+        vty2, vtz2 = vy2 - vyo, vz2 - vzo
+        if l1 > 0.0:
+            rate = kt * math.sqrt(vty1 * vty1 + vtz1 * vtz1) / (mu * l1 + eps)
+            ady1, adz1 = rate * zy1, rate * zz1
+            fy1 = -kt * zy1 - bt * (vty1 - ady1)
+            fz1 = -kt * zz1 - bt * (vtz1 - adz1)
+        else:
+            ady1, adz1 = release_rate * zy1, release_rate * zz1
+            fy1 = fz1 = 0.0
+        if l2 > 0.0:
+            rate = kt * math.sqrt(vty2 * vty2 + vtz2 * vtz2) / (mu * l2 + eps)
+            ady2, adz2 = rate * zy2, rate * zz2
+            fy2 = -kt * zy2 - bt * (vty2 - ady2)
+            fz2 = -kt * zz2 - bt * (vtz2 - adz2)
+        else:
+            ady2, adz2 = release_rate * zy2, release_rate * zz2
+            fy2 = fz2 = 0.0
+        fx1 = l1 * -1.0
+        fx2 = l2 * 1.0
+        inv_m = self._inv_m
+        dstate = [vxo, vyo, vzo, -(0.0 + fx1 + fx2) * inv_m, -(0.0 + fy1 + fy2) * inv_m,
+                  -self._g0 - (0.0 + fz1 + fz2) * inv_m,
+                  0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
+        return (dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2),
+                (kt * math.sqrt(zy1 * zy1 + zz1 * zz1), kt * math.sqrt(zy2 * zy2 + zz2 * zz2)))
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
         """1 where the stick force exceeds ``slip_ratio`` of the Coulomb limit mu lambda (or no contact)."""
         limit = self.p.slip_ratio * self.p.friction_coefficient * lam
         return ((stick_force > limit) | (lam <= 0.0)).astype(float)
+
+    def slip_flag(self, lam: float, stick_force: float) -> float:
+        """:meth:`slip_flags` for one contact, on Python floats."""
+        return 1.0 if (stick_force > self.p.slip_ratio * self.p.friction_coefficient * lam or lam <= 0.0) else 0.0
 
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Grasp equilibrium of spec §3.6: object at rest at x_o0, preload lambda_d, weight shared equally.
@@ -205,10 +223,12 @@ class ObjectContact:
         h = dt / n
         x0, v0 = self.tips_x, self.tips_v
         extrapolate = self.extrapolate
+        x0l, v0l = x0.reshape(6).tolist(), v0.reshape(6).tolist()
+        evaluate = self.model.evaluate_floats
 
         def f(s: float, state: np.ndarray) -> np.ndarray:
-            tips = x0 + v0 * s if extrapolate else x0
-            return self.model.evaluate(state, tips, v0)[0]
+            tips = [a + b * s for a, b in zip(x0l, v0l)] if extrapolate else x0l   # x_i(t_k) + v_i(t_k) s
+            return np.array(evaluate(state.tolist(), tips, v0l)[0])
 
         state = self.state
         for k in range(n):
