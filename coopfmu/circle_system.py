@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
+from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, infer_type, write_ssp
 
 from . import circle_signals as sig
 from .params import robot_names
@@ -21,8 +21,6 @@ PLANT_FMU = "CoopfmuPlant.fmu"
 CONTACT_FMU = "CoopfmuObjectContact.fmu"
 OBSERVER_FMU = "CoopfmuVelocityObserver.fmu"
 CONTROLLER_FMU = "CoopfmuHybridController.fmu"
-
-_KIND = {bool: "Boolean", int: "Integer", float: "Real", str: "String"}
 
 
 class _Probe:
@@ -55,7 +53,7 @@ def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | None) -
         value = P.get_by_key(params, key)
         if spec.element is not None:
             value = value[spec.element]
-        values.append(ParameterValue(spec.name, _KIND[type(value)], value, origin=f"parameter {key}"))
+        values.append(ParameterValue(spec.name, infer_type(value), value, origin=f"parameter {key}"))
     if robot is not None:
         q0 = initial_joint_angles(params, robot)
         for start_name in ("q_start", "qhat_start"):

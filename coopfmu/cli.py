@@ -61,6 +61,16 @@ def _print_summary(summary: dict[str, Any]) -> None:
               f"slip samples {r['slip_samples']}, saturated samples {r['saturated_samples']}")
 
 
+def _uncertain_length_params(args: argparse.Namespace) -> dict[str, Any]:
+    """The uncertain-length parameters with the command's --initial-length, --sensing and --set applied."""
+    overrides = list(args.set)
+    if args.initial_length is not None:
+        overrides.append(f"task.initial_length_m={args.initial_length}")
+    if args.sensing is not None:
+        overrides.append(f"sensing.mode={args.sensing}")
+    return P.load("uncertain_length", overrides)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """``coopfmu run circle ...`` (a scenario of ours) or ``coopfmu run SYSTEM.ssp ...`` (any system)."""
     progress = None if sys.stderr.isatty() else False
@@ -74,12 +84,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0
     if args.target in ("uncertain-length", "uncertain_length"):
         from .uncertain_length_cosim import run_uncertain_length_cosim
-        overrides = list(args.set)
-        if args.initial_length is not None:
-            overrides.append(f"task.initial_length_m={args.initial_length}")
-        if args.sensing is not None:
-            overrides.append(f"sensing.mode={args.sensing}")
-        params = P.load("uncertain_length", overrides)
+        params = _uncertain_length_params(args)
         result = run_uncertain_length_cosim(params, Path(args.out), Path(args.fmu_dir), args.stop_time,
                                             args.algorithm, progress=progress, real_time=real_time)
         print(json.dumps({k: result.summary.get(k) for k in (
@@ -109,12 +114,7 @@ def cmd_export_ssp(args: argparse.Namespace) -> int:
         print(export_circle_ssp(params, Path(args.out), Path(args.fmu_dir)))
         return 0
     from .uncertain_length_cosim import ensure_fmus as ensure_eh, export_uncertain_length_ssp
-    overrides = list(args.set)
-    if args.initial_length is not None:
-        overrides.append(f"task.initial_length_m={args.initial_length}")
-    if args.sensing is not None:
-        overrides.append(f"sensing.mode={args.sensing}")
-    params = P.load("uncertain_length", overrides)
+    params = _uncertain_length_params(args)
     ensure_eh(Path(args.fmu_dir))
     print(export_uncertain_length_ssp(params, Path(args.out), Path(args.fmu_dir)))
     return 0

@@ -90,6 +90,7 @@ __all__ = [
     "SystemSpec",
     "read_ssp",
     "write_ssp",
+    "infer_type",
 ]
 
 NS = {
@@ -533,7 +534,8 @@ def _value_text(type_: str, value: Any) -> str:
     return str(value)
 
 
-def _infer_type(value: Any) -> str:
+def infer_type(value: Any) -> str:
+    """SSP/FMI type name of a Python value (bool before int: bool is an int subclass)."""
     if isinstance(value, bool):
         return "Boolean"
     if isinstance(value, int):
@@ -703,7 +705,7 @@ def _write_bindings(parent: etree._Element, values: list[ParameterValue], variab
     pset = etree.SubElement(pvs, _q("ssv", "ParameterSet"), version="1.0", name="parameters")
     params = etree.SubElement(pset, _q("ssv", "Parameters"))
     for p in values:
-        typ = p.type or (variables[p.name][1] if p.name in variables else _infer_type(p.value))
+        typ = p.type or (variables[p.name][1] if p.name in variables else infer_type(p.value))
         if typ not in TYPES:
             raise TypeError(f"parameter {p.name!r}: type {typ!r} cannot be written to SSP")
         pe = etree.SubElement(params, _q("ssv", "Parameter"), name=p.name)
