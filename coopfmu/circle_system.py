@@ -106,7 +106,7 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
                 connect(obs, v, ctrl, v)
     return SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
                       connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
-                      step_size=fast)
+                      step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]))
 
 
 def export_circle_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path) -> Path:

@@ -98,8 +98,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     for item in args.param:
         key, _, text = item.partition("=")
         overrides[key] = P.parse_value(text, key)
-    result = run_system(args.target, Path(args.out), stop_time=args.stop_time, algorithm=args.algorithm or
-                        "gauss-seidel", progress=progress, real_time=real_time, parameter_overrides=overrides)
+    result = run_system(args.target, Path(args.out), stop_time=args.stop_time, algorithm=args.algorithm,
+                        progress=progress, real_time=real_time, parameter_overrides=overrides)
     print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "status", "steps",
                                                         "simulated_time_s", "wall_time_s", "real_time_factor")}))
     return 0
@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder (results.csv, summary.json, plots)")
     run.add_argument("--stop-time", type=float, default=None, help="simulated time [s]")
     run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default=None,
-                     help="master algorithm (default: the scenario's, or gauss-seidel for an SSP)")
+                     help="master algorithm (default: the scenario's or the SSP's cf:Algorithm, else gauss-seidel)")
     run.add_argument("--real-time", nargs="?", type=float, const=1.0, default=None, metavar="FACTOR",
                      help="pace the run to the wall clock (optionally FACTOR times faster); overruns are reported")
     run.add_argument("--controller", choices=["baseline", "proposed"], default="proposed", help="circle only")

@@ -670,7 +670,7 @@ def run_system(
     out_dir: str | os.PathLike | None,
     stop_time: float | None = None,
     step_size: float | None = None,
-    algorithm: str = "gauss-seidel",
+    algorithm: str | None = None,
     record: Sequence[str] | None = None,
     progress: bool | Callable[[int, int, float], None] | None = None,
     real_time: bool | float = False,
@@ -685,7 +685,8 @@ def run_system(
             ``None`` = keep results in memory only.
         stop_time: stop time in s (default: SSP ``DefaultExperiment/@stopTime``).
         step_size: base step in s (default: ``osp:FixedStepAlgorithm/@baseStepSize``).
-        algorithm: ``"gauss-seidel"`` (default) or ``"jacobi"``; see the delay table
+        algorithm: ``"gauss-seidel"`` or ``"jacobi"``; ``None`` = the system's ``cf:Algorithm``
+            annotation, else ``"gauss-seidel"``; see the delay table
             in this module's docstring.
         record: ``"component.variable"`` names or glob patterns; default all outputs.
         progress: ``None`` = tqdm bar with ETA on a terminal (``sys.stderr.isatty()``),
@@ -718,7 +719,7 @@ def run_system(
         KeyboardInterrupt: re-raised after writing the files (status "interrupted"),
             with ``.result`` attached.
     """
-    if algorithm not in ALGORITHMS:
+    if algorithm is not None and algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
     wall0 = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else None
@@ -741,6 +742,8 @@ def run_system(
             owns_spec = True
         system = load_system(spec, stop_time=stop_time, step_size=step_size,
                              parameter_overrides=parameter_overrides, record=record)
+        algorithm = algorithm or spec.algorithm or "gauss-seidel"
+        summary["algorithm"] = algorithm
     except SystemCheckError as e:
         summary.update(error=str(e), problems=[str(p) for p in e.problems], warnings=e.warnings,
                        steps=0, wall_time_s=_time.perf_counter() - wall0)

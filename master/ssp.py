@@ -61,6 +61,11 @@ keep their FMU start value::
       <cf:UseStartValues inputs="u1 u2"/>   <!-- no 'inputs' attribute: all inputs -->
     </ssc:Annotation>
 
+and, in ``ssd:DefaultExperiment``, the algorithm the system is meant for (used when the caller names
+none)::
+
+    <ssc:Annotation type="org.coopfmu.master"><cf:Algorithm name="jacobi"/></ssc:Annotation>
+
 with ``xmlns:cf="urn:coopfmu:master:ssp-annotations:1"``.
 """
 
@@ -190,6 +195,8 @@ class SystemSpec:
     start_time: float = 0.0
     stop_time: float | None = None
     step_size: float | None = None
+    #: the master algorithm the system is meant for (``cf:Algorithm``), ``None`` = the master's default
+    algorithm: str | None = None
     system_parameters: list[ParameterValue] = field(default_factory=list)
     ssd_path: Path | None = None
     base_dir: Path | None = None
@@ -433,6 +440,14 @@ def read_ssp(path: str | os.PathLike) -> SystemSpec:
                             spec.step_size = _float_attr(alg, "baseStepSize", ssd_label, report)
                         else:
                             report.add(f"unknown OSP algorithm {alg.tag!r}", _where(ssd_label, alg))
+            for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
+                if el.tag == _q("cf", "Algorithm"):
+                    name = el.get("name")
+                    if name not in ("gauss-seidel", "jacobi"):
+                        report.add(f"cf:Algorithm name={name!r}: expected 'gauss-seidel' or 'jacobi'",
+                                   _where(ssd_label, el))
+                    else:
+                        spec.algorithm = name
 
         system = root.find("ssd:System", NS)
         if system is None:
@@ -675,11 +690,15 @@ def write_ssp(
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(system.start_time))
     if system.stop_time is not None:
         de.set("stopTime", _fmt(system.stop_time))
-    if system.step_size is not None:
+    if system.step_size is not None or system.algorithm is not None:
         anns = etree.SubElement(de, _q("ssd", "Annotations"))
-        a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION_TYPE)
-        alg = etree.SubElement(a, _q("osp", "Algorithm"))
-        etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(system.step_size))
+        if system.step_size is not None:
+            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION_TYPE)
+            alg = etree.SubElement(a, _q("osp", "Algorithm"))
+            etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(system.step_size))
+        if system.algorithm is not None:
+            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=COOPFMU_ANNOTATION_TYPE)
+            etree.SubElement(a, _q("cf", "Algorithm"), name=system.algorithm)
 
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     tmp = path.with_name(path.name + ".tmp")

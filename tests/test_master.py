@@ -646,6 +646,7 @@ def test_write_ssp_roundtrip_libcosim_annotations_and_schema(fmus, tmp_path):
 
     spec, _ = two_mass(fmus, base=0.001, fast_step=0.001, ctrl_step=0.009)
     spec.components[1].use_start_values = {"v_in"}
+    spec.algorithm = "jacobi"
     path = write_ssp(tmp_path / "twomass.ssp", spec)
     with zipfile.ZipFile(path) as zf:
         names = zf.namelist()
@@ -658,10 +659,12 @@ def test_write_ssp_roundtrip_libcosim_annotations_and_schema(fmus, tmp_path):
     schema_dir = Path(fmpy.__file__).parent / "ssp" / "schema"
     schema = etree.XMLSchema(etree.parse(str(schema_dir / "SystemStructureDescription.xsd")))
     assert schema.validate(etree.fromstring(ssd)), schema.error_log
+    assert run_system(path, None, stop_time=0.018, progress=False).summary["algorithm"] == "jacobi"
 
     back = read_ssp(path)
     try:
         assert back.step_size == 0.001 and back.stop_time == 1.998
+        assert back.algorithm == "jacobi"  # the system's own algorithm, used when the caller names none
         assert [c.name for c in back.components] == ["mass1", "spring", "ctrl"]
         assert back.component("ctrl").step_size == 0.009
         assert back.component("spring").use_start_values == {"v_in"}
