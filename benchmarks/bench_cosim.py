@@ -30,6 +30,8 @@ def main() -> None:
     parser.add_argument("--exchange", type=float, nargs="+", default=[0.001],
                         help="plant/contact exchange steps to measure [s]")
     parser.add_argument("--stiffness", type=float, default=None, help="k_n = k_t [N/m] (default: parameter file)")
+    parser.add_argument("--algorithm", nargs="+", default=[None], choices=["gauss-seidel", "jacobi"],
+                        help="master algorithms to measure (default: the scenario's)")
     args = parser.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -45,14 +47,14 @@ def main() -> None:
         ref_wall = time.perf_counter() - t0
         print(f"circle, {args.controller}, {args.stop_time} s simulated")
         print(f"reference:      wall {ref_wall:7.2f} s   real-time factor {args.stop_time / ref_wall:6.2f}")
-        for exchange in args.exchange:
+        for exchange, algorithm in [(e, a) for e in args.exchange for a in args.algorithm]:
             p = P.load(overrides={**base, "cosimulation.plant_contact_step_s": exchange})
             t0 = time.perf_counter()
-            cosim = run_circle_cosim(p, Path(tmp) / f"run_{exchange}", fmu_dir, args.stop_time, progress=False,
-                                     plots=False)
+            cosim = run_circle_cosim(p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
+                                     algorithm=algorithm, progress=False, plots=False)
             wall = time.perf_counter() - t0
             calls = sum(sum(c.values()) for c in cosim.summary["fmu_calls"].values())
-            print(f"co-simulation (exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "
+            print(f"co-simulation ({cosim.summary['algorithm']}, exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "
                   f"{args.stop_time / wall:6.2f}   ratio to reference {wall / ref_wall:5.2f}   "
                   f"FMU calls {calls} ({calls / max(cosim.summary['steps'], 1):.0f} per 9 ms step)")
             for robot in P.robot_names(p):
