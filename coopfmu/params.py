@@ -32,7 +32,7 @@ _RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
     (re.compile(r"controller_stiffness_estimate_N_per_m$"), lambda v: v > 0, "> 0 N/m"),
     (re.compile(r"(stiffness_N_per_m|damping_N_s_per_m|friction_coefficient|friction_epsilon_N)$"),
      lambda v: v >= 0, ">= 0"),
-    (re.compile(r"(model_scale|slip_ratio)$"), lambda v: v > 0, "> 0"),
+    (re.compile(r"(model_scale|slip_ratio|max_bristle_rate_per_s)$"), lambda v: v > 0, "> 0"),
     (re.compile(r"(grasp_length_m|length_m|d1_m|a2_m|a3_m|lc2_m|lc3_m|circle_radius_m)$"),
      lambda v: v > 0, "> 0 m"),
     (re.compile(r"(viscous_N_m_s_per_rad|coulomb_N_m|coulomb_smoothing_rad_per_s)$"), lambda v: v >= 0, ">= 0"),

@@ -11,6 +11,12 @@ a_i that moves only while the contact slides, adot_i = k_t |v_t,i| zeta_i / (mu 
 F_t,i = -k_t zeta_i - b_t zetadot_i. Without normal force the tangential spring is released
 (adot_i = zeta_i / release_time) and carries no force.
 
+Two bounds keep the model well posed where (3.3) becomes infinitely stiff (a contact that slides while
+its normal force vanishes: the anchor rate k_t |v_t| / (mu lambda + eps_F) grows without bound): the
+anchor rate is at most ``max_bristle_rate_per_s`` (the bristles cannot relax faster than that), and the
+tangential force never exceeds the Coulomb limit mu lambda. Neither bound acts while the contact sticks
+or slides at a normal force far from zero (the circle task: rate < 100 1/s, |F_t| ~ 2 N < mu lambda = 5 N).
+
 State vector (15,): x_o (3) [m], v_o (3) [m/s], a_1 (3), a_2 (3) [m] (anchors; the x entries stay 0).
 """
 from __future__ import annotations
@@ -45,6 +51,7 @@ class ContactParams:
     friction_epsilon_N: float
     slip_ratio: float
     release_time_s: float
+    max_bristle_rate_per_s: float
     gravity_m_per_s2: float
     squeeze_force_N: float
 
@@ -59,6 +66,7 @@ class ContactParams:
             tangential_damping_N_s_per_m=o["tangential_damping_N_s_per_m"],
             friction_coefficient=o["friction_coefficient"], friction_epsilon_N=o["friction_epsilon_N"],
             slip_ratio=o["slip_ratio"], release_time_s=o["release_time_s"],
+            max_bristle_rate_per_s=o["max_bristle_rate_per_s"],
             gravity_m_per_s2=params["cell"]["gravity_m_per_s2"], squeeze_force_N=params["task"]["squeeze_force_N"])
 
     @property
@@ -79,7 +87,7 @@ class ContactModel:
         self._consts = tuple(float(v) for v in (
             p.normal_stiffness_N_per_m, p.normal_damping_N_s_per_m, p.tangential_stiffness_N_per_m,
             p.tangential_damping_N_s_per_m, p.friction_coefficient, p.friction_epsilon_N, self._half,
-            1.0 / p.release_time_s))
+            1.0 / p.release_time_s, p.max_bristle_rate_per_s))
 
     def contact_points(self, x_o: np.ndarray) -> np.ndarray:
         """Contact points c_i on the object faces (2, 3) [m]."""
@@ -110,7 +118,7 @@ class ContactModel:
             (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
             as Python floats. The arrays are tiny, so numpy's per-call overhead would dominate.
         """
-        kn, bn, kt, bt, mu, eps, half, release_rate = self._consts
+        kn, bn, kt, bt, mu, eps, half, release_rate, max_rate = self._consts
         xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
         # contact 1 (A465 side, sigma = -1) and contact 2 (A255 side, sigma = +1); the same expressions
         # with sigma written out.
@@ -134,18 +142,24 @@ class ContactModel:
         vty1, vtz1 = vy1 - vyo, vz1 - vzo
         vty2, vtz2 = vy2 - vyo, vz2 - vzo
         if l1 > 0.0:
-            rate = kt * math.sqrt(vty1 * vty1 + vtz1 * vtz1) / (mu * l1 + eps)
+            rate = min(kt * math.sqrt(vty1 * vty1 + vtz1 * vtz1) / (mu * l1 + eps), max_rate)
             ady1, adz1 = rate * zy1, rate * zz1
             fy1 = -kt * zy1 - bt * (vty1 - ady1)
             fz1 = -kt * zz1 - bt * (vtz1 - adz1)
+            f_t, limit = math.sqrt(fy1 * fy1 + fz1 * fz1), mu * l1
+            if f_t > limit:  # Coulomb: the tangential force cannot exceed mu lambda
+                fy1, fz1 = fy1 * (limit / f_t), fz1 * (limit / f_t)
         else:
             ady1, adz1 = release_rate * zy1, release_rate * zz1
             fy1 = fz1 = 0.0
         if l2 > 0.0:
-            rate = kt * math.sqrt(vty2 * vty2 + vtz2 * vtz2) / (mu * l2 + eps)
+            rate = min(kt * math.sqrt(vty2 * vty2 + vtz2 * vtz2) / (mu * l2 + eps), max_rate)
             ady2, adz2 = rate * zy2, rate * zz2
             fy2 = -kt * zy2 - bt * (vty2 - ady2)
             fz2 = -kt * zz2 - bt * (vtz2 - adz2)
+            f_t, limit = math.sqrt(fy2 * fy2 + fz2 * fz2), mu * l2
+            if f_t > limit:  # Coulomb: the tangential force cannot exceed mu lambda
+                fy2, fz2 = fy2 * (limit / f_t), fz2 * (limit / f_t)
         else:
             ady2, adz2 = release_rate * zy2, release_rate * zz2
             fy2 = fz2 = 0.0

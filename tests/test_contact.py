@@ -38,7 +38,8 @@ def force_round_off(cp: ContactParams, x_scale_m: float = 1.0) -> float:
 
 def spec_contact(cp: ContactParams, state, tips_x, tips_v):
     """Independent vector-form implementation of eqs. (3.1)-(3.4) (position-driven stick form, release on
-    contact loss), written from the spec rather than from plant.contact."""
+    contact loss), written from the spec rather than from plant.contact, with the model's two bounds:
+    anchor rate at most max_bristle_rate_per_s, tangential force at most mu lambda."""
     x_o, v_o = np.asarray(state[0:3]), np.asarray(state[3:6])
     anchors = np.asarray(state[6:12]).reshape(2, 3)
     g = np.array([0.0, 0.0, -cp.gravity_m_per_s2])
@@ -55,10 +56,13 @@ def spec_contact(cp: ContactParams, state, tips_x, tips_v):
         v_t = P @ (tips_v[i] - v_o)
         zeta = P @ (tips_x[i] - x_o) - anchors[i]
         if li > 0:
-            adot[i] = cp.tangential_stiffness_N_per_m * np.linalg.norm(v_t) * zeta / (
-                cp.friction_coefficient * li + cp.friction_epsilon_N)
+            rate = min(cp.tangential_stiffness_N_per_m * np.linalg.norm(v_t) / (
+                cp.friction_coefficient * li + cp.friction_epsilon_N), cp.max_bristle_rate_per_s)
+            adot[i] = rate * zeta
             zeta_dot = v_t - adot[i]
             F_t = -cp.tangential_stiffness_N_per_m * zeta - cp.tangential_damping_N_s_per_m * (P @ zeta_dot)
+            if np.linalg.norm(F_t) > cp.friction_coefficient * li:
+                F_t *= cp.friction_coefficient * li / np.linalg.norm(F_t)
         else:
             adot[i] = zeta / cp.release_time_s
             F_t = np.zeros(3)
@@ -393,3 +397,34 @@ def test_extrapolated_inputs_are_exact_for_a_tip_at_constant_velocity(cp, model)
     # holding lags the tips by |v| H / 2 on average over a step, and that lag drives the object's grasp
     # modes: the error is at least of the order of the mean lag
     assert err_hold > 0.5 * np.linalg.norm(v[0]) * H / 2
+
+
+def test_tangential_force_never_exceeds_the_coulomb_limit(cp, model):
+    """|F_t,i| <= mu lambda_i at any state, including damper transients (Coulomb's law)."""
+    rng = np.random.default_rng(7)
+    state0, tips0 = model.initial_state()
+    for _ in range(200):
+        state = state0 + np.concatenate([rng.normal(0, 2e-4, 3), rng.normal(0, 0.2, 3), rng.normal(0, 2e-4, 6),
+                                         np.zeros(3)])
+        tips = tips0 + rng.normal(0, 2e-4, (2, 3))
+        _, F, lam, _, _ = model.evaluate(state, tips, rng.normal(0, 0.2, (2, 3)))
+        tangential = np.linalg.norm(F[:, 1:], axis=1)
+        assert np.all(tangential <= cp.friction_coefficient * lam * (1 + 1e-12) + 1e-12)
+
+
+def test_sliding_contact_that_opens_stays_finite(cp):
+    """A tool tip sliding along the face while it backs out: lambda -> 0 while sliding, where the stick
+    equation's rate k_t |v_t| / (mu lambda + eps_F) grows without bound; the bounded model stays finite
+    and the contact ends with no force."""
+    block = ObjectContact(cp, internal_step_s=1e-3)
+    tips = block.tips_x.copy()
+    v = np.zeros((2, 3))
+    v[0] = [-0.002, 0.05, 0.0]  # A465 tip backs out at 2 mm/s while sliding at 5 cm/s; lambda = 0 after ~0.5 s
+    # (with the rate bound lifted, object.max_bristle_rate_per_s = 1e12, this run diverges at about 0.47 s)
+    for _ in range(600):
+        block.set_tips(tips, v)
+        block.step(1e-3)
+        tips = tips + v * 1e-3
+    F, lam, *_ = block.outputs()
+    assert np.all(np.isfinite(block.get_state()["state"]))
+    assert lam[0] == 0.0 and np.allclose(F[0], 0.0)
