@@ -312,13 +312,17 @@ def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None) -> l
 
 
 def _run_title(run_dir: Path) -> str:
-    """``"proposed controller (runs/rp)"`` from summary.json when it is readable, else the folder."""
+    """``"proposed controller, co-simulation (runs/rp)"`` from summary.json when it is readable, else the
+    folder; the folder is left out when it only repeats the controller's name."""
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
-        controller = summary.get("controller")
+        controller, kind = summary.get("controller"), summary.get("kind")
     except (OSError, ValueError, AttributeError):
-        controller = None
-    return f"{controller} controller ({run_dir.name})" if controller else run_dir.name
+        controller, kind = None, None
+    if not controller:
+        return run_dir.name
+    title = f"{controller} controller" + (f", {kind}" if kind else "")
+    return title if run_dir.name == controller else f"{title} ({run_dir.name})"
 
 
 # --- comparison of runs -----------------------------------------------------------------------------
