@@ -12,9 +12,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, infer_type, write_ssp
+from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
 
 from . import circle_signals as sig
+from .bindings import adapter_bindings
 from .params import robot_names
 
 PLANT_FMU = "CoopfmuPlant.fmu"
@@ -23,43 +24,18 @@ OBSERVER_FMU = "CoopfmuVelocityObserver.fmu"
 CONTROLLER_FMU = "CoopfmuHybridController.fmu"
 
 
-class _Probe:
-    """Collects nothing: lets us instantiate an adapter to read its parameter list."""
-
-    def register_variable(self, var, nested: bool = True) -> None:
-        pass
-
-    def log(self, *args, **kwargs) -> None:
-        pass
-
-
-def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | None) -> list[ParameterValue]:
-    """Values of every parameter of an adapter's FMU, taken from ``params`` for ``robot``.
-
-    The FMU names its robot section ``robot.*`` (start values from the A465); the key is re-pointed to
-    ``robots.<robot>`` so the same FMU is bound to either robot.
-    """
-    from coopfmu import params as P
+def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str) -> list[ParameterValue]:
+    """The adapter's file-backed parameters for ``robot``, plus its initial joint angles (grasp equilibrium)."""
+    from fmus.adapter import MetadataProbe
     from plant.grasp import initial_joint_angles
 
-    adapter = adapter_cls(_Probe())
-    values: list[ParameterValue] = []
-    for spec in adapter.parameter_specs:
-        key = spec.key
-        if robot is not None:
-            for prefix in adapter.parameter_rename:
-                if key == prefix or key.startswith(prefix + "."):
-                    key = f"robots.{robot}" + key[len(prefix):]
-        value = P.get_by_key(params, key)
-        if spec.element is not None:
-            value = value[spec.element]
-        values.append(ParameterValue(spec.name, infer_type(value), value, origin=f"parameter {key}"))
-    if robot is not None:
-        q0 = initial_joint_angles(params, robot)
-        for start_name in ("q_start", "qhat_start"):
-            if start_name in {n.split("[")[0] for n in adapter.parameter_values}:
-                values += [ParameterValue(n, "Real", float(q0[j]), origin="grasp equilibrium (spec §3.6)")
-                           for j, n in enumerate(sig.joints(start_name))]
+    values = adapter_bindings(adapter_cls, params, robot)
+    names = {n.split("[")[0] for n in adapter_cls(MetadataProbe()).parameter_values}
+    q0 = initial_joint_angles(params, robot)
+    for start_name in ("q_start", "qhat_start"):
+        if start_name in names:
+            values += [ParameterValue(n, "Real", float(q0[j]), origin="grasp equilibrium (spec §3.6)")
+                       for j, n in enumerate(sig.joints(start_name))]
     return values
 
 
@@ -74,7 +50,7 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
     h = float(params["cell"]["sample_time_s"])
     fast = float(params["cosimulation"]["plant_contact_step_s"])
     components = [ComponentSpec(sig.CONTACT_COMPONENT, str(fmu_dir / CONTACT_FMU),
-                                parameters=_bindings(ContactAdapter, params, None), step_size=fast)]
+                                parameters=adapter_bindings(ContactAdapter, params), step_size=fast)]
     connections: list[ConnectionSpec] = []
 
     def connect(a: str, va: str, b: str, vb: str) -> None:

@@ -47,6 +47,8 @@ from master.run import RunResult, run_system
 from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
 
 from . import params as P
+from .bindings import adapter_bindings
+from .circle_signals import column
 from .uncertain_length import SUMMARY_TIMES_S, check_parameters, initial_effector_positions_m, squeeze_force_N
 
 DEFAULT_FMU_DIR = Path("build/fmus")
@@ -59,37 +61,8 @@ ROBOTS = (1, 2)
 #: PNG files written by :func:`plot_uncertain_length_run`, in order
 FIGURES = ("length_estimate.png", "angle_errors.png", "internal_force.png")
 
-_KIND = {bool: "Boolean", int: "Integer", float: "Real", str: "String"}
-
-
-def column(component: str, variable: str) -> str:
-    """Name of a recorded column (``results.csv`` header, ``RunResult.columns`` key)."""
-    return f"{component}.{variable}"
-
 
 # --- the system ------------------------------------------------------------------------------------
-class _Probe:
-    """Stands in for the pythonfmu slave: lets us instantiate an adapter to read its parameter list."""
-
-    def register_variable(self, var, nested: bool = True) -> None:
-        pass
-
-    def log(self, *args, **kwargs) -> None:
-        pass
-
-
-def _bindings(adapter_cls: type, params: Mapping[str, Any]) -> list[ParameterValue]:
-    """A value for every TOML-backed parameter of an adapter's FMU, taken from ``params``."""
-    adapter = adapter_cls(_Probe())
-    values: list[ParameterValue] = []
-    for spec in adapter.parameter_specs:
-        value = P.get_by_key(params, spec.key)
-        if spec.element is not None:
-            value = value[spec.element]
-        values.append(ParameterValue(spec.name, _KIND[type(value)], value, origin=f"parameter {spec.key}"))
-    return values
-
-
 def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
                             stop_time_s: float | None = None) -> SystemSpec:
     """The three-FMU system with every parameter bound from ``params`` (not yet written)."""
@@ -101,14 +74,14 @@ def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
     sim = params["simulation"]
     h = float(sim["sample_time_s"])
     start = initial_effector_positions_m(params)
-    plant_values = _bindings(EhPlantAdapter, params) + [
+    plant_values = adapter_bindings(EhPlantAdapter, params) + [
         ParameterValue(x_start(i, a), "Real", float(start[i - 1][k]),
                        origin="grasp points moved inwards by F_sq/k_g (plant.planar_object.initial_effector_positions_m)")
         for i in ROBOTS for k, a in enumerate(AXES)]
     components = [
         ComponentSpec(PLANT, str(fmu_dir / PLANT_FMU), parameters=plant_values, step_size=h),
-        ComponentSpec(OBJECT, str(fmu_dir / OBJECT_FMU), parameters=_bindings(EhObjectAdapter, params), step_size=h),
-        ComponentSpec(CTRL, str(fmu_dir / CTRL_FMU), parameters=_bindings(EhCtrlAdapter, params), step_size=h),
+        ComponentSpec(OBJECT, str(fmu_dir / OBJECT_FMU), parameters=adapter_bindings(EhObjectAdapter, params), step_size=h),
+        ComponentSpec(CTRL, str(fmu_dir / CTRL_FMU), parameters=adapter_bindings(EhCtrlAdapter, params), step_size=h),
     ]
     connections: list[ConnectionSpec] = []
     for i in ROBOTS:

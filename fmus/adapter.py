@@ -380,6 +380,17 @@ class Adapter:
         self._outputs = None
 
 
+class MetadataProbe:
+    """Stands in for the pythonfmu slave when an adapter is instantiated only to read its variables'
+    metadata (the build's modelDescription patch, the SSP parameter bindings)."""
+
+    def register_variable(self, var: Any, nested: bool = True) -> None:
+        pass
+
+    def log(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+
 def state_to_bytes(state: Any) -> bytes:
     return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
 

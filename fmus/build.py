@@ -240,6 +240,7 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
 
     from master.fmu_xml import patch_model_description
 
+    from .adapter import MetadataProbe
     from .ports import base_unit
 
     vendor = f"coopfmu_{digest}"
@@ -268,7 +269,7 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
                 if name.startswith((vendor, script.stem)):
                     del sys.modules[name]
         # The adapter declares the XML facts pythonfmu cannot write: units, descriptions, feedthrough.
-        adapter = adapter_cls(_DescriptionProbe())
+        adapter = adapter_cls(MetadataProbe())
         patch_model_description(built, dependencies=adapter.dependencies(), units=adapter.units,
                                 base_units={u: base_unit(u) for u in set(adapter.units.values())},
                                 descriptions={k: v for k, v in adapter.descriptions.items() if v})
@@ -277,16 +278,6 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
         tmp_target.replace(target)
     _stamp_path(target).write_text(json.dumps({"source_hash": digest, "model_name": block.model_name}) + "\n")
     return target
-
-
-class _DescriptionProbe:
-    """Stands in for the pythonfmu slave when the build asks an adapter for its variables' metadata."""
-
-    def register_variable(self, var, nested: bool = True) -> None:
-        pass
-
-    def log(self, *args, **kwargs) -> None:
-        pass
 
 
 def build_all(out_dir: Path | str = "build/fmus", force: bool = False,
