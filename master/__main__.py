@@ -2,7 +2,7 @@
 
     python -m master run SYSTEM.ssp --out DIR [--stop-time S] [--step-size H]
                          [--algorithm gauss-seidel|jacobi] [--record comp.var ...]
-                         [--set comp.var=value ...] [--real-time [FACTOR]] [--no-progress]
+                         [--param COMP.VAR=VALUE ...] [--real-time [FACTOR]] [--no-progress]
     python -m master inspect SYSTEM.ssp|MODEL.fmu [--json]
 
 Exit status: 0 completed, 1 failed during the run, 2 system check failed,
@@ -14,23 +14,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
+
+from foundation.values import ValueTypeError, parse_literal
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, run_system
-
-
-def _value(text: str) -> Any:
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    for conv in (int, float):
-        try:
-            return conv(text)
-        except ValueError:
-            pass
-    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,9 +30,11 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", required=True, help="output folder for results.csv and summary.json")
     r.add_argument("--stop-time", type=float, help="stop time in s (default: SSP DefaultExperiment)")
     r.add_argument("--step-size", type=float, help="base step in s (default: osp:FixedStepAlgorithm baseStepSize)")
-    r.add_argument("--algorithm", choices=ALGORITHMS, default="gauss-seidel")
+    r.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                   help="master algorithm (default: the SSP's cf:Algorithm, else gauss-seidel)")
     r.add_argument("--record", nargs="+", help="variables to record (comp.var or glob); default all outputs")
-    r.add_argument("--set", nargs="+", default=[], metavar="COMP.VAR=VALUE", help="parameter overrides")
+    r.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
+                   help="override an FMU parameter after the SSP bindings (repeatable; VALUE in TOML syntax)")
     r.add_argument("--real-time", nargs="?", const=1.0, type=float, default=0.0, metavar="FACTOR",
                    help="pace to the wall clock (optionally FACTOR times faster)")
     r.add_argument("--no-progress", action="store_true")
@@ -62,11 +53,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     overrides = {}
-    for item in args.set:
-        if "=" not in item:
-            ap.error(f"--set expects COMP.VAR=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        overrides[k] = _value(v)
+    for item in args.param:
+        key, eq, text = item.partition("=")
+        if not eq:
+            ap.error(f"--param expects COMPONENT.VAR=VALUE, got {item!r}")
+        try:
+            overrides[key] = parse_literal(text, where=f"--param {key}")
+        except ValueTypeError as e:
+            ap.error(str(e))
     try:
         res = run_system(
             args.system,

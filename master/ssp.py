@@ -82,6 +82,8 @@ from typing import Any, Iterable, Mapping
 
 from lxml import etree
 
+from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_typed
+
 from .errors import CheckReport
 
 __all__ = [
@@ -108,7 +110,7 @@ NS = {
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 COOPFMU_ANNOTATION_TYPE = "org.coopfmu.master"
 SSD_NAME = "SystemStructure.ssd"
-TYPES = ("Real", "Integer", "Boolean", "String")
+TYPES = FMI_TYPES
 KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
 
 
@@ -221,27 +223,6 @@ class SystemSpec:
 # ----------------------------------------------------------------------------
 
 
-def _parse_bool(text: str) -> bool:
-    t = text.strip().lower()
-    if t in ("true", "1"):
-        return True
-    if t in ("false", "0"):
-        return False
-    raise ValueError(f"{text!r} is not a boolean (true/false/1/0)")
-
-
-def _parse_value(type_: str, text: str | None) -> Any:
-    if text is None:
-        raise ValueError("missing 'value' attribute")
-    if type_ == "Real":
-        return float(text)
-    if type_ == "Integer":
-        return int(text)
-    if type_ == "Boolean":
-        return _parse_bool(text)
-    return text
-
-
 def _where(path: Path, element: etree._Element | None = None) -> str:
     if element is not None and element.sourceline:
         return f"{path} line {element.sourceline}"
@@ -282,9 +263,9 @@ def _parse_parameter_set(pset: etree._Element, path: Path, prefix: str, report: 
             )
             continue
         try:
-            value = _parse_value(t, typed.get("value"))
-        except ValueError as e:
-            report.add(f"parameter {name!r}: bad ssv:{t} value: {e}", _where(path, typed))
+            value = parse_typed(typed.get("value"), t, where=f"parameter {name!r}")
+        except ValueTypeError as e:
+            report.add(f"parameter {name!r}: bad ssv:{t} value: {e.reason}", _where(path, typed))
             continue
         values.append(ParameterValue(prefix + name, t, value, _where(path, typed)))
     return values
@@ -536,30 +517,7 @@ def read_ssp(path: str | os.PathLike) -> SystemSpec:
 
 
 def _fmt(v: float) -> str:
-    return repr(float(v))
-
-
-def _value_text(type_: str, value: Any) -> str:
-    if type_ == "Real":
-        return _fmt(value)
-    if type_ == "Integer":
-        return str(int(value))
-    if type_ == "Boolean":
-        return "true" if value else "false"
-    return str(value)
-
-
-def infer_type(value: Any) -> str:
-    """SSP/FMI type name of a Python value (bool before int: bool is an int subclass)."""
-    if isinstance(value, bool):
-        return "Boolean"
-    if isinstance(value, int):
-        return "Integer"
-    if isinstance(value, float):
-        return "Real"
-    if isinstance(value, str):
-        return "String"
-    raise TypeError(f"cannot map {value!r} ({type(value).__name__}) to an SSP parameter type")
+    return format_value(v, "Real")
 
 
 def _fmu_variables(fmu_path: Path) -> dict[str, tuple[str, str, str | None]]:
@@ -724,8 +682,8 @@ def _write_bindings(parent: etree._Element, values: list[ParameterValue], variab
     pset = etree.SubElement(pvs, _q("ssv", "ParameterSet"), version="1.0", name="parameters")
     params = etree.SubElement(pset, _q("ssv", "Parameters"))
     for p in values:
-        typ = p.type or (variables[p.name][1] if p.name in variables else infer_type(p.value))
+        typ = p.type or (variables[p.name][1] if p.name in variables else infer_type(p.value, where=f"parameter {p.name!r}"))
         if typ not in TYPES:
             raise TypeError(f"parameter {p.name!r}: type {typ!r} cannot be written to SSP")
         pe = etree.SubElement(params, _q("ssv", "Parameter"), name=p.name)
-        etree.SubElement(pe, _q("ssv", typ), value=_value_text(typ, p.value))
+        etree.SubElement(pe, _q("ssv", typ), value=format_value(p.value, typ))

@@ -58,6 +58,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from foundation.values import ValueTypeError, coerce
+
 from .errors import CheckReport
 from .fmu import FmuModel, VariableInfo, load_fmu_model
 from .ssp import ComponentSpec, SystemSpec
@@ -144,33 +146,6 @@ def split_name(full: str, components: Iterable[str]) -> tuple[str, str] | None:
 def _suggest(name: str, options: Iterable[str]) -> str:
     close = difflib.get_close_matches(name, list(options), n=3)
     return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
-
-
-def _coerce(value: Any, type_: str) -> Any:
-    """Python value -> FMI type; raises TypeError with a readable message."""
-    if type_ == "Real":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise TypeError(f"expected a number for a Real variable, got {value!r}")
-        return float(value)
-    if type_ == "Integer":
-        if isinstance(value, bool):
-            raise TypeError(f"expected an integer for an Integer variable, got {value!r}")
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-        if not isinstance(value, int):
-            raise TypeError(f"expected an integer for an Integer variable, got {value!r}")
-        return value
-    if type_ == "Boolean":
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, int) and value in (0, 1):
-            return bool(value)
-        raise TypeError(f"expected true/false for a Boolean variable, got {value!r}")
-    if type_ == "String":
-        if not isinstance(value, str):
-            raise TypeError(f"expected a string for a String variable, got {value!r}")
-        return value
-    raise TypeError(f"variables of type {type_} cannot be set")
 
 
 def _var_list(model: FmuModel, causality: str) -> list[str]:
@@ -372,9 +347,9 @@ def load_system(
             report.add(f"binding is ssv:{type_} but the variable is {var.type} (use ssv:{var.type})", origin, comp.name, name)
             return
         try:
-            v = _coerce(value, var.type)
-        except TypeError as e:
-            report.add(str(e), origin, comp.name, name)
+            v = coerce(value, var.type, where=f"{comp.name}.{name}")
+        except ValueTypeError as e:
+            report.add(e.reason, origin, comp.name, name)
             return
         bound[(comp.name, name)] = StartValue(var, v, origin)
 
