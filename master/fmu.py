@@ -106,15 +106,8 @@ def _unit_of(v: Any) -> str | None:
     return getattr(dt, "unit", None) if dt is not None else None
 
 
-def load_fmu_model(
-    path: str | os.PathLike, report: CheckReport, component: str = "", display: str | None = None
-) -> FmuModel | None:
-    """Open ``path`` and read its model description; on failure add a problem and return None.
-
-    ``display`` is how messages name the file (e.g. ``system.ssp!resources/plant.fmu``).
-    """
-    path = Path(path)
-    where = display or str(path)
+def _archive_members(path: Path, where: str, component: str, report: CheckReport) -> list[str] | None:
+    """The member names of a readable FMU zip with a modelDescription.xml, or ``None`` (reported)."""
     if not path.exists():
         report.add("FMU file not found", where, component)
         return None
@@ -140,7 +133,12 @@ def load_fmu_model(
     except Exception as e:  # zlib.error and friends on damaged members
         report.add(f"corrupt FMU: {type(e).__name__}: {e}", where, component)
         return None
+    return names
 
+
+def _co_simulation_description(path: Path, names: list[str], where: str, component: str,
+                               report: CheckReport) -> Any | None:
+    """The schema-valid FMI 2.0 co-simulation model description with a binary for this platform, or ``None``."""
     try:
         md = fmpy.read_model_description(str(path), validate=True)
     except Exception as e:  # ValidationError (schema), XMLSyntaxError, Exception('Unsupported FMI version')
@@ -154,16 +152,17 @@ def load_fmu_model(
     if md.coSimulation is None:
         report.add("not a co-simulation FMU (modelDescription.xml has no <CoSimulation> element)", where, component)
         return None
-    ident = md.coSimulation.modelIdentifier
-    binary = f"binaries/{fmpy.platform}/{ident}{fmpy.sharedLibraryExtension}"
+    binary = f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
     if binary not in names:
         have = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
         report.add(f"no binary for this platform: {binary} missing (platforms in FMU: {have or 'none'})", where, component)
         return None
+    return md
 
-    variables: dict[str, VariableInfo] = {}
-    for i, v in enumerate(md.modelVariables):
-        variables[v.name] = VariableInfo(
+
+def _variables(md: Any) -> dict[str, VariableInfo]:
+    return {
+        v.name: VariableInfo(
             name=v.name,
             vr=v.valueReference,
             type=v.type,
@@ -175,6 +174,14 @@ def load_fmu_model(
             description=v.description,
             index=i + 1,
         )
+        for i, v in enumerate(md.modelVariables)
+    }
+
+
+def _dependencies(md: Any, variables: dict[str, VariableInfo]
+                  ) -> tuple[dict[str, list[str] | None], dict[str, list[str] | None]]:
+    """Output -> direct inputs when stepping (ModelStructure/Outputs) and in Initialization Mode
+    (InitialUnknowns where listed); ``None`` = depends on all inputs."""
     inputs = {v.name for v in variables.values() if v.causality == "input"}
 
     def deps_of(unknown: Any) -> list[str] | None:
@@ -190,7 +197,27 @@ def load_fmu_model(
     for u in md.initialUnknowns:
         if u.variable.name in deps_init:
             deps_init[u.variable.name] = deps_of(u)
+    return deps_step, deps_init
 
+
+def load_fmu_model(
+    path: str | os.PathLike, report: CheckReport, component: str = "", display: str | None = None
+) -> FmuModel | None:
+    """Open ``path`` and read its model description; on failure add a problem and return None.
+
+    ``display`` is how messages name the file (e.g. ``system.ssp!resources/plant.fmu``).
+    """
+    path = Path(path)
+    where = display or str(path)
+    names = _archive_members(path, where, component, report)
+    if names is None:
+        return None
+    md = _co_simulation_description(path, names, where, component, report)
+    if md is None:
+        return None
+    ident = md.coSimulation.modelIdentifier
+    variables = _variables(md)
+    deps_step, deps_init = _dependencies(md, variables)
     return FmuModel(
         path=path,
         model_description=md,
@@ -490,17 +517,3 @@ class FmuInstance:
             by_type.setdefault(v.type, []).append((v, x))
         for t, pairs in by_type.items():
             self.set_batch(_Batch(t, [v.vr for v, _ in pairs]), [x for _, x in pairs])
-
-    # -- optional state save/restore (rollback hooks) ---------------------------
-
-    def get_state(self) -> Any:
-        """``fmi2GetFMUstate`` (only if the FMU declares canGetAndSetFMUstate)."""
-        if not self.model.can_get_set_state:
-            raise MasterError(f"component {self.name!r} does not support fmi2GetFMUstate", component=self.name, call="fmi2GetFMUstate")
-        return self._call("fmi2GetFMUstate", "other", self.slave.getFMUstate)
-
-    def set_state(self, state: Any) -> None:
-        self._call("fmi2SetFMUstate", "other", self.slave.setFMUstate, state)
-
-    def free_state(self, state: Any) -> None:
-        self._call("fmi2FreeFMUstate", "other", self.slave.freeFMUstate, state)

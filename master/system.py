@@ -62,7 +62,7 @@ from foundation.values import ValueTypeError, coerce
 
 from .errors import CheckReport
 from .fmu import FmuModel, VariableInfo, load_fmu_model
-from .ssp import ComponentSpec, SystemSpec
+from .ssp import ComponentSpec, ConnectionSpec, SystemSpec
 
 __all__ = ["Component", "Connection", "System", "load_system", "split_name", "GRID_RTOL"]
 
@@ -182,105 +182,193 @@ def load_system(
     """
     report = CheckReport()
     ssd = spec.label or (str(spec.ssd_path) if spec.ssd_path else "<system>")
+    components = load_components(spec, ssd, report)
+    check_instantiation_limits(components, report)
+    check_connectors(components, report)
+    connections, fed_by, claimed = resolve_connections(spec, components, ssd, report)
+    bound = bind_parameters(spec, components, parameter_overrides, ssd, report)
+    for (cname, vname), sv in bound.items():
+        components[cname].start_values.append(sv)
+        if (cname, vname) in fed_by:
+            report.warn(f"input is both bound (value {sv.value!r}) and connected; the connection wins after "
+                        "initialization", sv.origin, cname, vname)
+    check_unconnected_inputs(components, set(fed_by) | set(bound) | claimed, ssd, report)
+    grid = resolve_time_grid(spec, components, stop_time, step_size, ssd, report)
+    rec = resolve_record(record, components, [c.name for c in spec.components], report)
+    report.raise_if_problems()
+    return System(
+        spec=spec,
+        components=components,
+        connections=connections,
+        start_time=grid.start_time,
+        stop_time=float(grid.stop_time),
+        base_step=float(grid.base_step),
+        macro_decimation=grid.macro_decimation,
+        n_steps=grid.n_steps,
+        record=rec,
+        warnings=report.warnings,
+    )
 
-    # ---- components / FMUs ------------------------------------------------
+
+# ---- components / FMUs ----------------------------------------------------
+
+
+def _fmu_path(spec: SystemSpec, cs: ComponentSpec) -> Path:
+    path = Path(cs.fmu_path) if cs.fmu_path else Path(cs.source)
+    if not path.is_absolute() and spec.base_dir is not None:
+        path = spec.base_dir / path
+    return path.resolve()
+
+
+def _display_path(spec: SystemSpec, path: Path) -> str:
+    """``archive.ssp!resources/x.fmu`` for an FMU inside an extracted archive, else the path."""
+    if spec.extracted_dir is not None and path.is_relative_to(Path(spec.extracted_dir).resolve()):
+        archive = spec.label.split("!")[0] if "!" in spec.label else "system.ssp"
+        return f"{archive}!{path.relative_to(Path(spec.extracted_dir).resolve()).as_posix()}"
+    return str(path)
+
+
+def load_components(spec: SystemSpec, ssd: str, report: CheckReport) -> dict[str, Component]:
+    """Every component whose FMU loads (each FMU file read once); the others are reported."""
     models_by_path: dict[Path, FmuModel | None] = {}
     components: dict[str, Component] = {}
     for cs in spec.components:
         if cs.name in components:
             report.add(f"duplicate component name {cs.name!r}", ssd, cs.name)
             continue
-        path = Path(cs.fmu_path) if cs.fmu_path else Path(cs.source)
-        if not path.is_absolute() and spec.base_dir is not None:
-            path = spec.base_dir / path
-        path = path.resolve()
+        path = _fmu_path(spec, cs)
         if path not in models_by_path:
-            display = str(path)
-            if spec.extracted_dir is not None and path.is_relative_to(Path(spec.extracted_dir).resolve()):
-                archive = spec.label.split("!")[0] if "!" in spec.label else "system.ssp"
-                display = f"{archive}!{path.relative_to(Path(spec.extracted_dir).resolve()).as_posix()}"
-            models_by_path[path] = load_fmu_model(path, report, cs.name, display)
+            models_by_path[path] = load_fmu_model(path, report, cs.name, _display_path(spec, path))
         model = models_by_path[path]
-        if model is None:
-            continue
-        components[cs.name] = Component(cs.name, cs, model)
+        if model is not None:
+            components[cs.name] = Component(cs.name, cs, model)
+    return components
 
-    all_names = [c.name for c in spec.components]
-    uses: dict[Path, list[str]] = {}
-    for comp in components.values():
-        uses.setdefault(comp.model.path, []).append(comp.name)
-    for path, names in uses.items():
-        cs = models_by_path[path].model_description.coSimulation
-        if len(names) > 1 and getattr(cs, "canBeInstantiatedOnlyOncePerProcess", False):
-            report.add(f"FMU declares canBeInstantiatedOnlyOncePerProcess but is used by components {names}",
-                       str(path))
 
-    # ---- SSD connectors vs FMU variables ------------------------------------
-    kind_ok = {"input": ("input",), "output": ("output",), "parameter": ("parameter",),
-               "calculatedParameter": ("calculatedParameter",), "inout": ("input", "output")}
+def check_instantiation_limits(components: Mapping[str, Component], report: CheckReport) -> None:
+    """An FMU that can be instantiated only once per process serves one component only."""
+    uses: dict[Path, list[Component]] = {}
     for comp in components.values():
+        uses.setdefault(comp.model.path, []).append(comp)
+    for path, comps in uses.items():
+        cs = comps[0].model.model_description.coSimulation
+        if len(comps) > 1 and getattr(cs, "canBeInstantiatedOnlyOncePerProcess", False):
+            report.add(f"FMU declares canBeInstantiatedOnlyOncePerProcess but is used by components "
+                       f"{[c.name for c in comps]}", str(path))
+
+
+# ---- SSD connectors vs FMU variables ----------------------------------------
+
+_CONNECTOR_KINDS = {"input": ("input",), "output": ("output",), "parameter": ("parameter",),
+                    "calculatedParameter": ("calculatedParameter",), "inout": ("input", "output")}
+
+
+def check_connectors(components: Mapping[str, Component], report: CheckReport) -> None:
+    """Declared SSD connectors agree with their FMU variables in kind, type and unit."""
+    for comp in components.values():
+        where = str(comp.model.path)
         for c in comp.spec.connectors:
             v = comp.model.variables.get(c.name)
             if v is None:
                 report.add(
                     f"SSD connector {c.name!r} does not exist in the FMU{_suggest(c.name, comp.model.variables)}; "
                     f"FMU has {_describe_vars(comp.model)}",
-                    str(comp.model.path), comp.name, c.name,
+                    where, comp.name, c.name,
                 )
                 continue
-            if v.causality not in kind_ok.get(c.kind, ()):
+            if v.causality not in _CONNECTOR_KINDS.get(c.kind, ()):
                 report.add(f"SSD connector kind is {c.kind!r} but the FMU variable has causality {v.causality!r}",
-                           str(comp.model.path), comp.name, c.name)
+                           where, comp.name, c.name)
             if c.type is not None and c.type != v.type:
                 report.add(f"SSD connector type is {c.type} but the FMU variable is {v.type}",
-                           str(comp.model.path), comp.name, c.name)
+                           where, comp.name, c.name)
             if c.unit and v.unit and c.unit != v.unit:
                 report.add(f"SSD connector unit is {c.unit!r} but the FMU variable's unit is {v.unit!r}",
-                           str(comp.model.path), comp.name, c.name)
+                           where, comp.name, c.name)
 
-    def connector_unit(comp: Component, var: VariableInfo) -> str | None:
-        if var.unit:
-            return var.unit
-        for c in comp.spec.connectors:
-            if c.name == var.name and c.unit:
-                return c.unit
-        return None
 
-    # ---- connections --------------------------------------------------------
+# ---- connections --------------------------------------------------------------
+
+
+def _connector_unit(comp: Component, var: VariableInfo) -> str | None:
+    if var.unit:
+        return var.unit
+    for c in comp.spec.connectors:
+        if c.name == var.name and c.unit:
+            return c.unit
+    return None
+
+
+def _connection_ends(cs: ConnectionSpec, components: Mapping[str, Component], all_names: list[str],
+                     where: str, report: CheckReport) -> list[tuple[Component, VariableInfo]] | None:
+    """Both ends of a connection as (component, variable), or ``None`` (reported)."""
+    ends = []
+    ok = True
+    for elem, conn in ((cs.start_element, cs.start_connector), (cs.end_element, cs.end_connector)):
+        if elem not in all_names:
+            report.add(f"connection {cs.label}: no component named {elem!r}{_suggest(elem, all_names)}; "
+                       f"components are {all_names}", where)
+            ok = False
+            continue
+        comp = components.get(elem)
+        if comp is None:  # its FMU failed to load: already reported
+            ok = False
+            continue
+        var = comp.model.variables.get(conn)
+        if var is None:
+            report.add(
+                f"connection {cs.label}: component {elem!r} ({comp.model.path.name}) has no variable {conn!r}"
+                f"{_suggest(conn, comp.model.variables)}; it has {_describe_vars(comp.model)}",
+                where, elem, conn,
+            )
+            ok = False
+            continue
+        ends.append((comp, var))
+    return ends if ok else None
+
+
+def _connection_problem(cs: ConnectionSpec, a: Component, av: VariableInfo, b: Component, bv: VariableInfo,
+                        where: str, report: CheckReport) -> str | None:
+    """What is wrong with an output -> input link (types, transformation, units), or ``None``."""
+    if av.type not in SUPPORTED_TYPES or bv.type not in SUPPORTED_TYPES:
+        return (f"connection {cs.label}: type {av.type if av.type not in SUPPORTED_TYPES else bv.type} "
+                f"is not supported (Real, Integer, Boolean, String)")
+    if av.type != bv.type:
+        return (f"connection {cs.label}: type mismatch: {a.name}.{av.name} is {av.type}, "
+                f"{b.name}.{bv.name} is {bv.type} (types must be equal)")
+    has_lt = cs.factor is not None or cs.offset is not None
+    if has_lt and av.type != "Real":
+        return (f"connection {cs.label}: ssc:LinearTransformation is only allowed between Real variables "
+                f"(this connection is {av.type})")
+    ua, ub = _connector_unit(a, av), _connector_unit(b, bv)
+    if ua and ub and ua != ub and not has_lt:
+        return (f"connection {cs.label}: unit mismatch: {a.name}.{av.name} is in {ua!r} "
+                f"({a.model.path.name}), {b.name}.{bv.name} expects {ub!r} ({b.model.path.name}); "
+                f"fix the units or add an ssc:LinearTransformation")
+    if av.type == "Real" and not has_lt and bool(ua) != bool(ub):
+        missing = f"{b.name}.{bv.name}" if ua else f"{a.name}.{av.name}"
+        report.warn(f"connection {cs.label}: {missing} declares no unit (other end: {ua or ub!r}); not checked", where)
+    return None
+
+
+def resolve_connections(spec: SystemSpec, components: Mapping[str, Component], ssd: str, report: CheckReport
+                        ) -> tuple[list[Connection], dict[tuple[str, str], str], set[tuple[str, str]]]:
+    """Checked output -> input connections, which connection feeds each input, and the inputs
+    named by a rejected connection (not reported again as unconnected)."""
+    all_names = [c.name for c in spec.components]
     connections: list[Connection] = []
     fed_by: dict[tuple[str, str], str] = {}
     claimed: set[tuple[str, str]] = set()
     for cs in spec.connections:
         where = cs.origin or ssd
-        ends = []
-        ok = True
-        for elem, conn in ((cs.start_element, cs.start_connector), (cs.end_element, cs.end_connector)):
-            if elem not in all_names:
-                report.add(f"connection {cs.label}: no component named {elem!r}{_suggest(elem, all_names)}; "
-                           f"components are {all_names}", where)
-                ok = False
-                continue
-            comp = components.get(elem)
-            if comp is None:  # its FMU failed to load: already reported
-                ok = False
-                continue
-            var = comp.model.variables.get(conn)
-            if var is None:
-                report.add(
-                    f"connection {cs.label}: component {elem!r} ({comp.model.path.name}) has no variable {conn!r}"
-                    f"{_suggest(conn, comp.model.variables)}; it has {_describe_vars(comp.model)}",
-                    where, elem, conn,
-                )
-                ok = False
-                continue
-            ends.append((comp, var))
-        if not ok:
+        ends = _connection_ends(cs, components, all_names, where, report)
+        if ends is None:
             continue
         (a, av), (b, bv) = ends
         if av.causality == "input" and bv.causality == "output":
             (a, av), (b, bv) = (b, bv), (a, av)
         if bv.causality == "input":
-            claimed.add((b.name, bv.name))  # not reported again as "unconnected" if rejected below
+            claimed.add((b.name, bv.name))
         if av.causality != "output" or bv.causality != "input":
             report.add(
                 f"connection {cs.label}: must connect an output to an input, but start "
@@ -289,102 +377,95 @@ def load_system(
                 where,
             )
             continue
-        if av.type not in SUPPORTED_TYPES or bv.type not in SUPPORTED_TYPES:
-            report.add(f"connection {cs.label}: type {av.type if av.type not in SUPPORTED_TYPES else bv.type} "
-                       f"is not supported (Real, Integer, Boolean, String)", where)
+        problem = _connection_problem(cs, a, av, b, bv, where, report)
+        if problem is not None:
+            report.add(problem, where)
             continue
-        if av.type != bv.type:
-            report.add(
-                f"connection {cs.label}: type mismatch: {a.name}.{av.name} is {av.type}, "
-                f"{b.name}.{bv.name} is {bv.type} (types must be equal)",
-                where,
-            )
-            continue
-        has_lt = cs.factor is not None or cs.offset is not None
-        if has_lt and av.type != "Real":
-            report.add(f"connection {cs.label}: ssc:LinearTransformation is only allowed between Real variables "
-                       f"(this connection is {av.type})", where)
-            continue
-        ua, ub = connector_unit(a, av), connector_unit(b, bv)
-        if ua and ub and ua != ub and not has_lt:
-            report.add(
-                f"connection {cs.label}: unit mismatch: {a.name}.{av.name} is in {ua!r} "
-                f"({a.model.path.name}), {b.name}.{bv.name} expects {ub!r} ({b.model.path.name}); "
-                f"fix the units or add an ssc:LinearTransformation",
-                where,
-            )
-            continue
-        if av.type == "Real" and not has_lt and bool(ua) != bool(ub):
-            missing = f"{b.name}.{bv.name}" if ua else f"{a.name}.{av.name}"
-            report.warn(f"connection {cs.label}: {missing} declares no unit (other end: {ua or ub!r}); not checked", where)
         key = (b.name, bv.name)
         if key in fed_by:
-            report.add(f"input {b.name}.{bv.name} is connected twice: by {fed_by[key]} and by {cs.label}", where, b.name, bv.name)
+            report.add(f"input {b.name}.{bv.name} is connected twice: by {fed_by[key]} and by {cs.label}",
+                       where, b.name, bv.name)
             continue
         fed_by[key] = cs.label
         connections.append(Connection(a.name, av, b.name, bv, cs.factor, cs.offset, cs.label))
+    return connections, fed_by, claimed
 
-    # ---- parameter bindings and overrides ------------------------------------
+
+# ---- parameter bindings and overrides ------------------------------------------
+
+
+def _bound_value(comp: Component, name: str, value: Any, type_: str | None, origin: str,
+                 report: CheckReport) -> StartValue | None:
+    """The checked start value of one binding or override, or ``None`` (reported)."""
+    var = comp.model.variables.get(name)
+    if var is None:
+        report.add(
+            f"parameter binding names no variable of the FMU{_suggest(name, comp.model.variables)}; "
+            f"FMU has parameters {_var_list(comp.model, 'parameter')} and inputs {_var_list(comp.model, 'input')}",
+            origin, comp.name, name,
+        )
+        return None
+    if var.causality not in ("parameter", "input") or var.variability == "constant":
+        report.add(
+            f"cannot bind a value to a variable with causality {var.causality!r} and variability "
+            f"{var.variability!r}; only parameters (fixed/tunable) and inputs can be set",
+            origin, comp.name, name,
+        )
+        return None
+    if type_ is not None and type_ != var.type:
+        report.add(f"binding is ssv:{type_} but the variable is {var.type} (use ssv:{var.type})", origin, comp.name, name)
+        return None
+    try:
+        return StartValue(var, coerce(value, var.type, where=f"{comp.name}.{name}"), origin)
+    except ValueTypeError as e:
+        report.add(e.reason, origin, comp.name, name)
+        return None
+
+
+def bind_parameters(spec: SystemSpec, components: Mapping[str, Component],
+                    parameter_overrides: Mapping[str, Any] | None, ssd: str, report: CheckReport
+                    ) -> dict[tuple[str, str], StartValue]:
+    """Start values from component bindings, then system-level bindings, then overrides (the last wins)."""
+    all_names = [c.name for c in spec.components]
     bound: dict[tuple[str, str], StartValue] = {}
 
-    def bind(comp: Component, name: str, value: Any, type_: str | None, origin: str) -> None:
-        var = comp.model.variables.get(name)
-        if var is None:
-            report.add(
-                f"parameter binding names no variable of the FMU{_suggest(name, comp.model.variables)}; "
-                f"FMU has parameters {_var_list(comp.model, 'parameter')} and inputs {_var_list(comp.model, 'input')}",
-                origin, comp.name, name,
-            )
-            return
-        if var.causality not in ("parameter", "input") or var.variability == "constant":
-            report.add(
-                f"cannot bind a value to a variable with causality {var.causality!r} and variability "
-                f"{var.variability!r}; only parameters (fixed/tunable) and inputs can be set",
-                origin, comp.name, name,
-            )
-            return
-        if type_ is not None and type_ != var.type:
-            report.add(f"binding is ssv:{type_} but the variable is {var.type} (use ssv:{var.type})", origin, comp.name, name)
-            return
-        try:
-            v = coerce(value, var.type, where=f"{comp.name}.{name}")
-        except ValueTypeError as e:
-            report.add(e.reason, origin, comp.name, name)
-            return
-        bound[(comp.name, name)] = StartValue(var, v, origin)
+    def bind(cname: str, name: str, value: Any, type_: str | None, origin: str) -> None:
+        if cname in components:  # else its FMU failed to load: reported already
+            sv = _bound_value(components[cname], name, value, type_, origin, report)
+            if sv is not None:
+                bound[(cname, name)] = sv
 
     for comp in components.values():
         for p in comp.spec.parameters:
-            bind(comp, p.name, p.value, p.type or None, p.origin or ssd)
+            bind(comp.name, p.name, p.value, p.type or None, p.origin or ssd)
     for p in spec.system_parameters:
         sp = split_name(p.name, all_names)
         if sp is None:
             report.add(f"system-level parameter {p.name!r} does not start with a component name "
                        f"(components are {all_names})", p.origin or ssd)
             continue
-        if sp[0] in components:
-            bind(components[sp[0]], sp[1], p.value, p.type or None, p.origin or ssd)
+        bind(sp[0], sp[1], p.value, p.type or None, p.origin or ssd)
     for full, value in (parameter_overrides or {}).items():
         sp = split_name(full, all_names)
         if sp is None:
             report.add(f"parameter override {full!r} is not 'component.variable' (components are {all_names})",
                        "parameter_overrides")
             continue
-        if sp[0] in components:
-            bind(components[sp[0]], sp[1], value, None, "parameter_overrides")
+        bind(sp[0], sp[1], value, None, "parameter_overrides")
+    return bound
 
-    for (cname, vname), sv in bound.items():
-        components[cname].start_values.append(sv)
-        if (cname, vname) in fed_by:
-            report.warn(f"input is both bound (value {sv.value!r}) and connected; the connection wins after "
-                        "initialization", sv.origin, cname, vname)
 
-    # ---- unconnected inputs -------------------------------------------------
+# ---- unconnected inputs -----------------------------------------------------
+
+
+def check_unconnected_inputs(components: Mapping[str, Component], given: set[tuple[str, str]], ssd: str,
+                             report: CheckReport) -> None:
+    """Every input not in ``given`` (connected, bound or claimed) keeps its start value only where
+    ``cf:UseStartValues`` allows it (recorded in ``defaulted_inputs``); the rest is an error."""
     for comp in components.values():
         allowed = comp.spec.use_start_values
         for v in comp.model.inputs:
-            key = (comp.name, v.name)
-            if key in fed_by or key in bound or key in claimed:
+            if (comp.name, v.name) in given:
                 continue
             covered = allowed == "all" or (isinstance(allowed, set) and v.name in allowed)
             if covered and v.start is not None:
@@ -405,109 +486,139 @@ def load_system(
                 report.add(f"cf:UseStartValues names {n!r}, which is not an input of the FMU "
                            f"(inputs are {_var_list(comp.model, 'input')})", ssd, comp.name, n)
 
-    # ---- time grid ----------------------------------------------------------
-    t0 = float(spec.start_time or 0.0)
-    h = step_size if step_size is not None else spec.step_size
-    stop = stop_time if stop_time is not None else spec.stop_time
-    grid_ok = True
+
+# ---- time grid ----------------------------------------------------------------
+
+
+@dataclass
+class TimeGrid:
+    """``t_m = start_time + m*base_step``; one macro step = ``macro_decimation`` base steps. Times in s."""
+
+    start_time: float
+    stop_time: float | None
+    base_step: float | None
+    macro_decimation: int
+    n_steps: int
+
+
+def _check_span(t0: float, h: float | None, stop: float | None, ssd: str, report: CheckReport) -> bool:
+    ok = True
     if h is None:
         report.add("no step size: give step_size=... or add <osp:FixedStepAlgorithm baseStepSize=.../> "
                    "to ssd:DefaultExperiment", ssd)
-        grid_ok = False
+        ok = False
     elif not (math.isfinite(h) and h > 0):
         report.add(f"step size must be a positive number of seconds, got {h!r}", ssd)
-        grid_ok = False
+        ok = False
     if stop is None:
         report.add("no stop time: give stop_time=... or ssd:DefaultExperiment stopTime", ssd)
-        grid_ok = False
+        ok = False
     elif not math.isfinite(stop) or stop <= t0:
         report.add(f"stop time {stop!r} s must be after the start time {t0!r} s", ssd)
-        grid_ok = False
+        ok = False
+    return ok
 
-    decimations: list[int] = []
+
+def _set_decimations(components: Mapping[str, Component], h: float, ssd: str, report: CheckReport) -> bool:
+    """Each component's step as a whole multiple of ``h`` (``osp:StepSizeHint``; none = ``h``)."""
+    ok = True
+    for comp in components.values():
+        hint = comp.spec.step_size
+        if hint is None or hint == 0:
+            comp.decimation = 1
+        elif not (math.isfinite(hint) and hint > 0):
+            report.add(f"osp:StepSizeHint must be a positive step in s, got {hint!r}", ssd, comp.name)
+            ok = False
+        else:
+            d = round(hint / h)
+            if d < 1 or abs(d * h - hint) > GRID_RTOL * hint:
+                report.add(
+                    f"component step {hint!r} s (osp:StepSizeHint) is not an integer multiple of the base "
+                    f"step {h!r} s (ratio {hint / h:.12g})",
+                    ssd, comp.name,
+                )
+                ok = False
+            else:
+                comp.decimation = d
+    return ok
+
+
+def _macro_step_count(t0: float, stop: float, macro_step: float, ssd: str, report: CheckReport) -> int:
+    span = stop - t0
+    ratio = span / macro_step
+    n_steps = round(ratio)
+    if n_steps < 1 or abs(n_steps * macro_step - span) > GRID_RTOL * span:
+        lo, hi = math.floor(ratio) * macro_step + t0, math.ceil(ratio) * macro_step + t0
+        report.add(
+            f"the macro step {macro_step!r} s does not divide the simulated span {span!r} s "
+            f"(start {t0!r} s, stop {stop!r} s: {ratio:.12g} steps); use a stop time of "
+            f"{lo:.12g} s or {hi:.12g} s, or a step that divides {span!r} s",
+            ssd,
+        )
+    return n_steps
+
+
+def resolve_time_grid(spec: SystemSpec, components: Mapping[str, Component], stop_time: float | None,
+                      step_size: float | None, ssd: str, report: CheckReport) -> TimeGrid:
+    """Base step, component decimations, macro step and the number of macro steps (see module docstring)."""
+    t0 = float(spec.start_time or 0.0)
+    h = step_size if step_size is not None else spec.step_size
+    stop = stop_time if stop_time is not None else spec.stop_time
+    grid_ok = _check_span(t0, h, stop, ssd, report)
     if h is not None and math.isfinite(h) and h > 0:
-        for comp in components.values():
-            hint = comp.spec.step_size
-            if hint is None or hint == 0:
-                comp.decimation = 1
-            elif not (math.isfinite(hint) and hint > 0):
-                report.add(f"osp:StepSizeHint must be a positive step in s, got {hint!r}", ssd, comp.name)
-                grid_ok = False
-            else:
-                d = round(hint / h)
-                if d < 1 or abs(d * h - hint) > GRID_RTOL * hint:
-                    report.add(
-                        f"component step {hint!r} s (osp:StepSizeHint) is not an integer multiple of the base "
-                        f"step {h!r} s (ratio {hint / h:.12g})",
-                        ssd, comp.name,
-                    )
-                    grid_ok = False
-                else:
-                    comp.decimation = d
-            decimations.append(comp.decimation)
-    D = math.lcm(*decimations) if decimations else 1
-    n_steps = 0
-    if grid_ok:
-        H = D * h
-        span = stop - t0
-        ratio = span / H
-        n_steps = round(ratio)
-        if n_steps < 1 or abs(n_steps * H - span) > GRID_RTOL * span:
-            lo, hi = math.floor(ratio) * H + t0, math.ceil(ratio) * H + t0
-            report.add(
-                f"the macro step {H!r} s does not divide the simulated span {span!r} s "
-                f"(start {t0!r} s, stop {stop!r} s: {ratio:.12g} steps); use a stop time of "
-                f"{lo:.12g} s or {hi:.12g} s, or a step that divides {span!r} s",
-                ssd,
-            )
+        grid_ok = _set_decimations(components, h, ssd, report) and grid_ok
+    D = math.lcm(*[c.decimation for c in components.values()]) if components else 1
+    n_steps = _macro_step_count(t0, stop, D * h, ssd, report) if grid_ok else 0
+    return TimeGrid(t0, stop, h, D, n_steps)
 
-    # ---- recording ----------------------------------------------------------
-    rec: list[tuple[str, VariableInfo]] = []
+
+# ---- recording ----------------------------------------------------------------
+
+
+def _recordable(v: VariableInfo) -> bool:
+    return v.type in SUPPORTED_TYPES
+
+
+def _record_glob(pattern: str, components: Mapping[str, Component]) -> list[tuple[str, VariableInfo]]:
+    return [(comp.name, v) for comp in components.values() for v in comp.model.variables.values()
+            if fnmatch.fnmatchcase(f"{comp.name}.{v.name}", pattern) and _recordable(v)]
+
+
+def _record_name(pattern: str, components: Mapping[str, Component], all_names: list[str],
+                 report: CheckReport) -> list[tuple[str, VariableInfo]] | None:
+    """The one variable ``pattern`` names; ``None`` when it is reported or its FMU failed to load."""
+    sp = split_name(pattern, all_names)
+    if sp is not None and sp[0] in components and sp[1] in components[sp[0]].model.variables:
+        v = components[sp[0]].model.variables[sp[1]]
+        if not _recordable(v):
+            report.add(f"cannot record {v.type} variable {pattern!r}", "record")
+            return None
+        return [(sp[0], v)]
+    if sp is not None and sp[0] not in components:
+        return None  # FMU failed to load: reported already
+    opts = [f"{c.name}.{v}" for c in components.values() for v in c.model.variables]
+    report.add(f"record: no variable {pattern!r}{_suggest(pattern, opts)}", "record")
+    return None
+
+
+def resolve_record(record: Sequence[str] | None, components: Mapping[str, Component], all_names: list[str],
+                   report: CheckReport) -> list[tuple[str, VariableInfo]]:
+    """The variables to record, in pattern order without repeats; ``None`` = all outputs."""
     if record is None:
-        for comp in components.values():
-            rec += [(comp.name, v) for v in comp.model.outputs if v.type in SUPPORTED_TYPES]
-    else:
-        seen: set[tuple[str, str]] = set()
-        for pattern in record:
-            matched = False
-            if any(ch in pattern for ch in "*?["):
-                for comp in components.values():
-                    for v in comp.model.variables.values():
-                        if fnmatch.fnmatchcase(f"{comp.name}.{v.name}", pattern) and v.type in SUPPORTED_TYPES:
-                            matched = True
-                            if (comp.name, v.name) not in seen:
-                                seen.add((comp.name, v.name))
-                                rec.append((comp.name, v))
-            else:
-                sp = split_name(pattern, all_names)
-                if sp is not None and sp[0] in components and sp[1] in components[sp[0]].model.variables:
-                    v = components[sp[0]].model.variables[sp[1]]
-                    if v.type not in SUPPORTED_TYPES:
-                        report.add(f"cannot record {v.type} variable {pattern!r}", "record")
-                        continue
-                    matched = True
-                    if (sp[0], sp[1]) not in seen:
-                        seen.add((sp[0], sp[1]))
-                        rec.append((sp[0], v))
-                elif sp is not None and sp[0] not in components:
-                    continue  # FMU failed to load: reported already
-                else:
-                    opts = [f"{c.name}.{v}" for c in components.values() for v in c.model.variables]
-                    report.add(f"record: no variable {pattern!r}{_suggest(pattern, opts)}", "record")
-                    continue
-            if not matched:
-                report.add(f"record: pattern {pattern!r} matches no variable", "record")
-
-    report.raise_if_problems()
-    return System(
-        spec=spec,
-        components=components,
-        connections=connections,
-        start_time=t0,
-        stop_time=float(stop),
-        base_step=float(h),
-        macro_decimation=D,
-        n_steps=n_steps,
-        record=rec,
-        warnings=report.warnings,
-    )
+        return [(comp.name, v) for comp in components.values() for v in comp.model.outputs if _recordable(v)]
+    rec: list[tuple[str, VariableInfo]] = []
+    seen: set[tuple[str, str]] = set()
+    for pattern in record:
+        if any(ch in pattern for ch in "*?["):
+            found = _record_glob(pattern, components)
+        else:
+            found = _record_name(pattern, components, all_names, report)
+            if found is None:
+                continue
+        if not found:
+            report.add(f"record: pattern {pattern!r} matches no variable", "record")
+        for cname, v in found:
+            if (cname, v.name) not in seen:
+                seen.add((cname, v.name))
+                rec.append((cname, v))
+    return rec

@@ -1,0 +1,485 @@
+"""The co-simulation algorithm: the exchange plan and one step (libcosim's ``fixed_step_algorithm``).
+
+:class:`FixedStepAlgorithm` builds, from a checked :class:`~master.system.System` and its
+instances, the plan of which input is set from which output in which order (the *exchange*),
+and advances the system by one base tick (:meth:`FixedStepAlgorithm.step_tick`).  The
+execution (:mod:`master.run`) drives it: initialization, the step loop, pacing, teardown.
+Everything here is generic FMI 2.0 co-simulation; nothing knows what the FMUs model.
+
+Time grid
+---------
+Base step ``h`` (SSP ``osp:FixedStepAlgorithm baseStepSize``), component
+``i`` steps ``h_i = d_i*h`` (``osp:StepSizeHint``), macro step ``H = D*h`` with
+``D = lcm(d_i)``.  Time is always computed from an integer tick counter,
+``t_m = t0 + m*h`` -- never accumulated with ``+=``.  Component ``i`` calls
+``fmi2DoStep(t_m, d_i*h)`` at the ticks ``m`` that are multiples of ``d_i``.  One
+CSV row is written per macro step (``m`` multiple of ``D``), including ``t0``.
+
+Communication points are consistent ("algebraic pass")
+-----------------------------------------------------
+At ``t0`` (in Initialization Mode, and again after ``fmi2ExitInitializationMode``)
+and after every tick, the master runs an *exchange*: it walks the variable
+graph -- output -> input along connections, input -> output inside an FMU where
+``ModelStructure`` declares a direct dependency (``dependencies`` absent = on
+all inputs, ``""`` = none; in Initialization Mode ``InitialUnknowns`` is used
+where it lists the output) -- in topological order, setting each input from its
+source output and then reading the outputs that depend on it.  So all values at
+a communication point are consistent: a chain of direct-feedthrough FMUs passes
+a value through in the *same* instant, with no delay, under every algorithm.
+Calls are minimal: an input is set only when its value changed, an output is
+read only if its FMU stepped or one of its direct inputs changed since the
+last read.  A cycle of direct-feedthrough edges (a true algebraic loop) is
+solved by fixed-point iteration: set loop inputs, read loop outputs, until every
+loop output changes by at most ``LOOP_ATOL + LOOP_RTOL*|y|`` (1e-12 + 1e-9|y|),
+at most ``LOOP_MAX_ITER`` = 100 sweeps; otherwise :class:`MasterError` names the
+loop's variables.
+
+Delays: which value does an input hold *during* a step?
+-------------------------------------------------------
+FMI 2.0 co-simulation inputs are held constant over ``fmi2DoStep`` (we do not
+pass input derivatives).  For a connection ``j.y -> i.u`` and a step of ``i``
+from ``t_k`` to ``t_{k+1}``:
+
+============  ===============================================  ====================  =========
+algorithm     link                                              ``u`` during the step  delay
+============  ===============================================  ====================  =========
+jacobi        every link                                        ``y_j(t_k)``          1 step
+gauss-seidel  ``j`` before ``i`` in the order, same step size   ``y_j(t_{k+1})``      0
+gauss-seidel  ``j`` after ``i`` (or ``j == i``), same step size ``y_j(t_k)``          1 step
+both          ``j``, ``i`` with different step sizes            ``y_j(T)``, held      see below
+============  ===============================================  ====================  =========
+
+"1 step" = the receiver's step ``h_i``: the effect of ``y_j`` on ``i``'s *state*
+lags by one step (zero-order hold of the start value).  Values at the
+communication points are still consistent (algebraic pass above), so an output
+of ``i`` that depends *directly* on ``u`` shows ``y_j`` with no delay; the delay
+only enters through ``i``'s state.  Example, ramp -> gain -> gain -> hold (hold:
+``y(t_{k+1}) = u`` held during the step, no feedthrough): the gains' outputs
+equal ``2*ramp(t_k)``, ``6*ramp(t_k)`` at every ``t_k`` under both algorithms; the
+hold shows ``6*ramp(t_{k-1})`` under Jacobi and ``6*ramp(t_k)`` under Gauss-Seidel.
+
+Gauss-Seidel order: topological order of the component graph (edges
+source -> receiver, only between components with the same step size); a
+feedback cycle is broken at the first component (declaration order) whose
+outputs read inside the cycle have no direct feedthrough -- e.g. a plant whose
+outputs are states -- so that what it hands on after its step is final.  Before
+stepping ``i`` the master sets ``i``'s inputs from the components already
+stepped in this tick; after the step it reads the outputs that later components
+need.  (If ``j``'s output depends directly on an input fed by a later
+component, ``i`` sees it computed with that input still at ``t_k``.)  The order
+used is ``summary["order"]``; ``summary["delays"]`` lists every link's delay.
+
+Multi-rate: connections between components with different steps are
+exchanged only at their common communication points, multiples of
+``lcm(d_i, d_j)*h``: a fast component (e.g. plant and contact model at 1 ms)
+exchanges with its fast partners every sub-step and holds the slow
+components' outputs (e.g. a 9 ms controller) constant between their steps;
+the slow component sees the fast ones' outputs at its own step boundaries.
+"""
+
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from .errors import MasterError
+from .fmu import FmuInstance, VariableInfo
+from .graph import condensation_levels, gauss_seidel_order
+from .system import Component, Connection, System
+
+__all__ = ["FixedStepAlgorithm", "Runtime", "delay_table", "ALGORITHMS", "MODES",
+           "LOOP_RTOL", "LOOP_ATOL", "LOOP_MAX_ITER"]
+
+LOOP_RTOL = 1e-9
+LOOP_ATOL = 1e-12
+LOOP_MAX_ITER = 100
+ALGORITHMS = ("gauss-seidel", "jacobi")
+MODES = ("init", "step")  # Initialization Mode (InitialUnknowns) and stepping (ModelStructure/Outputs)
+
+
+# ----------------------------------------------------------------------------
+# the variable graph: one node per connected output and input
+# ----------------------------------------------------------------------------
+
+
+class _Out:
+    __slots__ = ("rt", "var", "value", "stale", "consumers", "periods", "recorded", "is_real", "key", "dep_in_step")
+
+    def __init__(self, rt: "Runtime", var: VariableInfo):
+        self.rt = rt
+        self.var = var
+        self.value: Any = None
+        self.stale = True
+        self.consumers: list[_In] = []
+        self.periods: list[int] = []
+        self.recorded = False
+        self.is_real = var.type == "Real"
+        self.key = f"{rt.name}.{var.name}"
+        self.dep_in_step: list[_In] = []
+
+    def needed(self, m: int, boundary: bool) -> bool:
+        if boundary and self.recorded:
+            return True
+        for p in self.periods:
+            if m % p == 0:
+                return True
+        return False
+
+
+class _In:
+    __slots__ = ("rt", "var", "source", "factor", "offset", "period", "value", "has_value", "dependents", "conn", "key")
+
+    def __init__(self, rt: "Runtime", var: VariableInfo, source: _Out, conn: Connection, period: int):
+        self.rt = rt
+        self.var = var
+        self.source = source
+        self.conn = conn
+        self.factor = conn.factor
+        self.offset = conn.offset
+        self.period = period
+        self.value: Any = None
+        self.has_value = False
+        self.dependents: dict[str, list[_Out]] = {"init": [], "step": []}
+        self.key = f"{rt.name}.{var.name}"
+
+    def source_value(self) -> Any:
+        v = self.source.value
+        if self.factor is not None or self.offset is not None:
+            v = (1.0 if self.factor is None else self.factor) * v + (0.0 if self.offset is None else self.offset)
+        return v
+
+
+class Runtime:
+    def __init__(self, comp: Component, inst: FmuInstance):
+        self.name = comp.name
+        self.comp = comp
+        self.inst = inst
+        self.d = comp.decimation
+        self.outs: dict[str, _Out] = {}
+        self.ins: dict[str, _In] = {}
+        self.lookahead_in: list[_In] = []
+        self.lookahead_out: list[_Out] = []
+        self.la_in_groups: list[_Group] = []
+        self.la_out_groups: list[_Group] = []
+
+
+class _Group:
+    """Nodes of one component and one type handled by one FMI call."""
+
+    __slots__ = ("rt", "type", "nodes", "batch", "n")
+
+    def __init__(self, rt: Runtime, type_: str, nodes: list):
+        self.rt = rt
+        self.type = type_
+        self.nodes = nodes
+        self.n = len(nodes)
+        self.batch = rt.inst.batch(type_, [x.var.vr for x in nodes])
+
+
+def _groups(nodes: Sequence) -> list[_Group]:
+    by: dict[tuple[int, str], list] = {}
+    order: list[tuple[int, str]] = []
+    for x in nodes:
+        k = (id(x.rt), x.var.type)
+        if k not in by:
+            by[k] = []
+            order.append(k)
+        by[k].append(x)
+    return [_Group(by[k][0].rt, by[k][0].var.type, by[k]) for k in order]
+
+
+@dataclass
+class _Loop:
+    inputs: list[_In]
+    outputs: list[_Out]
+    in_groups: list[_Group]
+    out_groups: list[_Group]
+    max_iterations: int = 0
+    solves: int = 0
+
+    @property
+    def names(self) -> list[str]:
+        return [x.key for x in self.outputs] + [x.key for x in self.inputs]
+
+
+@dataclass
+class _Stage:
+    set_groups: list[_Group] = field(default_factory=list)
+    get_groups: list[_Group] = field(default_factory=list)
+    loops: list[_Loop] = field(default_factory=list)
+
+
+# ----------------------------------------------------------------------------
+# the algorithm
+# ----------------------------------------------------------------------------
+
+
+class FixedStepAlgorithm:
+    """Gauss-Seidel or Jacobi stepping on the base tick grid, with consistent communication points.
+
+    Time is never stored here: every method that can fail takes the base tick ``m`` it works at
+    (``t_m = system.time_at(m)``), so an error names the time of the values concerned.
+    """
+
+    def __init__(self, system: System, algorithm: str):
+        self.system = system
+        self.algorithm = algorithm
+        self.h = system.base_step
+        self.D = system.macro_decimation
+        self.rts: dict[str, Runtime] = {}
+        self.order: list[Runtime] = []
+        self.plans: dict[str, list[_Stage]] = {}
+        self.loops: dict[str, list[_Loop]] = {mode: [] for mode in MODES}
+        self.ins: list[_In] = []
+        self.outs: list[_Out] = []
+        self.mode = "init"
+
+    # -- the exchange plan ----------------------------------------------------
+
+    def build(self, instances: dict[str, FmuInstance]) -> None:
+        """The variable graph, the exchange plan of each mode and the stepping order."""
+        for name, comp in self.system.components.items():
+            self.rts[name] = Runtime(comp, instances[name])
+        self._link_connections()
+        self._link_feedthrough()
+        for mode in MODES:
+            self.plans[mode] = self._plan(mode)
+        self.order = self._stepping_order()
+        if self.algorithm == "gauss-seidel":
+            self._link_lookahead()
+
+    def _out_node(self, rt: Runtime, var: VariableInfo) -> _Out:
+        o = rt.outs.get(var.name)
+        if o is None:
+            o = rt.outs[var.name] = _Out(rt, var)
+            self.outs.append(o)
+        return o
+
+    def _link_connections(self) -> None:
+        """One input node per connection, fed by its source's output node; recorded outputs are nodes too."""
+        for c in self.system.connections:
+            src, dst = self.rts[c.src], self.rts[c.dst]
+            o = self._out_node(src, c.src_var)
+            period = math.lcm(src.d, dst.d)
+            i = _In(dst, c.dst_var, o, c, period)
+            dst.ins[c.dst_var.name] = i
+            self.ins.append(i)
+            o.consumers.append(i)
+            if period not in o.periods:
+                o.periods.append(period)
+        for cname, var in self.system.record:
+            if var.causality == "output":
+                self._out_node(self.rts[cname], var).recorded = True
+
+    def _link_feedthrough(self) -> None:
+        """Input -> output edges inside each FMU where ModelStructure declares a direct dependency."""
+        for rt in self.rts.values():
+            model = rt.comp.model
+            for o in rt.outs.values():
+                for mode in MODES:
+                    for dep in model.depends_on(o.var.name, mode):
+                        i = rt.ins.get(dep)
+                        if i is not None:
+                            i.dependents[mode].append(o)
+                            if mode == "step":
+                                o.dep_in_step.append(i)
+
+    def _plan(self, mode: str) -> list[_Stage]:
+        nodes: list[Any] = list(self.outs) + list(self.ins)
+        succ: dict[Any, list[Any]] = {}
+        for o in self.outs:
+            succ[o] = list(o.consumers)
+        for i in self.ins:
+            succ[i] = list(i.dependents[mode])
+        stages: dict[int, _Stage] = {}
+        for level, members, cyc in condensation_levels(nodes, succ):
+            st = stages.setdefault(level, _Stage())
+            if cyc:
+                ins = [x for x in members if isinstance(x, _In)]
+                outs = [x for x in members if isinstance(x, _Out)]
+                loop = _Loop(ins, outs, _groups(ins), _groups(outs))
+                st.loops.append(loop)
+                self.loops[mode].append(loop)
+            else:
+                (x,) = members
+                (st.set_groups if isinstance(x, _In) else st.get_groups).append(x)
+        plan = []
+        for level in sorted(stages):
+            st = stages[level]
+            st.set_groups = _groups(st.set_groups)
+            st.get_groups = _groups(st.get_groups)
+            plan.append(st)
+        return plan
+
+    def _stepping_order(self) -> list[Runtime]:
+        """Gauss-Seidel order (same-rate edges only; see the module docstring); Jacobi uses it for reporting."""
+        edges = [(c.src, c.dst) for c in self.system.connections if self.rts[c.src].d == self.rts[c.dst].d]
+
+        def breaks_loop(name: str, remaining: set[str]) -> bool:
+            rt = self.rts[name]
+            for o in rt.outs.values():
+                for i in o.consumers:
+                    if i.rt.name in remaining and i.rt.name != name and o.dep_in_step:
+                        return False
+            return True
+
+        return [self.rts[n] for n in gauss_seidel_order(list(self.rts), edges, breaks_loop)]
+
+    def _link_lookahead(self) -> None:
+        """Gauss-Seidel: inputs fed by a same-rate component earlier in the order take its end-of-step value."""
+        pos = {rt.name: k for k, rt in enumerate(self.order)}
+        for i in self.ins:
+            src = i.source.rt
+            if src.d == i.rt.d and src is not i.rt and pos[src.name] < pos[i.rt.name]:
+                i.rt.lookahead_in.append(i)
+                if i.source not in src.lookahead_out:
+                    src.lookahead_out.append(i.source)
+        for rt in self.rts.values():
+            rt.la_in_groups = _groups(rt.lookahead_in)
+            rt.la_out_groups = _groups(rt.lookahead_out)
+
+    # -- value transfer -------------------------------------------------------
+
+    def _check_value(self, o: _Out, v: Any, m: int) -> None:
+        if o.is_real and not math.isfinite(v):
+            t = self.system.time_at(m)
+            raise MasterError(
+                f"component {o.rt.name!r} ({o.rt.comp.model.path.name}): output {o.var.name!r} is {v!r} "
+                f"at t={t:.9g} s",
+                component=o.rt.name,
+                call="check",
+                time=t,
+                variable=o.var.name,
+                fmu_messages=list(o.rt.inst.messages)[-20:],
+            )
+
+    def _read(self, g: _Group, positions: list[int] | None, m: int) -> None:
+        """Read outputs whose values are those at tick ``m``."""
+        vals = g.rt.inst.get_batch(g.batch, positions)
+        nodes = g.nodes
+        idx = range(g.n) if positions is None else positions
+        for v, p in zip(vals, idx):
+            o = nodes[p]
+            self._check_value(o, v, m)
+            o.value = v
+            o.stale = False
+
+    def _set_inputs(self, groups: list[_Group], m: int, force: bool = False) -> None:
+        mode = self.mode
+        for g in groups:
+            positions: list[int] = []
+            values: list[Any] = []
+            for p, i in enumerate(g.nodes):
+                if m % i.period:
+                    continue
+                v = i.source_value()
+                if i.has_value and v == i.value and not force:
+                    continue
+                i.value = v
+                i.has_value = True
+                positions.append(p)
+                values.append(v)
+                for o in i.dependents[mode]:
+                    o.stale = True
+            if positions:
+                g.rt.inst.set_batch(g.batch, values, None if len(positions) == g.n else positions)
+
+    def _get_outputs(self, groups: list[_Group], m: int, boundary: bool) -> None:
+        for g in groups:
+            positions = [p for p, o in enumerate(g.nodes) if o.stale and o.needed(m, boundary)]
+            if positions:
+                self._read(g, None if len(positions) == g.n else positions, m)
+
+    def _solve_loop(self, loop: _Loop, m: int) -> None:
+        for g in loop.out_groups:  # start from the current outputs
+            positions = [p for p, o in enumerate(g.nodes) if o.stale]
+            if positions:
+                self._read(g, None if len(positions) == g.n else positions, m)
+        last_res = math.inf
+        for it in range(1, LOOP_MAX_ITER + 1):
+            old = [o.value for o in loop.outputs]
+            self._set_inputs(loop.in_groups, m)
+            for g in loop.out_groups:
+                self._read(g, None, m)
+            converged = True
+            worst = 0.0
+            for o, prev in zip(loop.outputs, old):
+                if o.is_real:
+                    d = abs(o.value - prev)
+                    if d > LOOP_ATOL + LOOP_RTOL * abs(o.value):
+                        converged = False
+                    worst = max(worst, d)
+                elif o.value != prev:
+                    converged = False
+                    worst = math.inf
+            last_res = worst
+            if converged:
+                loop.solves += 1
+                loop.max_iterations = max(loop.max_iterations, it)
+                return
+        t = self.system.time_at(m)
+        raise MasterError(
+            f"algebraic loop did not converge at t={t:.9g} s after {LOOP_MAX_ITER} fixed-point iterations "
+            f"(last change {last_res:.3g}, tolerance {LOOP_ATOL:g} + {LOOP_RTOL:g}*|y|); "
+            f"loop variables: {', '.join(loop.names)}",
+            component=loop.outputs[0].rt.name if loop.outputs else "",
+            call="algebraic loop",
+            time=t,
+        )
+
+    def exchange(self, m: int, boundary: bool) -> None:
+        """Make values consistent at tick ``m`` (see module docstring)."""
+        for st in self.plans[self.mode]:
+            if st.set_groups:
+                self._set_inputs(st.set_groups, m)
+            if st.get_groups:
+                self._get_outputs(st.get_groups, m, boundary)
+            for loop in st.loops:
+                self._solve_loop(loop, m)
+
+    # -- stepping -------------------------------------------------------------
+
+    def step_tick(self, m: int) -> None:
+        """All due components step from ``t_m``; then the exchange at ``t_{m+1}``."""
+        t = self.system.time_at(m)
+        gs = self.algorithm == "gauss-seidel"
+        for rt in self.order:
+            if m % rt.d:
+                continue
+            if gs and rt.la_in_groups:
+                self._set_inputs(rt.la_in_groups, m)
+            self._step_component(rt, t)
+            if gs and rt.la_out_groups:
+                for g in rt.la_out_groups:
+                    self._read(g, None, m + rt.d)  # these values are at the end of rt's step
+        self.exchange(m + 1, (m + 1) % self.D == 0)
+
+    def _step_component(self, rt: Runtime, t: float) -> None:
+        """One ``fmi2DoStep`` of ``rt`` from ``t``: the one place where a step's FMI status becomes an
+        outcome (today: anything but fmi2OK raises :class:`MasterError` in :meth:`FmuInstance.do_step`)."""
+        rt.inst.do_step(t, rt.d * self.h)
+        for o in rt.outs.values():
+            o.stale = True
+
+
+def delay_table(system: System, algorithm: str, order: Sequence[str]) -> list[dict[str, Any]]:
+    """Per connection: how many receiver steps the value lags during a step (see module docstring)."""
+    pos = {n: k for k, n in enumerate(order)}
+    h = system.base_step
+    out = []
+    for c in system.connections:
+        ds, dd = system.components[c.src].decimation, system.components[c.dst].decimation
+        if ds != dd:
+            period = math.lcm(ds, dd) * h
+            out.append({"connection": c.label, "delay_steps": 1, "held_for_s": period,
+                        "why": f"different step sizes ({ds * h:g} s -> {dd * h:g} s): exchanged every {period:g} s, held in between"})
+        elif algorithm == "gauss-seidel" and c.src != c.dst and pos[c.src] < pos[c.dst]:
+            out.append({"connection": c.label, "delay_steps": 0, "held_for_s": dd * h,
+                        "why": f"gauss-seidel: {c.src} steps before {c.dst}, which reads its end-of-step value"})
+        else:
+            why = ("jacobi: every component reads values from the start of the step" if algorithm == "jacobi"
+                   else f"gauss-seidel: {c.src} steps after {c.dst} (feedback), start-of-step value")
+            out.append({"connection": c.label, "delay_steps": 1, "held_for_s": dd * h, "why": why})
+    return out
