@@ -8,7 +8,8 @@ Public API::
     result = run_system("system.ssp", "out/", stop_time=2.0)   # -> RunResult
     result.summary["status"], result["plant.q1"]
 
-* :func:`run_system` -- check, initialize and co-simulate (``master.run``)
+* :func:`run_system` -- check, initialize and co-simulate (``master.run``, the execution;
+  the algorithm is ``master.algorithm``, observers ``master.observers``, results ``master.results``)
 * :func:`inspect` -- describe an FMU or SSP system (``master.inspect``)
 * :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
 * :func:`load_system` -- only the checks before time zero (``master.system``)

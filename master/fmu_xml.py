@@ -168,36 +168,12 @@ def patch_model_description(
     root = etree.fromstring(read_model_description_xml(fmu_path))
     svs, index = _variables(root)
     fmu = str(fmu_path)
-
     for name, text in (descriptions or {}).items():
         if name not in index:
             raise KeyError(f"{fmu}: description given for unknown variable {name!r}; variables are {sorted(index)}")
         svs[index[name] - 1].set("description", text)
-
     if units:
-        unit_defs = root.find("UnitDefinitions")
-        if unit_defs is None:
-            unit_defs = etree.Element("UnitDefinitions")
-            _insert_in_order(root, unit_defs, _MD_CHILD_ORDER)
-        known = {u.get("name") for u in unit_defs.findall("Unit")}
-        for name, unit in units.items():
-            if name not in index:
-                raise KeyError(f"{fmu}: unit given for unknown variable {name!r}; variables are {sorted(index)}")
-            sv = svs[index[name] - 1]
-            real = sv.find("Real")
-            if real is None:
-                kind = next((c.tag for c in sv if c.tag in _TYPE_TAGS), "?")
-                raise ValueError(f"{fmu}: variable {name!r} is {kind}; FMI 2.0 allows units on Real variables only")
-            real.set("unit", unit)
-            if unit not in known:
-                definition = etree.SubElement(unit_defs, "Unit", name=unit)
-                exponents = (base_units or {}).get(unit)
-                if exponents:
-                    etree.SubElement(definition, "BaseUnit",
-                                     {k: (str(int(v)) if float(v).is_integer() else repr(float(v)))
-                                      for k, v in exponents.items() if v})
-                known.add(unit)
-
+        _set_units(root, svs, index, units, base_units or {}, fmu)
     if dependencies or initial_dependencies:
         structure = root.find("ModelStructure")
         if structure is None:
@@ -207,9 +183,40 @@ def patch_model_description(
             _set_unknowns(structure, "Outputs", dependencies, svs, index, fmu, create_missing=False)
         if initial_dependencies:
             _set_unknowns(structure, "InitialUnknowns", initial_dependencies, svs, index, fmu, create_missing=True)
-
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    _replace_model_description(fmu_path, target, xml)
+    return target
 
+
+def _set_units(root: etree._Element, svs: list, index: Mapping[str, int], units: Mapping[str, str],
+               base_units: Mapping[str, Mapping[str, float]], fmu: str) -> None:
+    """``<Real unit=...>`` on each named variable and one ``UnitDefinitions/Unit`` per new unit."""
+    unit_defs = root.find("UnitDefinitions")
+    if unit_defs is None:
+        unit_defs = etree.Element("UnitDefinitions")
+        _insert_in_order(root, unit_defs, _MD_CHILD_ORDER)
+    known = {u.get("name") for u in unit_defs.findall("Unit")}
+    for name, unit in units.items():
+        if name not in index:
+            raise KeyError(f"{fmu}: unit given for unknown variable {name!r}; variables are {sorted(index)}")
+        sv = svs[index[name] - 1]
+        real = sv.find("Real")
+        if real is None:
+            kind = next((c.tag for c in sv if c.tag in _TYPE_TAGS), "?")
+            raise ValueError(f"{fmu}: variable {name!r} is {kind}; FMI 2.0 allows units on Real variables only")
+        real.set("unit", unit)
+        if unit not in known:
+            definition = etree.SubElement(unit_defs, "Unit", name=unit)
+            exponents = base_units.get(unit)
+            if exponents:
+                etree.SubElement(definition, "BaseUnit",
+                                 {k: (str(int(v)) if float(v).is_integer() else repr(float(v)))
+                                  for k, v in exponents.items() if v})
+            known.add(unit)
+
+
+def _replace_model_description(fmu_path: Path, target: Path, xml: bytes) -> None:
+    """Write ``target``: the FMU's members with ``xml`` as modelDescription.xml (temp file, then move)."""
     fd, tmp_name = tempfile.mkstemp(suffix=".fmu", dir=str(target.parent))
     os.close(fd)
     try:
@@ -224,4 +231,3 @@ def patch_model_description(
         if os.path.exists(tmp_name):
             os.unlink(tmp_name)
         raise
-    return target

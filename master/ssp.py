@@ -51,7 +51,7 @@ boost property trees), so the writer always uses exactly these prefixes.
 As in libcosim's ``fixed_step_algorithm``, ``baseStepSize`` is the *finest*
 step and a component's ``StepSizeHint`` must be a multiple of it (its
 "decimation factor"); libcosim rounds a non-multiple down with a warning, we
-report it as an error.  The macro step of :mod:`master.run` is the least common
+report it as an error.  The macro step of :mod:`master.algorithm` is the least common
 multiple of all component steps.
 
 Our own annotation (ignored by libcosim): inputs that may stay unconnected and
@@ -406,100 +406,10 @@ def read_ssp(path: str | os.PathLike) -> SystemSpec:
             )
             report.raise_if_problems()
         spec.name = root.get("name", "System")
-
         de = root.find("ssd:DefaultExperiment", NS)
         if de is not None:
-            start = _float_attr(de, "startTime", ssd_label, report)
-            spec.start_time = 0.0 if start is None else start
-            spec.stop_time = _float_attr(de, "stopTime", ssd_label, report)
-            for el in _annotations(de, OSP_ANNOTATION_TYPE):
-                if el.tag == _q("osp", "Algorithm"):
-                    for alg in el:
-                        if not isinstance(alg.tag, str):
-                            continue
-                        if alg.tag == _q("osp", "FixedStepAlgorithm"):
-                            spec.step_size = _float_attr(alg, "baseStepSize", ssd_label, report)
-                        else:
-                            report.add(f"unknown OSP algorithm {alg.tag!r}", _where(ssd_label, alg))
-            for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
-                if el.tag == _q("cf", "Algorithm"):
-                    name = el.get("name")
-                    if name not in ("gauss-seidel", "jacobi"):
-                        report.add(f"cf:Algorithm name={name!r}: expected 'gauss-seidel' or 'jacobi'",
-                                   _where(ssd_label, el))
-                    else:
-                        spec.algorithm = name
-
-        system = root.find("ssd:System", NS)
-        if system is None:
-            report.add("no ssd:System element", where)
-            report.raise_if_problems()
-        if system.find("ssd:Connectors/ssd:Connector", NS) is not None:
-            report.add("system-level connectors are not supported (connect components directly)", _where(ssd_label, system))
-        spec.system_parameters = _parse_bindings(system, ssd_path, report, ssd_label)
-
-        elements = system.find("ssd:Elements", NS)
-        for el in (elements if elements is not None else []):
-            if not isinstance(el.tag, str):
-                continue
-            if el.tag != _q("ssd", "Component"):
-                report.add(f"element {etree.QName(el).localname} {el.get('name')!r} is not supported (only ssd:Component)", _where(ssd_label, el))
-                continue
-            name, source = el.get("name"), el.get("source")
-            if not name or not source:
-                report.add("ssd:Component needs 'name' and 'source'", _where(ssd_label, el))
-                continue
-            ctype = el.get("type", "application/x-fmu-sharedlibrary")
-            if ctype != "application/x-fmu-sharedlibrary":
-                report.add(f"component type {ctype!r} is not supported (need an FMU)", _where(ssd_label, el), name)
-            comp = ComponentSpec(name=name, source=source)
-            comp.fmu_path = (ssd_path.parent / source).resolve() if "://" not in source else None
-            if "://" in source and not source.startswith("file:"):
-                report.add(f"FMU source {source!r} is not a relative path", _where(ssd_label, el), name)
-            for c in el.findall("ssd:Connectors/ssd:Connector", NS):
-                cname, kind = c.get("name"), c.get("kind")
-                if not cname or kind not in KINDS:
-                    report.add(f"connector {cname!r} has bad kind {kind!r} (expected one of {KINDS})", _where(ssd_label, c), name)
-                    continue
-                ctyp, unit = None, None
-                for t in TYPES:
-                    te = c.find(f"ssc:{t}", NS)
-                    if te is not None:
-                        ctyp, unit = t, te.get("unit")
-                        break
-                for t in ("Enumeration", "Binary"):
-                    if c.find(f"ssc:{t}", NS) is not None:
-                        report.add(f"connector type {t} is not supported", _where(ssd_label, c), name, cname)
-                comp.connectors.append(ConnectorSpec(cname, kind, ctyp, unit))
-            comp.parameters = _parse_bindings(el, ssd_path, report, ssd_label)
-            for a in _annotations(el, OSP_ANNOTATION_TYPE):
-                if a.tag == _q("osp", "StepSizeHint"):
-                    comp.step_size = _float_attr(a, "value", ssd_label, report)
-            for a in _annotations(el, COOPFMU_ANNOTATION_TYPE):
-                if a.tag == _q("cf", "UseStartValues"):
-                    names = a.get("inputs")
-                    comp.use_start_values = "all" if names is None else set(names.split())
-            spec.components.append(comp)
-
-        for c in system.findall("ssd:Connections/ssd:Connection", NS):
-            se, sc, ee, ec = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
-            if not se or not ee:
-                report.add("connections to system-level connectors are not supported (startElement/endElement missing)", _where(ssd_label, c))
-                continue
-            if not sc or not ec:
-                report.add("ssd:Connection needs startConnector and endConnector", _where(ssd_label, c))
-                continue
-            conn = ConnectionSpec(se, sc, ee, ec, origin=_where(ssd_label, c))
-            lt = c.find("ssc:LinearTransformation", NS)
-            if lt is not None:
-                f = _float_attr(lt, "factor", ssd_label, report)
-                o = _float_attr(lt, "offset", ssd_label, report)
-                conn.factor = 1.0 if f is None else f
-                conn.offset = 0.0 if o is None else o
-            for t in ("BooleanMappingTransformation", "IntegerMappingTransformation", "EnumerationMappingTransformation"):
-                if c.find(f"ssc:{t}", NS) is not None:
-                    report.add(f"ssc:{t} is not supported", _where(ssd_label, c))
-            spec.connections.append(conn)
+            _read_default_experiment(de, spec, ssd_label, report)
+        _read_system(root, spec, where, ssd_label, report)
     except BaseException:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -509,6 +419,121 @@ def read_ssp(path: str | os.PathLike) -> SystemSpec:
             shutil.rmtree(tmp, ignore_errors=True)
         report.raise_if_problems()
     return spec
+
+
+def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, report: CheckReport) -> None:
+    """Start/stop time, ``osp:FixedStepAlgorithm`` base step and ``cf:Algorithm``."""
+    start = _float_attr(de, "startTime", label, report)
+    spec.start_time = 0.0 if start is None else start
+    spec.stop_time = _float_attr(de, "stopTime", label, report)
+    for el in _annotations(de, OSP_ANNOTATION_TYPE):
+        if el.tag == _q("osp", "Algorithm"):
+            for alg in el:
+                if not isinstance(alg.tag, str):
+                    continue
+                if alg.tag == _q("osp", "FixedStepAlgorithm"):
+                    spec.step_size = _float_attr(alg, "baseStepSize", label, report)
+                else:
+                    report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
+    for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
+        if el.tag == _q("cf", "Algorithm"):
+            name = el.get("name")
+            if name not in ("gauss-seidel", "jacobi"):
+                report.add(f"cf:Algorithm name={name!r}: expected 'gauss-seidel' or 'jacobi'", _where(label, el))
+            else:
+                spec.algorithm = name
+
+
+def _read_system(root: etree._Element, spec: SystemSpec, where: str, label: Path, report: CheckReport) -> None:
+    """The ``ssd:System``: system-level bindings, components, connections."""
+    system = root.find("ssd:System", NS)
+    if system is None:
+        report.add("no ssd:System element", where)
+        report.raise_if_problems()
+    if system.find("ssd:Connectors/ssd:Connector", NS) is not None:
+        report.add("system-level connectors are not supported (connect components directly)", _where(label, system))
+    spec.system_parameters = _parse_bindings(system, spec.ssd_path, report, label)
+    elements = system.find("ssd:Elements", NS)
+    for el in (elements if elements is not None else []):
+        if not isinstance(el.tag, str):
+            continue
+        if el.tag != _q("ssd", "Component"):
+            report.add(f"element {etree.QName(el).localname} {el.get('name')!r} is not supported (only ssd:Component)", _where(label, el))
+            continue
+        comp = _read_component(el, spec.ssd_path, label, report)
+        if comp is not None:
+            spec.components.append(comp)
+    for c in system.findall("ssd:Connections/ssd:Connection", NS):
+        conn = _read_connection(c, label, report)
+        if conn is not None:
+            spec.connections.append(conn)
+
+
+def _read_component(el: etree._Element, ssd_path: Path, label: Path, report: CheckReport) -> ComponentSpec | None:
+    """One ``ssd:Component``: FMU source, connectors, bindings, step size hint, ``cf:UseStartValues``."""
+    name, source = el.get("name"), el.get("source")
+    if not name or not source:
+        report.add("ssd:Component needs 'name' and 'source'", _where(label, el))
+        return None
+    ctype = el.get("type", "application/x-fmu-sharedlibrary")
+    if ctype != "application/x-fmu-sharedlibrary":
+        report.add(f"component type {ctype!r} is not supported (need an FMU)", _where(label, el), name)
+    comp = ComponentSpec(name=name, source=source)
+    comp.fmu_path = (ssd_path.parent / source).resolve() if "://" not in source else None
+    if "://" in source and not source.startswith("file:"):
+        report.add(f"FMU source {source!r} is not a relative path", _where(label, el), name)
+    for c in el.findall("ssd:Connectors/ssd:Connector", NS):
+        connector = _read_connector(c, name, label, report)
+        if connector is not None:
+            comp.connectors.append(connector)
+    comp.parameters = _parse_bindings(el, ssd_path, report, label)
+    for a in _annotations(el, OSP_ANNOTATION_TYPE):
+        if a.tag == _q("osp", "StepSizeHint"):
+            comp.step_size = _float_attr(a, "value", label, report)
+    for a in _annotations(el, COOPFMU_ANNOTATION_TYPE):
+        if a.tag == _q("cf", "UseStartValues"):
+            names = a.get("inputs")
+            comp.use_start_values = "all" if names is None else set(names.split())
+    return comp
+
+
+def _read_connector(c: etree._Element, component: str, label: Path, report: CheckReport) -> ConnectorSpec | None:
+    cname, kind = c.get("name"), c.get("kind")
+    if not cname or kind not in KINDS:
+        report.add(f"connector {cname!r} has bad kind {kind!r} (expected one of {KINDS})", _where(label, c), component)
+        return None
+    ctyp, unit = None, None
+    for t in TYPES:
+        te = c.find(f"ssc:{t}", NS)
+        if te is not None:
+            ctyp, unit = t, te.get("unit")
+            break
+    for t in ("Enumeration", "Binary"):
+        if c.find(f"ssc:{t}", NS) is not None:
+            report.add(f"connector type {t} is not supported", _where(label, c), component, cname)
+    return ConnectorSpec(cname, kind, ctyp, unit)
+
+
+def _read_connection(c: etree._Element, label: Path, report: CheckReport) -> ConnectionSpec | None:
+    """One component-to-component ``ssd:Connection`` with its optional linear transformation."""
+    se, sc, ee, ec = (c.get(k) for k in ("startElement", "startConnector", "endElement", "endConnector"))
+    if not se or not ee:
+        report.add("connections to system-level connectors are not supported (startElement/endElement missing)", _where(label, c))
+        return None
+    if not sc or not ec:
+        report.add("ssd:Connection needs startConnector and endConnector", _where(label, c))
+        return None
+    conn = ConnectionSpec(se, sc, ee, ec, origin=_where(label, c))
+    lt = c.find("ssc:LinearTransformation", NS)
+    if lt is not None:
+        f = _float_attr(lt, "factor", label, report)
+        o = _float_attr(lt, "offset", label, report)
+        conn.factor = 1.0 if f is None else f
+        conn.offset = 0.0 if o is None else o
+    for t in ("BooleanMappingTransformation", "IntegerMappingTransformation", "EnumerationMappingTransformation"):
+        if c.find(f"ssc:{t}", NS) is not None:
+            report.add(f"ssc:{t} is not supported", _where(label, c))
+    return conn
 
 
 # ----------------------------------------------------------------------------
@@ -558,9 +583,35 @@ def write_ssp(
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    copies = _resource_names(system.components)
+    nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "cf")}
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
+    root.set("version", "1.0")
+    root.set("name", system.name)
+    sysel = etree.SubElement(root, _q("ssd", "System"), name=system.name)
+    if system.system_parameters:
+        _write_bindings(sysel, _param_list(system.system_parameters), {})
+    elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+    for comp in system.components:
+        _write_component(elements, comp, copies, connectors)
+    if system.connections:
+        _write_connections(sysel, system.connections)
+    _write_default_experiment(root, system)
+    xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr(SSD_NAME, xml)
+        for src, arc in copies.items():
+            zf.write(src, arc)
+    os.replace(tmp, path)
+    return path
+
+
+def _resource_names(components: Iterable[ComponentSpec]) -> dict[Path, str]:
+    """FMU file -> its name in the archive (``resources/x.fmu``, ``x_2.fmu`` when names collide)."""
     copies: dict[Path, str] = {}
     used: set[str] = set()
-    for comp in system.components:
+    for comp in components:
         src = Path(comp.fmu_path or comp.source).resolve()
         if not src.is_file():
             raise FileNotFoundError(f"component {comp.name!r}: FMU {src} not found")
@@ -573,78 +624,84 @@ def write_ssp(
                 base = f"{stem}_{n}{suffix}"
             used.add(base)
             copies[src] = f"resources/{base}"
+    return copies
 
-    nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "cf")}
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
-    root.set("version", "1.0")
-    root.set("name", system.name)
-    sysel = etree.SubElement(root, _q("ssd", "System"), name=system.name)
 
-    if system.system_parameters:
-        _write_bindings(sysel, _param_list(system.system_parameters), {})
+def _auto_connectors(comp: ComponentSpec, variables: dict) -> list[ConnectorSpec]:
+    """The given connectors plus one per FMU input/output and per bound parameter (libcosim needs them)."""
+    conns: list[ConnectorSpec] = list(comp.connectors)
+    have = {c.name for c in conns}
+    for name, (caus, typ, unit) in variables.items():
+        if caus in ("input", "output") and name not in have and typ in TYPES:
+            conns.append(ConnectorSpec(name, caus, typ, unit))
+            have.add(name)
+    for p in _param_list(comp.parameters):
+        if p.name in variables and p.name not in have:
+            caus, typ, unit = variables[p.name]
+            if typ in TYPES:
+                conns.append(ConnectorSpec(p.name, "parameter" if caus == "parameter" else caus, typ, unit))
+                have.add(p.name)
+    return conns
 
-    elements = etree.SubElement(sysel, _q("ssd", "Elements"))
-    for comp in system.components:
-        src = Path(comp.fmu_path or comp.source).resolve()
-        variables = _fmu_variables(src)
-        cel = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=copies[src])
-        cel.set("type", "application/x-fmu-sharedlibrary")
-        conns: list[ConnectorSpec] = list(comp.connectors)
-        if connectors == "auto":
-            have = {c.name for c in conns}
-            for name, (caus, typ, unit) in variables.items():
-                if caus in ("input", "output") and name not in have and typ in TYPES:
-                    conns.append(ConnectorSpec(name, caus, typ, unit))
-                    have.add(name)
-            for p in _param_list(comp.parameters):
-                if p.name in variables and p.name not in have:
-                    caus, typ, unit = variables[p.name]
-                    if typ in TYPES:
-                        conns.append(ConnectorSpec(p.name, "parameter" if caus == "parameter" else caus, typ, unit))
-                        have.add(p.name)
-        if conns:
-            cs = etree.SubElement(cel, _q("ssd", "Connectors"))
-            for c in conns:
-                ce = etree.SubElement(cs, _q("ssd", "Connector"), name=c.name, kind=c.kind)
-                typ = c.type or (variables[c.name][1] if c.name in variables else None)
-                if typ in TYPES:
-                    te = etree.SubElement(ce, _q("ssc", typ))
-                    unit = c.unit if c.unit is not None else (variables[c.name][2] if c.name in variables else None)
-                    if unit and typ == "Real":
-                        te.set("unit", unit)
-        if comp.parameters:
-            _write_bindings(cel, _param_list(comp.parameters), variables)
-        ann = []
-        if comp.step_size is not None:
-            ann.append((OSP_ANNOTATION_TYPE, _q("osp", "StepSizeHint"), {"value": _fmt(comp.step_size)}))
-        if comp.use_start_values is not None:
-            attrs = {} if comp.use_start_values == "all" else {"inputs": " ".join(sorted(comp.use_start_values))}
-            ann.append((COOPFMU_ANNOTATION_TYPE, _q("cf", "UseStartValues"), attrs))
-        if ann:
-            anns = etree.SubElement(cel, _q("ssd", "Annotations"))
-            for type_, tag, attrs in ann:
-                a = etree.SubElement(anns, _q("ssc", "Annotation"), type=type_)
-                etree.SubElement(a, tag, **attrs)
 
-    if system.connections:
-        cs = etree.SubElement(sysel, _q("ssd", "Connections"))
-        for c in system.connections:
-            ce = etree.SubElement(
-                cs,
-                _q("ssd", "Connection"),
-                startElement=c.start_element,
-                startConnector=c.start_connector,
-                endElement=c.end_element,
-                endConnector=c.end_connector,
+def _write_connectors(cel: etree._Element, conns: list[ConnectorSpec], variables: dict) -> None:
+    cs = etree.SubElement(cel, _q("ssd", "Connectors"))
+    for c in conns:
+        ce = etree.SubElement(cs, _q("ssd", "Connector"), name=c.name, kind=c.kind)
+        typ = c.type or (variables[c.name][1] if c.name in variables else None)
+        if typ in TYPES:
+            te = etree.SubElement(ce, _q("ssc", typ))
+            unit = c.unit if c.unit is not None else (variables[c.name][2] if c.name in variables else None)
+            if unit and typ == "Real":
+                te.set("unit", unit)
+
+
+def _write_component(elements: etree._Element, comp: ComponentSpec, copies: dict[Path, str], connectors: str) -> None:
+    """One ``ssd:Component``: connectors, bindings, ``osp:StepSizeHint``, ``cf:UseStartValues``."""
+    src = Path(comp.fmu_path or comp.source).resolve()
+    variables = _fmu_variables(src)
+    cel = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=copies[src])
+    cel.set("type", "application/x-fmu-sharedlibrary")
+    conns = _auto_connectors(comp, variables) if connectors == "auto" else list(comp.connectors)
+    if conns:
+        _write_connectors(cel, conns, variables)
+    if comp.parameters:
+        _write_bindings(cel, _param_list(comp.parameters), variables)
+    ann = []
+    if comp.step_size is not None:
+        ann.append((OSP_ANNOTATION_TYPE, _q("osp", "StepSizeHint"), {"value": _fmt(comp.step_size)}))
+    if comp.use_start_values is not None:
+        attrs = {} if comp.use_start_values == "all" else {"inputs": " ".join(sorted(comp.use_start_values))}
+        ann.append((COOPFMU_ANNOTATION_TYPE, _q("cf", "UseStartValues"), attrs))
+    if ann:
+        anns = etree.SubElement(cel, _q("ssd", "Annotations"))
+        for type_, tag, attrs in ann:
+            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=type_)
+            etree.SubElement(a, tag, **attrs)
+
+
+def _write_connections(sysel: etree._Element, connections: Iterable[ConnectionSpec]) -> None:
+    cs = etree.SubElement(sysel, _q("ssd", "Connections"))
+    for c in connections:
+        ce = etree.SubElement(
+            cs,
+            _q("ssd", "Connection"),
+            startElement=c.start_element,
+            startConnector=c.start_connector,
+            endElement=c.end_element,
+            endConnector=c.end_connector,
+        )
+        if c.factor is not None or c.offset is not None:
+            etree.SubElement(
+                ce,
+                _q("ssc", "LinearTransformation"),
+                factor=_fmt(1.0 if c.factor is None else c.factor),
+                offset=_fmt(0.0 if c.offset is None else c.offset),
             )
-            if c.factor is not None or c.offset is not None:
-                etree.SubElement(
-                    ce,
-                    _q("ssc", "LinearTransformation"),
-                    factor=_fmt(1.0 if c.factor is None else c.factor),
-                    offset=_fmt(0.0 if c.offset is None else c.offset),
-                )
 
+
+def _write_default_experiment(root: etree._Element, system: SystemSpec) -> None:
+    """Start/stop time, ``osp:FixedStepAlgorithm`` base step and ``cf:Algorithm``."""
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(system.start_time))
     if system.stop_time is not None:
         de.set("stopTime", _fmt(system.stop_time))
@@ -657,15 +714,6 @@ def write_ssp(
         if system.algorithm is not None:
             a = etree.SubElement(anns, _q("ssc", "Annotation"), type=COOPFMU_ANNOTATION_TYPE)
             etree.SubElement(a, _q("cf", "Algorithm"), name=system.algorithm)
-
-    xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr(SSD_NAME, xml)
-        for src, arc in copies.items():
-            zf.write(src, arc)
-    os.replace(tmp, path)
-    return path
 
 
 def _param_list(values: Iterable[ParameterValue] | Mapping[str, Any]) -> list[ParameterValue]:
