@@ -682,7 +682,7 @@ def test_fmus_load_after_another_of_the_same_build_was_freed_and_deleted(built_f
         assert np.array_equal(rows(out, f"{model}-{n}")[1], rows(reference, model)[1]), model
 
 
-_SOURCE_DIRS = ("plant", "controller", "observer", "fmus", "coopfmu", "master")
+_SOURCE_DIRS = ("foundation", "plant", "controller", "observer", "fmus", "coopfmu", "master")
 
 
 def copy_sources(dst: Path) -> Path:
