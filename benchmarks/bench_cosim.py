@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coopfmu import circle_signals as sig
-from coopfmu import params as P
+from foundation.signals import circle as sig
+from foundation import params as P
 from coopfmu.circle_cosim import run_circle_cosim
 from coopfmu.reference import run_reference
 from fmus.build import build_all

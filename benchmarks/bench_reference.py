@@ -35,7 +35,7 @@ import pinocchio as pin  # noqa: E402
 import coopfmu.reference as reference  # noqa: E402
 from controller.hybrid import HybridController  # noqa: E402
 from controller.trajectory import CircleTask  # noqa: E402
-from coopfmu.params import load  # noqa: E402
+from foundation.params import load  # noqa: E402
 from observer.velocity import VelocityObserver  # noqa: E402
 from plant.arm import ArmDynamics  # noqa: E402
 from plant.contact import ContactModel  # noqa: E402

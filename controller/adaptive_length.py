@@ -43,7 +43,8 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-SENSING_MODES = ("oracle", "force")
+from foundation.params import SENSING_MODES, active_squeeze_force_N
+
 FORCE_DIRECTIONS = ("per_robot", "combined")
 
 #: Below this force magnitude (N) the force direction, hence eps in force mode, is undefined.
@@ -254,15 +255,6 @@ class AdaptiveLengthParameters:
     def rotation_rate_rad_s(self, t_s: float) -> float:
         """``dphi_o^d/dt`` at ``t_s``."""
         return desired_rotation_rate_rad_s(t_s, self.excitation_amplitude_rad_per_s, self.excitation_period_s)
-
-
-def active_squeeze_force_N(params: Mapping[str, Any]) -> float:
-    """The squeeze ``F_sq`` (N) of the selected sensing mode, ``sensing.<mode>.squeeze_force_N`` (f^d = -F_sq)."""
-    sensing = params["sensing"]
-    mode = sensing["mode"]
-    if mode not in SENSING_MODES:
-        raise ValueError(f"sensing.mode must be one of {SENSING_MODES}, got {mode!r}")
-    return float(sensing[mode]["squeeze_force_N"])
 
 
 class ControllerOutputs(NamedTuple):

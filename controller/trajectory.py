@@ -15,7 +15,7 @@ All positions are in the world frame W [m]; joint references in rad, rad/s, rad/
 
 Example::
 
-    params = coopfmu.params.load("circle")
+    params = foundation.params.load("circle")
     task = CircleTask(params)
     task.check_reachable()                     # raises InverseKinematicsError before a run
     ref = task.robot_reference("A465", 2.5)    # ref.q_d, ref.qd_dot, ...
@@ -27,7 +27,7 @@ from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
-from coopfmu.params import robot_names
+from foundation.params import robot_names
 from plant.robot import InverseKinematicsError, RobotModel, robot_models
 
 FULL_TURN_RAD = 2.0 * math.pi
@@ -82,7 +82,7 @@ class CircleTask:
     """The circle task of spec §4 for all robots of a parameter set.
 
     Args:
-        params: nested parameters from :func:`coopfmu.params.load`.
+        params: nested parameters from :func:`foundation.params.load`.
         models: kinematic models keyed by robot name; built from ``params`` when omitted. Only their
             kinematics are used, so a mass-scaled nominal model gives the same references.
     """

@@ -5,7 +5,7 @@ from typing import Any, Mapping
 
 from master.ssp import ParameterValue, infer_type
 
-from . import params as P
+from foundation import params as P
 
 
 def adapter_bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | None = None) -> list[ParameterValue]:

@@ -1,7 +1,7 @@
 """Per-robot figures of a circle run (spec §6), computed from recorded columns.
 
 The same function serves the monolithic reference and the co-simulation, because both record the
-same ``component.variable`` names (``coopfmu.circle_signals``).
+same ``component.variable`` names (``foundation.signals.circle``).
 """
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import numpy as np
 
 from controller import performance as perf
 
-from . import circle_signals as sig
-from .params import robot_names
+from foundation.signals import circle as sig
+from foundation.params import robot_names
 
 
 def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):

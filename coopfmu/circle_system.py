@@ -14,9 +14,9 @@ from typing import Any, Mapping
 
 from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
 
-from . import circle_signals as sig
+from foundation.signals import circle as sig
 from .bindings import adapter_bindings
-from .params import robot_names
+from foundation.params import robot_names
 
 PLANT_FMU = "CoopfmuPlant.fmu"
 CONTACT_FMU = "CoopfmuObjectContact.fmu"

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from . import params as P
+from foundation import params as P
 
 
 def _progress_bar(total_label: str):
@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
     ref.add_argument("--stop-time", type=float, default=None, help="simulated time [s], a multiple of 9 ms")
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a parameter of coopfmu/data/circle.toml (repeatable)")
+                     help="override a parameter of foundation/data/circle.toml (repeatable)")
     ref.set_defaults(func=cmd_reference)
 
     demo = sub.add_parser("demo", help="build the FMUs, co-simulate the circle task with both controllers, "

@@ -2,7 +2,7 @@
 
 Every figure is drawn from data passed in (the columns of ``results.csv`` as read by
 :func:`coopfmu.results.read_csv`, the parameters, the summaries), never from global state, and every
-figure is closed after it is saved. Column names are those of :mod:`coopfmu.circle_signals`.
+figure is closed after it is saved. Column names are those of :mod:`foundation.signals.circle`.
 
 Example::
 
@@ -24,8 +24,8 @@ import numpy as np  # noqa: E402
 from controller import performance as perf  # noqa: E402
 from controller.trajectory import CircleTask  # noqa: E402
 
-from . import circle_signals as sig  # noqa: E402
-from .params import load, robot_names  # noqa: E402
+from foundation.signals import circle as sig  # noqa: E402
+from foundation.params import load, robot_names  # noqa: E402
 from .results import read_csv  # noqa: E402
 
 DPI = 110

@@ -7,7 +7,7 @@ blocks are the same pure models the FMUs wrap (plant.arm, plant.contact, observe
 controller.hybrid); only their coupling differs: here the plant-object exchange is exact at every RK4
 stage, which is what the co-simulation is checked against.
 
-Signals are logged at every sample under the names the co-simulation records (``coopfmu.circle_signals``).
+Signals are logged at every sample under the names the co-simulation records (``foundation.signals.circle``).
 """
 from __future__ import annotations
 
@@ -28,9 +28,9 @@ from plant.integrate import rk4_step, substep_count
 from plant.grasp import initial_joint_angles
 from plant.sensors import Encoder, force_sensors
 
-from . import circle_signals as sig
+from foundation.signals import circle as sig
 from .circle_metrics import circle_summary
-from .params import robot_names
+from foundation.params import robot_names
 from .results import CsvRecorder, write_json_atomic
 
 

@@ -40,7 +40,7 @@ import numpy as np
 
 from controller.adaptive_length import (AdaptiveLengthController, AdaptiveLengthParameters,
                                         active_squeeze_force_N)
-from coopfmu import params as params_mod
+from foundation import params as params_mod
 from plant import planar_object
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
 from plant.velocity_effector import VelocityEffectors
@@ -83,12 +83,12 @@ def initial_effector_positions_m(params: Mapping[str, Any]) -> tuple[tuple[float
 def check_parameters(params: Mapping[str, Any]) -> None:
     """Reject, before time zero, parameters that would make the run meaningless, naming the key.
 
-    ``coopfmu.params.load`` already checks ranges (e.g. ``task.initial_length_m > 0``); this adds the
+    ``foundation.params.load`` already checks ranges (e.g. ``task.initial_length_m > 0``); this adds the
     cross-field rules of the models: force sensing needs a squeeze (the force direction is undefined
     at zero force), and the object and controller parameters must build.
 
     Raises:
-        coopfmu.params.ParameterError: naming the dotted key.
+        foundation.params.ParameterError: naming the dotted key.
     """
     sensing = params["sensing"]
     if sensing["mode"] == "force" and not float(sensing["force"]["squeeze_force_N"]) > 0.0:
@@ -140,7 +140,7 @@ def run(params: Mapping[str, Any] | None = None,
     """Simulate model (b) in-process.
 
     Args:
-        params: already loaded scenario parameters (``coopfmu.params.load``); loaded when None.
+        params: already loaded scenario parameters (``foundation.params.load``); loaded when None.
         overrides: applied when ``params`` is None, e.g. ``{"sensing.mode": "force"}``.
 
     Returns:

@@ -46,9 +46,9 @@ from master.errors import MasterError
 from master.run import RunResult, run_system
 from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
 
-from . import params as P
+from foundation import params as P
 from .bindings import adapter_bindings
-from .circle_signals import column
+from foundation.signals.circle import column
 from .uncertain_length import SUMMARY_TIMES_S, check_parameters, initial_effector_positions_m, squeeze_force_N
 
 DEFAULT_FMU_DIR = Path("build/fmus")
@@ -135,7 +135,7 @@ def run_uncertain_length_cosim(params: Mapping[str, Any], out_dir: Path, fmu_dir
     ``summary.json`` and the plots into ``out_dir``.
 
     Parameters are checked before anything is built or run (zero/negative initial length, force sensing
-    without squeeze, a stop time off the 9 ms grid: :class:`coopfmu.params.ParameterError` naming the
+    without squeeze, a stop time off the 9 ms grid: :class:`foundation.params.ParameterError` naming the
     key). On a failure during the run the master's files are kept (valid CSV up to the last completed
     step, summary with the status and the scenario keys) and the error is re-raised.
 

@@ -4,7 +4,7 @@ An adapter is composed into a pythonfmu slave (the generated FMU script holds a 
 from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call here). It
 
 * exposes parameters taken from the parameter source as FMI parameters (names, SI units, descriptions
-  and start values from ``coopfmu/data/*.toml``), validated with the same rules as the loader;
+  and start values from ``foundation/data/*.toml``), validated with the same rules as the loader;
 * keeps inputs as plain floats and computes outputs lazily from the block's state and the current
   inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
 * saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from coopfmu import params as P
+from foundation import params as P
 
 from .ports import ScalarSpec, parameter_scalars, toml_comments
 
@@ -92,7 +92,7 @@ class Adapter:
 
     @classmethod
     def parameter_file(cls, resources: str | None) -> Path:
-        """The scenario's parameter file shipped in *this* FMU's resources.
+        """The parameter file (``foundation/data/<scenario>.toml``) shipped in *this* FMU's resources.
 
         Inside an FMU our packages are relocated to ``coopfmu_<hash>``; modules of that name are shared by
         every FMU of the process built from the same sources, and their ``__file__`` may point into
@@ -101,7 +101,7 @@ class Adapter:
         """
         package = __name__.split(".")[0]
         if resources and package.startswith("coopfmu_"):
-            path = Path(resources) / package / "coopfmu" / "data" / f"{cls.scenario}.toml"
+            path = Path(resources) / package / "foundation" / "data" / f"{cls.scenario}.toml"
             if path.is_file():
                 return path
             raise FileNotFoundError(f"FMU resources {resources} hold no parameter file {path}")

@@ -1,8 +1,8 @@
 """Build every coopfmu block as an FMI 2.0 co-simulation FMU with pythonfmu (``coopfmu build``).
 
-Each FMU carries our own packages inside it (``resources/coopfmu_<hash>/``: plant, controller, observer,
-fmus and the parameter source) under a **project-unique module name** that includes a hash of the
-sources, and its FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share
+Each FMU carries our own packages whole inside it (``resources/coopfmu_<hash>/``: foundation with the
+parameter source, plant, controller, observer and fmus) under a **project-unique module name** that
+includes a hash of the sources, and its FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share
 one interpreter and one ``sys.modules``, so two FMUs built from different sources can then never pick up
 each other's code, nor the host's installed ``plant``/``controller`` packages; FMUs built from the same
 sources share the (identical) modules, and all state lives on the instances. Only third-party packages
@@ -24,10 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-REPO_PACKAGES = ("plant", "controller", "observer", "fmus")
-COOPFMU_FILES = ("__init__.py", "params.py", "circle_signals.py")
+#: The packages every FMU ships whole: the foundations and everything the adapters import (all below the app).
+REPO_PACKAGES = ("foundation", "plant", "controller", "observer", "fmus")
 _ROOT = Path(__file__).resolve().parent.parent
-_OUR_PACKAGES = REPO_PACKAGES + ("coopfmu",)
 
 
 @dataclass(frozen=True)
@@ -149,15 +148,15 @@ class {model_name}(Fmi2Slave):
         return _state_from_bytes(data)
 '''
 
-_IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(_OUR_PACKAGES) + r")(\b[\w.]*)(.*)$")
+_IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(REPO_PACKAGES) + r")(\b[\w.]*)(.*)$")
 
 
 def _source_files() -> list[Path]:
+    """Every file of the shipped packages (sources and their data), bytecode caches left out."""
     files: list[Path] = []
     for package in REPO_PACKAGES:
-        files += sorted(p for p in (_ROOT / package).rglob("*.py") if "__pycache__" not in p.parts)
-    files += [_ROOT / "coopfmu" / name for name in COOPFMU_FILES]
-    files += sorted((_ROOT / "coopfmu" / "data").glob("*.toml"))
+        files += sorted(p for p in (_ROOT / package).rglob("*")
+                        if p.is_file() and "__pycache__" not in p.parts and p.suffix != ".pyc")
     return files
 
 
@@ -207,13 +206,14 @@ def _rewrite_imports(text: str, vendor: str, path: Path) -> str:
 def _vendor(dest: Path, vendor: str) -> None:
     root = dest / vendor
     root.mkdir(parents=True)
-    (root / "__init__.py").write_text('"""coopfmu packages shipped inside an FMU (relocated imports)."""\n')
+    (root / "__init__.py").write_text('"""coopfmu packages shipped inside an FMU (relocated imports)."""\n',
+                                     encoding="utf-8")
     for path in _source_files():
         rel = path.relative_to(_ROOT)
         target = root / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         if path.suffix == ".py":
-            target.write_text(_rewrite_imports(path.read_text(), vendor, path))
+            target.write_text(_rewrite_imports(path.read_text(encoding="utf-8"), vendor, path), encoding="utf-8")
         else:
             shutil.copy2(path, target)
 
@@ -227,7 +227,7 @@ def _is_current(fmu: Path, digest: str) -> bool:
     if not (fmu.is_file() and stamp.is_file()):
         return False
     try:
-        return json.loads(stamp.read_text()).get("source_hash") == digest and zipfile.is_zipfile(fmu)
+        return json.loads(stamp.read_text(encoding="utf-8")).get("source_hash") == digest and zipfile.is_zipfile(fmu)
     except (OSError, ValueError):
         return False
 
@@ -253,7 +253,7 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
         script = src / f"coopfmu_{block.script_stem}_{digest}.py"
         script.write_text(_SCRIPT.format(description=adapter_cls.description, adapter_module=block.adapter_module,
                                          adapter_class=block.adapter_class, vendor=vendor,
-                                         model_name=block.model_name, version=digest))
+                                         model_name=block.model_name, version=digest), encoding="utf-8")
         staging = Path(tmp) / "out"
         path_before, modules_before = list(sys.path), set(sys.modules)
         try:
@@ -276,7 +276,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
         tmp_target = target.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(target)
-    _stamp_path(target).write_text(json.dumps({"source_hash": digest, "model_name": block.model_name}) + "\n")
+    _stamp_path(target).write_text(json.dumps({"source_hash": digest, "model_name": block.model_name}) + "\n",
+                                   encoding="utf-8")
     return target
 
 

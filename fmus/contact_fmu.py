@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from coopfmu import circle_signals as sig
+from foundation.signals import circle as sig
 from plant.contact import ContactParams, ObjectContact
 from plant.sensors import force_sensors
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from coopfmu import circle_signals as sig
+from foundation.signals import circle as sig
 from controller.hybrid import HybridController
 from plant.grasp import initial_joint_angles
 

@@ -36,22 +36,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from controller.adaptive_length import (AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters,
-                                        active_squeeze_force_N)
+from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters
+from foundation.params import active_squeeze_force_N
+from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 
 from .adapter import Adapter, PortSpec
-
-AXES = ("x", "y")
-ROBOTS = (1, 2)
-
-
-def f(i: int, a: str) -> str:
-    return f"eh_f{i}_{a}"
-
-
-def vr(i: int, a: str) -> str:
-    return f"eh_vr{i}_{a}"
-
 
 FORCE_INPUTS = [f(i, a) for i in ROBOTS for a in AXES]
 SENSING_INPUTS = ["eh_phio"] + FORCE_INPUTS

@@ -29,25 +29,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.adaptive_length import active_squeeze_force_N
+from foundation.params import active_squeeze_force_N
+from foundation.signals.uncertain_length import AXES, ROBOTS, position as x, velocity as v, force as f
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
 
 from .adapter import Adapter, PortSpec
-
-AXES = ("x", "y")
-ROBOTS = (1, 2)
-
-
-def x(i: int, a: str) -> str:
-    return f"eh_x{i}_{a}"
-
-
-def v(i: int, a: str) -> str:
-    return f"eh_v{i}_{a}"
-
-
-def f(i: int, a: str) -> str:
-    return f"eh_f{i}_{a}"
 
 
 class EhObjectAdapter(Adapter):

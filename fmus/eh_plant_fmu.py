@@ -21,30 +21,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.adaptive_length import active_squeeze_force_N
+from foundation.params import active_squeeze_force_N
+from foundation.signals.uncertain_length import (AXES, ROBOTS, reference_velocity as vr,
+                                                position as x, velocity as v, position_start as x_start)
 from plant.planar_object import initial_effector_positions_m
 from plant.velocity_effector import VelocityEffectors
 
 from .adapter import Adapter, PortSpec
-
-AXES = ("x", "y")
-ROBOTS = (1, 2)
-
-
-def vr(i: int, a: str) -> str:
-    return f"eh_vr{i}_{a}"
-
-
-def x(i: int, a: str) -> str:
-    return f"eh_x{i}_{a}"
-
-
-def v(i: int, a: str) -> str:
-    return f"eh_v{i}_{a}"
-
-
-def x_start(i: int, a: str) -> str:
-    return f"eh_x{i}_start_{a}"
 
 
 class EhPlantAdapter(Adapter):

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from coopfmu import circle_signals as sig
+from foundation.signals import circle as sig
 from observer.velocity import VelocityObserver
 from plant.grasp import initial_joint_angles
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from coopfmu import circle_signals as sig
+from foundation.signals import circle as sig
 from plant.arm import ArmPlant
 from plant.grasp import initial_joint_angles
 

@@ -54,7 +54,7 @@ class RobotParams:
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], name: str) -> "RobotParams":
-        """Build from the nested parameter dict (``coopfmu.params.load``) for robot ``name``."""
+        """Build from the nested parameter dict (``foundation.params.load``) for robot ``name``."""
         r = params["robots"][name]
         m = r["motor"]
         rotor = m["gear_ratio"] ** 2 * m["rotor_inertia_kg_m2"]

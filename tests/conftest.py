@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from controller.trajectory import CircleTask
-from coopfmu.params import load
+from foundation.params import load
 
 
 @pytest.fixture(scope="session")

@@ -20,7 +20,7 @@ from controller.adaptive_length import (
     interaction_force_and_rotation_speed,
     simulate_reduced_model,
 )
-from coopfmu import params as params_mod
+from foundation import params as params_mod
 from coopfmu import uncertain_length as scenario
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
 from plant.velocity_effector import VelocityEffectors

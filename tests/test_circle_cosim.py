@@ -13,8 +13,8 @@ import json
 import numpy as np
 import pytest
 
-from coopfmu import circle_signals as sig
-from coopfmu import params as P
+from foundation.signals import circle as sig
+from foundation import params as P
 from coopfmu.circle_cosim import run_circle_cosim
 from coopfmu.reference import run_reference
 from coopfmu.results import read_csv

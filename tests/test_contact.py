@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from coopfmu.params import load
+from foundation.params import load
 from plant.contact import ContactModel, ContactParams, ObjectContact
 from plant.integrate import rk4_step
 from plant.sensors import force_sensors

@@ -10,7 +10,7 @@ from closed_form_arm import ClosedFormArm
 from controller.hybrid import HybridController, constraint_projection, projection_derivatives
 from controller.performance import l2_index
 from controller.trajectory import CircleTask
-from coopfmu.params import load
+from foundation.params import load
 from observer.velocity import VelocityObserver
 from plant.motor import MotorParams, Motors
 from plant.robot import RobotModel, RobotParams

@@ -29,7 +29,7 @@ from fmpy.validation import validate_fmu
 
 from controller.hybrid import HybridController
 from controller.trajectory import CircleTask
-from coopfmu import params as P
+from foundation import params as P
 from observer.velocity import VelocityObserver
 from plant.arm import ArmPlant
 from plant.contact import ContactParams, ObjectContact
@@ -682,7 +682,7 @@ def test_fmus_load_after_another_of_the_same_build_was_freed_and_deleted(built_f
         assert np.array_equal(rows(out, f"{model}-{n}")[1], rows(reference, model)[1]), model
 
 
-_SOURCE_DIRS = ("plant", "controller", "observer", "fmus", "coopfmu", "master")
+_SOURCE_DIRS = ("foundation", "plant", "controller", "observer", "fmus", "coopfmu", "master")
 
 
 def copy_sources(dst: Path) -> Path:

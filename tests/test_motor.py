@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from coopfmu.params import load
+from foundation.params import load
 from plant.motor import MotorParams, Motors
 
 ROBOTS = ["A465", "A255"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from coopfmu.params import load
+from foundation.params import load
 from observer.velocity import VelocityObserver, zoh_matrices
 
 LAMBDA_Z, K_D, H = 20.0, 80.0, 0.009

@@ -1,4 +1,4 @@
-"""The parameter source (coopfmu.params, coopfmu/data/circle.toml): loader validation, overrides, flatten,
+"""The parameter source (foundation.params, foundation/data/circle.toml): loader validation, overrides, flatten,
 and the unit/description conventions the FMUs and docs rely on (fmus.ports)."""
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from coopfmu.params import ParameterError, flatten, get_by_key, load, scenario_file, set_by_key, validate
+from foundation.params import ParameterError, flatten, get_by_key, load, scenario_file, set_by_key, validate
 from fmus.ports import UNIT_TOKENS, toml_comments, unit_from_key
 
 CIRCLE = scenario_file("circle")

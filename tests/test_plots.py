@@ -12,10 +12,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from controller.trajectory import CircleTask  # noqa: E402
-from coopfmu import circle_signals as sig  # noqa: E402
+from foundation.signals import circle as sig  # noqa: E402
 from coopfmu import plots  # noqa: E402
 from coopfmu.compare import ComparisonError, compare_runs, relative_change_pct  # noqa: E402
-from coopfmu.params import robot_names  # noqa: E402
+from foundation.params import robot_names  # noqa: E402
 from coopfmu.results import CsvRecorder, read_csv  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

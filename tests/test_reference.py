@@ -17,8 +17,8 @@ import pytest
 
 import coopfmu.cli as cli
 from controller.trajectory import CircleTask
-from coopfmu import circle_signals as sig
-from coopfmu.params import ParameterError, load, robot_names
+from foundation.signals import circle as sig
+from foundation.params import ParameterError, load, robot_names
 from coopfmu.reference import CircleReference, SimulationError, run_reference
 from coopfmu.results import read_csv
 from plant.arm import ArmDynamics

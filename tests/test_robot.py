@@ -6,7 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from closed_form_arm import ClosedFormArm
-from coopfmu.params import load
+from foundation.params import load
 from plant.robot import InverseKinematicsError, RobotModel, RobotParams
 
 ROBOTS = ["A465", "A255"]

@@ -9,7 +9,7 @@ import pytest
 
 from closed_form_arm import ClosedFormArm
 from controller.trajectory import CircleTask, quintic_path_angle
-from coopfmu.params import load
+from foundation.params import load
 from plant.robot import InverseKinematicsError
 
 ROBOTS = ["A465", "A255"]

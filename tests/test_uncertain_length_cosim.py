@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from controller.adaptive_length import simulate_reduced_model
-from coopfmu import params as P
+from foundation import params as P
 from coopfmu import uncertain_length as reference
 from coopfmu.cli import main as cli_main
 from coopfmu.uncertain_length_cosim import (CTRL, FIGURES, OBJECT, PLANT, column, export_uncertain_length_ssp,

@@ -1,7 +1,7 @@
-"""Names of the circle system's components and signals, shared by the FMU adapters, the SSP export,
-the monolithic reference and the plots, so that a reference column and a co-simulation column of the
-same signal have the same name (``component.variable``)."""
+"""Names of the circle system's components and signals (see :mod:`foundation.signals`)."""
 from __future__ import annotations
+
+from foundation.signals import column  # noqa: F401  (the circle's columns are spelled as every scenario's)
 
 AXES = ("x", "y", "z")
 
@@ -38,7 +38,3 @@ def axes(name: str) -> list[str]:
 def contact_port(robot_index: int, name: str) -> str:
     """Port of the contact block for robot 1 (A465) or 2 (A255): ``r1_lambda``, ``r2_Fc_x``."""
     return f"r{robot_index}_{name}"
-
-
-def column(component: str, variable: str) -> str:
-    return f"{component}.{variable}"

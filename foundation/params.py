@@ -1,13 +1,12 @@
 """The single parameter source: load a scenario's TOML file, apply overrides, validate.
 
 Every model, FMU start value, SSP binding, document and test reads parameters through
-:func:`load`, so a value lives in exactly one place (``coopfmu/data/<scenario>.toml``).
+:func:`load`, so a value lives in exactly one place (``foundation/data/<scenario>.toml``).
 Keys carry their SI unit (``mass_kg``, ``sample_time_s``). Overrides use dotted keys and TOML
 values, e.g. ``robots.A465.gains.K_R_N_m_s_per_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
 """
 from __future__ import annotations
 
-import copy
 import math
 import re
 import tomllib
@@ -61,8 +60,9 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 
 
 def scenario_file(scenario: str) -> Path:
-    """Path of a scenario's parameter file (``circle`` or ``uncertain_length``)."""
-    path = DATA_DIR / f"{scenario.replace('-', '_')}.toml"
+    """Path of a parameter file by its stem (``circle`` or ``uncertain_length``; a scenario's
+    :attr:`parameter_file`)."""
+    path = DATA_DIR / f"{scenario}.toml"
     if not path.is_file():
         known = sorted(p.stem for p in DATA_DIR.glob("*.toml"))
         raise ParameterError(f"unknown scenario {scenario!r}: no parameter file {path} (known: {known})")
@@ -74,7 +74,7 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
     """Load, override and validate a scenario's parameters.
 
     Args:
-        scenario: scenario name; its file is ``coopfmu/data/<scenario>.toml`` unless ``path`` is given.
+        scenario: the parameter file's stem: ``foundation/data/<scenario>.toml`` unless ``path`` is given.
         overrides: ``{"object.mass_kg": 0.5}`` or ``["object.mass_kg=0.5", ...]``; every key must
             already exist in the file and keep its type.
         path: explicit parameter file.
@@ -87,7 +87,7 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
     """
     path = Path(path) if path is not None else scenario_file(scenario)
     try:
-        params = tomllib.loads(path.read_text())
+        params = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
     for key, value in _normalize_overrides(overrides).items():
@@ -217,5 +217,14 @@ def robot_names(params: Mapping[str, Any]) -> list[str]:
     return sorted(params["robots"], key=lambda name: params["robots"][name]["index"])
 
 
-def deep_copy(params: Mapping[str, Any]) -> dict[str, Any]:
-    return copy.deepcopy(dict(params))
+#: ``sensing.mode`` of the uncertain-length scenario (seed 002, spec §7.2)
+SENSING_MODES = ("oracle", "force")
+
+
+def active_squeeze_force_N(params: Mapping[str, Any]) -> float:
+    """The squeeze ``F_sq`` (N) of the selected sensing mode, ``sensing.<mode>.squeeze_force_N`` (f^d = -F_sq)."""
+    sensing = params["sensing"]
+    mode = sensing["mode"]
+    if mode not in SENSING_MODES:
+        raise ValueError(f"sensing.mode must be one of {SENSING_MODES}, got {mode!r}")
+    return float(sensing[mode]["squeeze_force_N"])
