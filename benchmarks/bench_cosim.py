@@ -18,8 +18,9 @@ import numpy as np
 
 from foundation.signals import circle as sig
 from foundation import params as P
-from coopfmu.circle_cosim import run_circle_cosim
-from coopfmu.reference import run_reference
+from coopfmu.cosim import run_cosim
+from coopfmu.scenarios import get_scenario
+from coopfmu.scenarios.circle.reference import run_reference
 from fmus.build import build_all
 
 
@@ -50,7 +51,7 @@ def main() -> None:
         for exchange, algorithm in [(e, a) for e in args.exchange for a in args.algorithm]:
             p = P.load(overrides={**base, "cosimulation.plant_contact_step_s": exchange})
             t0 = time.perf_counter()
-            cosim = run_circle_cosim(p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
+            cosim = run_cosim(get_scenario("circle"), p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
                                      algorithm=algorithm, progress=False, plots=False)
             wall = time.perf_counter() - t0
             calls = sum(sum(c.values()) for c in cosim.summary["fmu_calls"].values())

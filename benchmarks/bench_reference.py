@@ -1,4 +1,4 @@
-"""Speed of the monolithic reference (coopfmu.reference) and where its time goes.
+"""Speed of the monolithic reference (coopfmu.scenarios.circle.reference) and where its time goes.
 
     python benchmarks/bench_reference.py [--stop-time 13.005] [--repeat 1] [--no-breakdown]
 
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pinocchio as pin  # noqa: E402
 
-import coopfmu.reference as reference  # noqa: E402
+import coopfmu.scenarios.circle.reference as reference  # noqa: E402
 from controller.hybrid import HybridController  # noqa: E402
 from controller.trajectory import CircleTask  # noqa: E402
 from foundation.params import load  # noqa: E402

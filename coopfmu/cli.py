@@ -12,6 +12,9 @@ from typing import Any, Sequence
 
 from foundation import params as P
 
+from .cosim import DEFAULT_FMU_DIR, ensure_fmus, run_cosim
+from .scenarios import Scenario, get_scenario, scenario_names
+
 
 def _progress_bar(total_label: str):
     """A tqdm bar with ETA on a terminal, nothing otherwise."""
@@ -30,70 +33,83 @@ def _progress_bar(total_label: str):
     return update, bar.close
 
 
-def _load_params(scenario: str, controller: str | None, sets: Sequence[str]) -> dict[str, Any]:
-    overrides = list(sets)
-    if controller is not None:
-        overrides.append(f"controller.variant={controller}")
-    return P.load(scenario, overrides)
+def _scenario_params(sc: Scenario, args: argparse.Namespace) -> dict[str, Any]:
+    """The scenario's parameters with its options (``--controller``, ``--sensing``, ...) and ``--set`` applied.
+
+    An option of another scenario is an error, not silently ignored.
+    """
+    overrides = list(args.set)
+    for option in sorted(_all_options()):
+        value = getattr(args, _dest(option), None)
+        if value is None:
+            continue
+        if option not in sc.options:
+            owners = [n for n in scenario_names() if option in get_scenario(n).options]
+            raise P.ParameterError(f"--{option} applies to {', '.join(owners)}, not to {sc.name}")
+        overrides.append(f"{option}={value}")
+    return sc.load_params(overrides)
+
+
+def _all_options() -> dict[str, str]:
+    """Every registered scenario's CLI option -> parameter key (an option two scenarios share means one key)."""
+    options: dict[str, str] = {}
+    for name in scenario_names():
+        options.update(get_scenario(name).options)
+    return options
+
+
+def _dest(option: str) -> str:
+    return option.replace("-", "_")
+
+
+def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    """``--controller``, ``--initial-length``, ``--sensing``, ...: built from the registered scenarios' options."""
+    owners: dict[str, list[str]] = {}
+    for name in scenario_names():
+        for option in get_scenario(name).options:
+            owners.setdefault(option, []).append(name)
+    for option, key in _all_options().items():
+        parser.add_argument(f"--{option}", dest=_dest(option), default=None, choices=P.choices(key),
+                            help=f"{', '.join(owners[option])} only: sets {key} (default: the parameter file's)")
+
+
+def _print_summary(sc: Scenario, params: dict[str, Any], summary: dict[str, Any]) -> None:
+    head = {k: summary[k] for k in ("scenario", "kind") if k in summary}
+    head.update({option: P.get_by_key(params, key) for option, key in sc.options.items()})
+    head.update({k: summary[k] for k in ("status", "simulated_time_s", "wall_time_s", "real_time_factor")
+                 if k in summary})
+    print(json.dumps(head))
+    for line in sc.describe(summary):
+        print(line)
 
 
 def cmd_reference(args: argparse.Namespace) -> int:
-    if args.scenario != "circle":
-        raise SystemExit(f"coopfmu reference: unknown scenario {args.scenario!r} (known: circle)")
-    from .reference import run_reference
-    params = _load_params("circle", args.controller, args.set)
-    update, close = _progress_bar(f"reference {args.controller}")
+    sc = get_scenario(args.scenario)
+    params = _scenario_params(sc, args)
+    update, close = _progress_bar(f"reference {sc.name}")
     try:
-        result = run_reference(params, Path(args.out), args.stop_time, update)
+        result = sc.run_reference(params, Path(args.out), args.stop_time, update)
     finally:
         close()
-    _print_summary(result.summary)
+    _print_summary(sc, params, result.summary)
     return 0
 
 
-def _print_summary(summary: dict[str, Any]) -> None:
-    head = {k: summary[k] for k in ("scenario", "controller", "status", "simulated_time_s", "wall_time_s",
-                                     "real_time_factor") if k in summary}
-    print(json.dumps(head))
-    for name, r in summary.get("robots", {}).items():
-        print(f"  {name}: position index {r['position_index_m'] * 1e3:.3f} mm, force index "
-              f"{r['force_index_n']:.4f} N, max |force error| {r['max_force_error_n']:.3f} N, "
-              f"slip samples {r['slip_samples']}, saturated samples {r['saturated_samples']}")
-
-
-def _uncertain_length_params(args: argparse.Namespace) -> dict[str, Any]:
-    """The uncertain-length parameters with the command's --initial-length, --sensing and --set applied."""
-    overrides = list(args.set)
-    if args.initial_length is not None:
-        overrides.append(f"task.initial_length_m={args.initial_length}")
-    if args.sensing is not None:
-        overrides.append(f"sensing.mode={args.sensing}")
-    return P.load("uncertain_length", overrides)
-
-
 def cmd_run(args: argparse.Namespace) -> int:
-    """``coopfmu run circle ...`` (a scenario of ours) or ``coopfmu run SYSTEM.ssp ...`` (any system)."""
+    """``coopfmu run SCENARIO ...`` (a registered scenario) or ``coopfmu run SYSTEM.ssp ...`` (any system)."""
     progress = None if sys.stderr.isatty() else False
     real_time = args.real_time if args.real_time is not None else False
-    if args.target == "circle":
-        from .circle_cosim import run_circle_cosim
-        params = _load_params("circle", args.controller, args.set)
-        result = run_circle_cosim(params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
-                                  progress=progress, real_time=real_time)
-        _print_summary(result.summary)
+    if args.target in scenario_names():
+        sc = get_scenario(args.target)
+        params = _scenario_params(sc, args)
+        result = run_cosim(sc, params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
+                           progress=progress, real_time=real_time)
+        _print_summary(sc, params, result.summary)
         return 0
-    if args.target in ("uncertain-length", "uncertain_length"):
-        from .uncertain_length_cosim import run_uncertain_length_cosim
-        params = _uncertain_length_params(args)
-        result = run_uncertain_length_cosim(params, Path(args.out), Path(args.fmu_dir), args.stop_time,
-                                            args.algorithm, progress=progress, real_time=real_time)
-        print(json.dumps({k: result.summary.get(k) for k in (
-            "scenario", "status", "initial_length_m", "length_estimate_final_m", "length_estimate_at_s",
-            "max_angle_error_deg", "max_internal_force_n", "wall_time_s")}))
-        return 0
-    if args.set:
-        raise SystemExit("coopfmu run SYSTEM.ssp: --set applies to our scenarios; use --param COMPONENT.VAR=VALUE")
-    from master.run import run_system
+    if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options()):
+        raise SystemExit("coopfmu run SYSTEM.ssp: --set and the scenario options apply to our scenarios "
+                         f"({', '.join(scenario_names())}); use --param COMPONENT.VAR=VALUE")
+    from master import run_system
     overrides = {}
     for item in args.param:
         key, _, text = item.partition("=")
@@ -106,17 +122,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
-    if args.scenario == "circle":
-        from .circle_cosim import ensure_fmus
-        from .circle_system import export_circle_ssp
-        params = _load_params("circle", args.controller, args.set)
-        ensure_fmus(Path(args.fmu_dir))
-        print(export_circle_ssp(params, Path(args.out), Path(args.fmu_dir)))
-        return 0
-    from .uncertain_length_cosim import ensure_fmus as ensure_eh, export_uncertain_length_ssp
-    params = _uncertain_length_params(args)
-    ensure_eh(Path(args.fmu_dir))
-    print(export_uncertain_length_ssp(params, Path(args.out), Path(args.fmu_dir)))
+    from master import write_ssp
+    sc = get_scenario(args.scenario)
+    params = _scenario_params(sc, args)
+    sc.check_run(params)  # an archive that cannot run is never written
+    ensure_fmus(Path(args.fmu_dir), sc.fmu_models)
+    print(write_ssp(Path(args.out), sc.system(params, Path(args.fmu_dir))))
     return 0
 
 
@@ -126,18 +137,22 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the main job: the circle task with both controllers (``coopfmu demo``)
+DEMO_SCENARIO, DEMO_OPTION, DEMO_VALUES = "circle", "controller", ("baseline", "proposed")
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The main job: build the FMUs, co-simulate the circle task with both controllers, compare."""
-    from .circle_cosim import run_circle_cosim
     from .compare import compare_runs
+    sc = get_scenario(DEMO_SCENARIO)
     out = Path(args.out)
     progress = None if sys.stderr.isatty() else False
     dirs = []
-    for controller in ("baseline", "proposed"):
-        params = _load_params("circle", controller, args.set)
-        result = run_circle_cosim(params, out / controller, Path(args.fmu_dir), args.stop_time, progress=progress)
-        _print_summary(result.summary)
-        dirs.append(out / controller)
+    for value in DEMO_VALUES:
+        params = sc.load_params([*args.set, f"{DEMO_OPTION}={value}"])
+        result = run_cosim(sc, params, out / value, Path(args.fmu_dir), args.stop_time, progress=progress)
+        _print_summary(sc, params, result.summary)
+        dirs.append(out / value)
     compare_runs(dirs, out)
     return 0
 
@@ -176,35 +191,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coopfmu", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
+    names = scenario_names()
     ref = sub.add_parser("reference", help="monolithic reference simulation (the ground truth)")
-    ref.add_argument("scenario", choices=["circle"])
-    ref.add_argument("--controller", choices=["baseline", "proposed"], default="proposed")
+    ref.add_argument("scenario", choices=names)
     ref.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
     ref.add_argument("--stop-time", type=float, default=None, help="simulated time [s], a multiple of 9 ms")
+    _add_scenario_options(ref)
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a parameter of foundation/data/circle.toml (repeatable)")
+                     help="override a parameter of the scenario's foundation/data/*.toml (repeatable)")
     ref.set_defaults(func=cmd_reference)
 
-    demo = sub.add_parser("demo", help="build the FMUs, co-simulate the circle task with both controllers, "
-                                       "write results, plots and the comparison")
+    demo = sub.add_parser("demo", help=f"build the FMUs, co-simulate the {DEMO_SCENARIO} task with each "
+                                       f"{DEMO_OPTION} ({', '.join(DEMO_VALUES)}), write results, plots and "
+                                       "the comparison")
     demo.add_argument("--out", default="results", help="output folder (default results/)")
-    demo.add_argument("--fmu-dir", default="build/fmus")
+    demo.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     demo.add_argument("--stop-time", type=float, default=None)
     demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     demo.set_defaults(func=cmd_demo)
 
-    run = sub.add_parser("run", help="co-simulate a scenario (circle, uncertain-length) or any SSP system")
-    run.add_argument("target", help="'circle', 'uncertain-length', or a .ssp archive / folder with SystemStructure.ssd")
+    run = sub.add_parser("run", help=f"co-simulate a scenario ({', '.join(names)}) or any SSP system")
+    run.add_argument("target", help=f"a scenario ({', '.join(names)}), or a .ssp archive / folder with "
+                                    "SystemStructure.ssd")
     run.add_argument("--out", required=True, help="output folder (results.csv, summary.json, plots)")
     run.add_argument("--stop-time", type=float, default=None, help="simulated time [s]")
     run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default=None,
                      help="master algorithm (default: the scenario's or the SSP's cf:Algorithm, else gauss-seidel)")
     run.add_argument("--real-time", nargs="?", type=float, const=1.0, default=None, metavar="FACTOR",
                      help="pace the run to the wall clock (optionally FACTOR times faster); overruns are reported")
-    run.add_argument("--controller", choices=["baseline", "proposed"], default="proposed", help="circle only")
-    run.add_argument("--initial-length", type=float, default=None, help="uncertain-length only: d_hat(0) [m]")
-    run.add_argument("--sensing", choices=["oracle", "force"], default=None, help="uncertain-length only")
-    run.add_argument("--fmu-dir", default="build/fmus", help="where our FMUs are built (default build/fmus)")
+    _add_scenario_options(run)
+    run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where our FMUs are built (default build/fmus)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario parameter (repeatable)")
     run.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
@@ -212,12 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
 
     exp = sub.add_parser("export-ssp", help="write a scenario as a complete SSP archive (FMUs + parameters)")
-    exp.add_argument("scenario", choices=["circle", "uncertain-length"])
+    exp.add_argument("scenario", choices=names)
     exp.add_argument("out", help="the .ssp file to write")
-    exp.add_argument("--controller", choices=["baseline", "proposed"], default="proposed", help="circle only")
-    exp.add_argument("--initial-length", type=float, default=None, help="uncertain-length only")
-    exp.add_argument("--sensing", choices=["oracle", "force"], default=None, help="uncertain-length only")
-    exp.add_argument("--fmu-dir", default="build/fmus")
+    _add_scenario_options(exp)
+    exp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     exp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     exp.set_defaults(func=cmd_export_ssp)
 

@@ -4,11 +4,9 @@ Each run folder holds a ``summary.json``. :func:`compare_runs` prints a table (r
 columns = runs, then the relative change of the headline indices of each run against the first run),
 writes ``comparison.json`` and ``comparison.png`` and returns the comparison dict.
 
-What is compared depends on ``summary["scenario"]``: :data:`SCENARIOS` maps a scenario to a
-:class:`ScenarioComparison` (the rows of its table, which of them get a relative change, and its
-figures). Only ``circle`` is registered; to add ``uncertain-length``, write its rows (e.g.
-``length_estimate_final_m``, ``max_angle_error_deg``, ``max_internal_force_n``) and a figure function
-(e.g. an overlay of the length estimates read from each run's ``results.csv``) and register it.
+What is compared depends on ``summary["scenario"]``: the registered scenario of that name
+(:func:`coopfmu.scenarios.get_scenario`) gives its :class:`ScenarioComparison` (the rows of its table,
+which of them get a relative change, and its figures).
 
 Example::
 
@@ -56,47 +54,6 @@ class ScenarioComparison:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def _circle_figures(summaries, dirs, out: Path) -> list[Path]:
-    from .plots import plot_comparison
-    return [plot_comparison(summaries, out / COMPARISON_PNG)]
-
-
-CIRCLE = ScenarioComparison(
-    indices=(
-        Index("position_index_m", "position index", "mm", 1e3, ".4f", required=True, relative=True),
-        Index("force_index_n", "force index", "N", 1.0, ".4f", required=True, relative=True),
-        Index("position_index_motion_m", "position index, motion", "mm", 1e3, ".4f", relative=True),
-        Index("force_index_motion_n", "force index, motion", "N", 1.0, ".4f", relative=True),
-        Index("max_position_error_m", "max |position error|", "mm", 1e3, ".3f"),
-        Index("max_force_error_n", "max |force error|", "N", 1.0, ".3f"),
-        Index("slip_samples", "slip samples", "-", 1.0, ".0f"),
-    ),
-    figures=_circle_figures,
-    notes=("indices are RMS values over the whole run; 'motion' = over the circle motion [t_i, t_f]",),
-)
-
-def _length_figures(summaries, dirs, out: Path) -> list[Path]:
-    from .uncertain_length_cosim import plot_length_overlay
-    return [plot_length_overlay(list(dirs.values()), out / "length_overlay.png")]
-
-
-UNCERTAIN_LENGTH = ScenarioComparison(
-    indices=(
-        Index("initial_length_m", "initial length estimate", "mm", 1e3, ".1f", required=True),
-        Index("length_estimate_final_m", "final length estimate", "mm", 1e3, ".2f", required=True),
-        Index("max_angle_error_deg", "max |angle error|", "deg", 1.0, ".3f"),
-        Index("max_internal_force_n", "max |internal force|", "N", 1.0, ".3f"),
-    ),
-    figures=_length_figures,
-    per_robot=False,
-    notes=("the true length is the summary's true_length_m; force sensing converges to the compressed "
-           "grasp length d - 2 F_sq / k_g",),
-)
-
-# summary["scenario"] (with '_' read as '-') -> how its runs are compared
-SCENARIOS: dict[str, ScenarioComparison] = {"circle": CIRCLE, "uncertain-length": UNCERTAIN_LENGTH}
-
-
 # --- reading ------------------------------------------------------------------------------------------
 def load_summary(run_dir: Path) -> dict[str, Any]:
     """The ``summary.json`` of a run folder (or a summary file given directly).
@@ -112,7 +69,7 @@ def load_summary(run_dir: Path) -> dict[str, Any]:
             what += f" (no run folder {path.parent})"
         raise ComparisonError(f"{path}: {what}; a run folder must hold the summary.json of its run")
     try:
-        summary = json.loads(path.read_text())
+        summary = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ComparisonError(f"{path}: malformed summary, not valid JSON: {exc}") from exc
     if not isinstance(summary, dict):
@@ -122,8 +79,17 @@ def load_summary(run_dir: Path) -> dict[str, Any]:
     return summary
 
 
-def scenario_key(summary: Mapping[str, Any]) -> str:
-    return str(summary["scenario"]).replace("_", "-")
+def comparison_of(scenario: str, path: Path) -> ScenarioComparison:
+    """The registered comparison of ``scenario``; ComparisonError naming ``path`` when there is none."""
+    from .scenarios import get_scenario, scenario_names
+    try:
+        spec = get_scenario(scenario).comparison
+    except KeyError:
+        spec = None
+    if spec is None:
+        raise ComparisonError(f"{path}: comparing runs of scenario {scenario!r} is not supported yet "
+                              f"(supported: {', '.join(sorted(scenario_names()))})")
+    return spec
 
 
 def _check(summary: Mapping[str, Any], spec: ScenarioComparison, path: Path) -> None:
@@ -191,15 +157,12 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
     summaries = [load_summary(d) for d in dirs]
     paths = [d if d.suffix == ".json" else d / "summary.json" for d in dirs]
 
-    scenarios = {scenario_key(s) for s in summaries}
+    scenarios = {s["scenario"] for s in summaries}
     if len(scenarios) > 1:
         listing = ", ".join(f"{p}: {s['scenario']}" for p, s in zip(paths, summaries))
         raise ComparisonError(f"cannot compare runs of different scenarios ({listing})")
     scenario = scenarios.pop()
-    spec = SCENARIOS.get(scenario)
-    if spec is None:
-        raise ComparisonError(f"{paths[0]}: comparing runs of scenario {summaries[0]['scenario']!r} is not "
-                              f"supported yet (supported: {', '.join(sorted(SCENARIOS))})")
+    spec = comparison_of(scenario, paths[0])
     for p, s in zip(paths, summaries):
         _check(s, spec, p)
 
@@ -255,7 +218,7 @@ def _warnings(labels: Sequence[str], summaries: Sequence[Mapping[str, Any]]) -> 
 
 def format_table(comparison: Mapping[str, Any], spec: ScenarioComparison | None = None) -> str:
     """The comparison as a fixed-width text table."""
-    spec = spec or SCENARIOS[str(comparison["scenario"]).replace("_", "-")]
+    spec = spec or comparison_of(str(comparison["scenario"]), Path(COMPARISON_JSON))
     labels = [r["label"] for r in comparison["runs"]]
     ref = comparison["reference"]
     head = ["robot", "index", "unit", *labels, *(f"{lab} vs {ref}" for lab in labels[1:])]

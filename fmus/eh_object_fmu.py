@@ -23,7 +23,7 @@ algebraic loop object -> controller (force feedback) -> plant (eh_v = eh_vr) -> 
 which the master solves by fixed-point iteration (loop gain k_p b_g = 0.2, about 15 sweeps per step)
 to a non-causal solution that biases the force-sensed length estimate by about -2 mm (0.4759 m
 instead of 0.4779 m at 60 s, measured in-process). The left limit reproduces the exchange order of
-the in-process reference (coopfmu.uncertain_length) exactly.
+the in-process reference (coopfmu.scenarios.uncertain_length.reference) exactly.
 """
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ Ports (world frame W, horizontal plane; robot i = 1, 2):
 
 Parameters: ``effectors.velocity_lag_s`` from the TOML and the initial end-effector points
 ``eh_x{i}_start_{x,y}`` [m] (start values: the grasp points of the default parameters moved inwards by
-F_sq/k_g; the SSP binds the values of the actual run, see coopfmu.uncertain_length_cosim).
+F_sq/k_g; the SSP binds the values of the actual run, see coopfmu.scenarios.uncertain_length.system).
 """
 from __future__ import annotations
 

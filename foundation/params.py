@@ -59,6 +59,11 @@ _CHOICES: dict[str, tuple[str, ...]] = {
 }
 
 
+def choices(key: str) -> tuple[str, ...] | None:
+    """The values a string parameter may take (``controller.variant`` -> ("baseline", "proposed")), or None."""
+    return _CHOICES.get(key)
+
+
 def scenario_file(scenario: str) -> Path:
     """Path of a parameter file by its stem (``circle`` or ``uncertain_length``; a scenario's
     :attr:`parameter_file`)."""

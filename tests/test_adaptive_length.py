@@ -21,7 +21,9 @@ from controller.adaptive_length import (
     simulate_reduced_model,
 )
 from foundation import params as params_mod
-from coopfmu import uncertain_length as scenario
+from coopfmu.scenarios.uncertain_length import reference as scenario
+from foundation.signals import column
+from foundation.signals.uncertain_length import CTRL, OBJECT
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
 from plant.velocity_effector import VelocityEffectors
 
@@ -141,7 +143,7 @@ def test_no_excitation_leaves_estimate_unchanged():
     for mode in ("oracle", "force"):
         result = scenario.run(overrides={"sensing.mode": mode, "task.excitation_amplitude_rad_per_s": 0.0,
                                          "simulation.stop_time_s": 9.0})
-        assert np.all(result.series["length_estimate_m"] == result.series["length_estimate_m"][0])
+        assert np.all(result.series[column(CTRL, "eh_dhat")] == result.series[column(CTRL, "eh_dhat")][0])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -194,8 +196,8 @@ def test_compliant_force_sensing_converges_to_compressed_grasp_length(initial_le
     assert abs(d_hat_60 - compressed_length_m) <= TOL_M
     late = result.time_s >= 40.0
     # the end effectors really sit at the compressed distance, holding the squeeze
-    np.testing.assert_allclose(result.series["grasp_distance_m"][late], compressed_length_m, atol=5e-5)
-    assert np.mean(result.series["internal_force_N"][late]) == pytest.approx(squeeze_N, rel=1e-3)
+    np.testing.assert_allclose(result.series[column(OBJECT, "eh_dist")][late], compressed_length_m, atol=5e-5)
+    assert np.mean(result.series[column(OBJECT, "eh_fint")][late]) == pytest.approx(squeeze_N, rel=1e-3)
     if initial_length_m == 0.7:  # converged by 60 s: clearly the compressed length, not d
         assert abs(d_hat_60 - compressed_length_m) < 0.25 * (true_length_m - compressed_length_m)
 

@@ -15,8 +15,9 @@ import pytest
 
 from foundation.signals import circle as sig
 from foundation import params as P
-from coopfmu.circle_cosim import run_circle_cosim
-from coopfmu.reference import run_reference
+from coopfmu.cosim import run_cosim
+from coopfmu.scenarios import get_scenario
+from coopfmu.scenarios.circle.reference import run_reference
 from coopfmu.results import read_csv
 
 FORCE_RMS_TOL_N = 0.05
@@ -39,7 +40,7 @@ def runs(fmu_dir, tmp_path_factory):
     for controller in ("baseline", "proposed"):
         params = P.load(overrides={"controller.variant": controller})
         out = tmp_path_factory.mktemp(f"cosim_{controller}")
-        cosim = run_circle_cosim(params, out, fmu_dir, progress=False, plots=False)
+        cosim = run_cosim(get_scenario("circle"), params, out, fmu_dir, progress=False, plots=False)
         reference = run_reference(params)
         result[controller] = (cosim, reference, out)
     return result
@@ -100,7 +101,7 @@ def test_stiff_contact_stays_stable_and_accurate(fmu_dir, tmp_path):
     stiff = {"object.normal_stiffness_N_per_m": 1e5, "object.tangential_stiffness_N_per_m": 1e5}
     params = P.load(overrides=stiff)
     stop = 3.006
-    cosim = run_circle_cosim(params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False)
+    cosim = run_cosim(get_scenario("circle"), params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False)
     reference = run_reference(params, stop_time_s=stop)
     for i in (1, 2):
         lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))

@@ -13,7 +13,7 @@ import pytest  # noqa: E402
 
 from controller.trajectory import CircleTask  # noqa: E402
 from foundation.signals import circle as sig  # noqa: E402
-from coopfmu import plots  # noqa: E402
+from coopfmu.scenarios.circle import plots  # noqa: E402
 from coopfmu.compare import ComparisonError, compare_runs, relative_change_pct  # noqa: E402
 from foundation.params import robot_names  # noqa: E402
 from coopfmu.results import CsvRecorder, read_csv  # noqa: E402

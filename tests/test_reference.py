@@ -19,7 +19,7 @@ import coopfmu.cli as cli
 from controller.trajectory import CircleTask
 from foundation.signals import circle as sig
 from foundation.params import ParameterError, load, robot_names
-from coopfmu.reference import CircleReference, SimulationError, run_reference
+from coopfmu.scenarios.circle.reference import CircleReference, SimulationError, run_reference
 from coopfmu.results import read_csv
 from plant.arm import ArmDynamics
 from plant.integrate import rk4_step

@@ -18,10 +18,14 @@ import pytest
 
 from controller.adaptive_length import simulate_reduced_model
 from foundation import params as P
-from coopfmu import uncertain_length as reference
 from coopfmu.cli import main as cli_main
-from coopfmu.uncertain_length_cosim import (CTRL, FIGURES, OBJECT, PLANT, column, export_uncertain_length_ssp,
-                                            plot_length_overlay, run_uncertain_length_cosim)
+from coopfmu.cosim import run_cosim
+from coopfmu.scenarios import get_scenario
+from coopfmu.scenarios.uncertain_length import reference
+from coopfmu.scenarios.uncertain_length.plots import FIGURES, plot_length_overlay
+from coopfmu.scenarios.uncertain_length.system import export_uncertain_length_ssp
+from foundation.signals import column
+from foundation.signals.uncertain_length import CTRL, OBJECT, PLANT
 from master.errors import MasterError
 from master.run import run_system
 
@@ -59,8 +63,9 @@ def fmu_dir(tmp_path_factory):
     """EH_Plant, EH_Object and EH_Ctrl built once per module in a subprocess (so this process never imports
     the vendored copies pythonfmu loads while building)."""
     out = tmp_path_factory.mktemp("eh_fmus")
-    code = ("import sys; from pathlib import Path; from coopfmu.uncertain_length_cosim import ensure_fmus; "
-            "ensure_fmus(Path(sys.argv[1]))")
+    code = ("import sys; from pathlib import Path; from coopfmu.cosim import ensure_fmus; "
+            "from coopfmu.scenarios import get_scenario; "
+            "ensure_fmus(Path(sys.argv[1]), get_scenario('uncertain-length').fmu_models)")
     proc = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"building the EH FMUs failed:\n{proc.stdout}\n{proc.stderr}"
     return out
@@ -74,7 +79,7 @@ def runs(fmu_dir, tmp_path_factory):
         for d0 in INITIAL_LENGTHS_M:
             params = _params(sensing__mode=mode, task__initial_length_m=d0)
             out = tmp_path_factory.mktemp(f"eh_{mode}_{d0}")
-            run = run_uncertain_length_cosim(params, out, fmu_dir, RUN_60_S, progress=False,
+            run = run_cosim(get_scenario("uncertain-length"), params, out, fmu_dir, RUN_60_S, progress=False,
                                              plots=(mode, d0) == ("oracle", 0.7))
             result[(mode, d0)] = (run, out, params)
     return result
@@ -82,7 +87,8 @@ def runs(fmu_dir, tmp_path_factory):
 
 def _short_cosim(fmu_dir, tmp_path, algorithm=None, **overrides):
     params = _params(**overrides)
-    return run_uncertain_length_cosim(params, tmp_path, fmu_dir, SHORT_S, algorithm, progress=False, plots=False)
+    return run_cosim(get_scenario("uncertain-length"), params, tmp_path, fmu_dir, SHORT_S, algorithm, progress=False,
+                     plots=False)
 
 
 def _in_process(mode: str, d0: float, stop_s: float, **overrides):
@@ -95,14 +101,12 @@ def _assert_matches_in_process(cosim, ref):
     c, r = cosim.columns, ref.series
     assert np.array_equal(c["time"].shape, ref.time_s.shape)
     np.testing.assert_allclose(c["time"], ref.time_s, rtol=0, atol=1e-12)
-    pairs = {column(CTRL, "eh_dhat"): "length_estimate_m", column(CTRL, "eh_eps1"): "eps1_rad",
-             column(CTRL, "eh_eps2"): "eps2_rad", column(OBJECT, "eh_phio"): "object_angle_rad",
-             column(OBJECT, "eh_dist"): "grasp_distance_m", column(PLANT, "eh_x1_x"): "x1_m",
-             column(PLANT, "eh_x2_y"): "y2_m"}
-    for name, ref_name in pairs.items():
-        np.testing.assert_allclose(c[name], r[ref_name], rtol=0, atol=IN_PROCESS_TOL_M, err_msg=name)
-    np.testing.assert_allclose(c[column(OBJECT, "eh_f1_x")], r["f1x_N"], rtol=0, atol=1e-7)
-    np.testing.assert_allclose(c[column(OBJECT, "eh_fint")], r["internal_force_N"], rtol=0, atol=1e-7)
+    assert list(r) == list(c), "the reference records the co-simulation's columns"
+    for name in (column(CTRL, "eh_dhat"), column(CTRL, "eh_eps1"), column(CTRL, "eh_eps2"), column(OBJECT, "eh_phio"),
+                 column(OBJECT, "eh_dist"), column(PLANT, "eh_x1_x"), column(PLANT, "eh_x2_y")):
+        np.testing.assert_allclose(c[name], r[name], rtol=0, atol=IN_PROCESS_TOL_M, err_msg=name)
+    np.testing.assert_allclose(c[column(OBJECT, "eh_f1_x")], r[column(OBJECT, "eh_f1_x")], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(c[column(OBJECT, "eh_fint")], r[column(OBJECT, "eh_fint")], rtol=0, atol=1e-7)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -214,8 +218,8 @@ def test_jacobi_reproduces_the_in_process_order_and_gauss_seidel_does_not(runs, 
     assert all(v == 1 for v in delays.values())  # every FMU steps from the values at t_k
     gs = _short_cosim(fmu_dir, tmp_path, "gauss-seidel")
     ref = _in_process("oracle", 0.7, SHORT_S)
-    d_gs = np.max(np.abs(gs.columns[column(CTRL, "eh_dhat")] - ref.series["length_estimate_m"]))
-    d_jacobi = np.max(np.abs(run.columns[column(CTRL, "eh_dhat")][:ref.time_s.size] - ref.series["length_estimate_m"]))
+    d_gs = np.max(np.abs(gs.columns[column(CTRL, "eh_dhat")] - ref.series[column(CTRL, "eh_dhat")]))
+    d_jacobi = np.max(np.abs(run.columns[column(CTRL, "eh_dhat")][:ref.time_s.size] - ref.series[column(CTRL, "eh_dhat")]))
     assert d_jacobi <= IN_PROCESS_TOL_M < 1e-5 < d_gs
 
 

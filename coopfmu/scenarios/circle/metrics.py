@@ -11,8 +11,8 @@ import numpy as np
 
 from controller import performance as perf
 
-from foundation.signals import circle as sig
 from foundation.params import robot_names
+from foundation.signals import circle as sig
 
 
 def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):

@@ -7,12 +7,11 @@ blocks are the same pure models the FMUs wrap (plant.arm, plant.contact, observe
 controller.hybrid); only their coupling differs: here the plant-object exchange is exact at every RK4
 stage, which is what the co-simulation is checked against.
 
-Signals are logged at every sample under the names the co-simulation records (``foundation.signals.circle``).
+Signals are logged at every sample under the names the co-simulation records (:mod:`foundation.signals.circle`).
 """
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -27,11 +26,11 @@ from plant.contact import ContactModel, ContactParams, STATE_SIZE as OBJECT_STAT
 from plant.integrate import rk4_step, substep_count
 from plant.grasp import initial_joint_angles
 from plant.sensors import Encoder, force_sensors
-
-from foundation.signals import circle as sig
-from .circle_metrics import circle_summary
 from foundation.params import robot_names
-from .results import CsvRecorder, write_json_atomic
+from foundation.signals import circle as sig
+
+from ...results import CsvRecorder, recorded_run, write_json_atomic
+from .metrics import circle_summary
 
 
 class SimulationError(RuntimeError):
@@ -103,7 +102,7 @@ class CircleReference:
         q2s, v2s = slice(s2.start, s2.start + 3), slice(s2.start + 3, s2.start + 6)
         held1, held2 = (np.asarray(h, float).tolist() for h in held)
         tip1, tip2, deriv1, deriv2 = arm1.tip_floats, arm2.tip_floats, arm1.derivative_floats, arm2.derivative_floats
-        evaluate = contact.evaluate_floats
+        evaluate, torque = contact.evaluate_floats, ArmDynamics.joint_torque_floats
 
         def f(_t: float, x: np.ndarray) -> np.ndarray:
             xl = x.tolist()
@@ -111,14 +110,9 @@ class CircleReference:
             q1, q2 = x[q1s], x[q2s]
             p1, w1, J1 = tip1(q1, a1[3:6])
             p2, w2, J2 = tip2(q2, a2[3:6])
-            d_obj, (F0, F1, F2, G0, G1, G2), _, _, _ = evaluate(xl[so], p1 + p2, w1 + w2)
+            d_obj, F_c, _, _, _ = evaluate(xl[so], p1 + p2, w1 + w2)
             # J^T F_c, the joint torque of the contact force on each tool tip
-            r0, r1, r2 = J1[0], J1[1], J1[2]
-            c0, c1, c2 = J2[0], J2[1], J2[2]
-            tau1 = [F0 * r0[0] + F1 * r1[0] + F2 * r2[0], F0 * r0[1] + F1 * r1[1] + F2 * r2[1],
-                    F0 * r0[2] + F1 * r1[2] + F2 * r2[2]]
-            tau2 = [G0 * c0[0] + G1 * c1[0] + G2 * c2[0], G0 * c0[1] + G1 * c1[1] + G2 * c2[1],
-                    G0 * c0[2] + G1 * c1[2] + G2 * c2[2]]
+            tau1, tau2 = torque(J1, F_c[0:3]), torque(J2, F_c[3:6])
             return np.array(deriv1(q1, x[v1s], a1, held1, tau1) + deriv2(q2, x[v2s], a2, held2, tau2) + d_obj)
 
         return f
@@ -215,23 +209,9 @@ def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_t
     sim = CircleReference(params)
     sim.task.check_reachable(np.arange(sim.sample_count(stop) + 1) * sim.h)
     columns = _columns(sim.robots)
-    recorder = CsvRecorder(Path(out_dir) / "results.csv", columns) if out_dir is not None else None
-    wall0 = time.perf_counter()
     base = {"scenario": "circle", "kind": "monolithic-reference", "controller": params["controller"]["variant"],
             "stop_time_s": stop, "sample_time_s": sim.h, "internal_step_s": sim.internal_step_s}
-    try:
-        data = sim.run(stop, recorder, progress)
-    except BaseException as exc:
-        if recorder is not None:
-            recorder.close()
-            write_json_atomic(Path(out_dir) / "summary.json",
-                              {**base, "status": "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
-                               "error": f"{type(exc).__name__}: {exc}", "samples_written": recorder.rows,
-                               "wall_time_s": time.perf_counter() - wall0})
-        raise
-    wall = time.perf_counter() - wall0
-    if recorder is not None:
-        recorder.close()
+    data, wall = recorded_run(out_dir, columns, base, lambda recorder: sim.run(stop, recorder, progress))
     result = ReferenceResult(summary={}, columns=columns, data=data)
     summary = {**base, "status": "completed", "simulated_time_s": float(data[-1, 0]), "wall_time_s": wall,
                "real_time_factor": float(data[-1, 0]) / wall if wall > 0 else None}

@@ -6,7 +6,7 @@ figure is closed after it is saved. Column names are those of :mod:`foundation.s
 
 Example::
 
-    from coopfmu.plots import plot_circle_run
+    from coopfmu.scenarios.circle.plots import plot_circle_run
     plot_circle_run(Path("runs/proposed"))   # paths_yz.png, normal_force.png, ... in that folder
 """
 from __future__ import annotations
@@ -15,20 +15,16 @@ import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")  # headless: no display is needed or used
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from controller import performance as perf
+from controller.trajectory import CircleTask
+from foundation.params import load, robot_names
+from foundation.signals import circle as sig
 
-from controller import performance as perf  # noqa: E402
-from controller.trajectory import CircleTask  # noqa: E402
+from ...plotting import DPI, plt, save_figure as _save
+from ...results import read_csv
 
-from foundation.signals import circle as sig  # noqa: E402
-from foundation.params import load, robot_names  # noqa: E402
-from .results import read_csv  # noqa: E402
-
-DPI = 110
 ROBOT_COLOURS = {"A465": "tab:blue", "A255": "tab:orange"}
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
 _MOTION_SHADE = dict(color="0.92", zorder=0)
@@ -83,16 +79,6 @@ def _min_span(ax, half_span: float, centre: float = 0.0) -> None:
     lo, hi = ax.get_ylim()
     ax.set_ylim(min(lo, centre - half_span), max(hi, centre + half_span))
     ax.ticklabel_format(axis="y", useOffset=False)
-
-
-def _save(fig, out_path: Path) -> Path:
-    out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        fig.savefig(out_path, dpi=DPI)
-    finally:
-        plt.close(fig)
-    return out_path
 
 
 def _title(run_title: str | None, what: str) -> str:
@@ -315,7 +301,7 @@ def _run_title(run_dir: Path) -> str:
     """``"proposed controller, co-simulation (runs/rp)"`` from summary.json when it is readable, else the
     folder; the folder is left out when it only repeats the controller's name."""
     try:
-        summary = json.loads((run_dir / "summary.json").read_text())
+        summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
         controller, kind = summary.get("controller"), summary.get("kind")
     except (OSError, ValueError, AttributeError):
         controller, kind = None, None

@@ -12,11 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
-
-from foundation.signals import circle as sig
-from .bindings import adapter_bindings
 from foundation.params import robot_names
+from foundation.signals import circle as sig
+from master import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec
+
+from ...bindings import adapter_bindings
 
 PLANT_FMU = "CoopfmuPlant.fmu"
 CONTACT_FMU = "CoopfmuObjectContact.fmu"
@@ -84,7 +84,3 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
                       connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
                       step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]))
 
-
-def export_circle_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path) -> Path:
-    """Write the circle system with its FMUs and every parameter as an ``.ssp`` archive."""
-    return write_ssp(out_path, circle_system(params, fmu_dir))

@@ -1,0 +1,83 @@
+"""The uncertain-length scenario (seed 002, Erhart & Hirche, spec §7, §8.4): two velocity-controlled end
+effectors rotate a grasped object of unknown length and estimate the length with an adaptive law.
+
+Modules: :mod:`.system` (the SSP system of EH_Plant, EH_Object and EH_Ctrl, and why it runs jacobi),
+:mod:`.reference` (the in-process reference of model (b)), :mod:`.metrics`, :mod:`.plots`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ...compare import Index, ScenarioComparison
+from ..base import Scenario, numeric_items
+from .metrics import FIGURE_KEYS
+
+
+def _comparison_figures(summaries, dirs, out: Path) -> list[Path]:
+    from .plots import plot_length_overlay
+    return [plot_length_overlay(list(dirs.values()), out / "length_overlay.png")]
+
+
+COMPARISON = ScenarioComparison(
+    indices=(
+        Index("initial_length_m", "initial length estimate", "mm", 1e3, ".1f", required=True),
+        Index("length_estimate_final_m", "final length estimate", "mm", 1e3, ".2f", required=True),
+        Index("max_angle_error_deg", "max |angle error|", "deg", 1.0, ".3f"),
+        Index("max_internal_force_n", "max |internal force|", "N", 1.0, ".3f"),
+    ),
+    figures=_comparison_figures,
+    per_robot=False,
+    notes=("the true length is the summary's true_length_m; force sensing converges to the compressed "
+           "grasp length d - 2 F_sq / k_g",),
+)
+
+
+class UncertainLengthScenario(Scenario):
+    name = "uncertain-length"
+    parameter_file = "uncertain_length"
+    options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode"}
+    fmu_models = ("EH_Plant", "EH_Object", "EH_Ctrl")
+    ssp_file = "uncertain_length.ssp"
+    comparison = COMPARISON
+
+    def stop_time_s(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> float:
+        return float(stop_time_s if stop_time_s is not None else params["simulation"]["stop_time_s"])
+
+    def check_run(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> None:
+        """Force sensing needs a squeeze, d_hat(0) > 0, the stop time on the 9 ms grid (ParameterError)."""
+        from .system import check_run
+        check_run(params, stop_time_s)
+
+    def system(self, params: Mapping[str, Any], fmu_dir: Path, stop_time_s: float | None = None):
+        from .system import uncertain_length_system
+        return uncertain_length_system(params, fmu_dir, stop_time_s)
+
+    def run_keys(self, params: Mapping[str, Any], kind: str) -> dict[str, Any]:
+        from .metrics import scenario_keys
+        return scenario_keys(params, kind)
+
+    def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
+        from .metrics import scenario_summary
+        return scenario_summary(params, columns)
+
+    def figures(self, summary: Mapping[str, Any]) -> dict[str, float | int]:
+        """``{"length_estimate_final_m": ..., "max_angle_error_deg": ..., "length_estimate_at_s.10": ...}``."""
+        flat = numeric_items({k: summary.get(k) for k in FIGURE_KEYS})
+        flat.update(numeric_items(summary.get("length_estimate_at_s") or {}, "length_estimate_at_s."))
+        return flat
+
+    def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
+                      progress: Callable[[int, int], None] | None = None):
+        from .reference import run
+        return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress)
+
+    def plot_run(self, run_dir: Path, params: Mapping[str, Any],
+                 columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
+        from .plots import plot_uncertain_length_run
+        return plot_uncertain_length_run(run_dir, params, columns)
+
+
+SCENARIO = UncertainLengthScenario()
