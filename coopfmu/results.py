@@ -90,8 +90,9 @@ def recorded_run(out_dir: Path | None, columns: Sequence[str], base_summary: dic
     except BaseException as exc:
         if recorder is not None:
             recorder.close()
+            status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
             write_json_atomic(Path(out_dir) / "summary.json",
-                              {**base_summary, "status": "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
+                              {**base_summary, "status": status,
                                "error": f"{type(exc).__name__}: {exc}", "samples_written": recorder.rows,
                                "wall_time_s": time.perf_counter() - wall0})
         raise

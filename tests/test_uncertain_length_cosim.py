@@ -219,7 +219,8 @@ def test_jacobi_reproduces_the_in_process_order_and_gauss_seidel_does_not(runs, 
     gs = _short_cosim(fmu_dir, tmp_path, "gauss-seidel")
     ref = _in_process("oracle", 0.7, SHORT_S)
     d_gs = np.max(np.abs(gs.columns[column(CTRL, "eh_dhat")] - ref.series[column(CTRL, "eh_dhat")]))
-    d_jacobi = np.max(np.abs(run.columns[column(CTRL, "eh_dhat")][:ref.time_s.size] - ref.series[column(CTRL, "eh_dhat")]))
+    d_hat_ref = ref.series[column(CTRL, "eh_dhat")]
+    d_jacobi = np.max(np.abs(run.columns[column(CTRL, "eh_dhat")][:ref.time_s.size] - d_hat_ref))
     assert d_jacobi <= IN_PROCESS_TOL_M < 1e-5 < d_gs
 
 

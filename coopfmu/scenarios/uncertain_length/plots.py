@@ -26,6 +26,17 @@ def _label(params_or_summary: Mapping[str, Any]) -> str:
     return (f"d_hat(0) = {s['task']['initial_length_m']:g} m, {s['sensing']['mode']} sensing")
 
 
+def _finish(fig, ax, ylabel: str, title: str, path: Path) -> Path:
+    """Label a time plot, draw its grid and legend, and save it."""
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
                               columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
     """``length_estimate.png``, ``angle_errors.png`` and ``internal_force.png`` of one run in ``out_dir``.
@@ -46,36 +57,20 @@ def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
     if active_squeeze_force_N(params) > 0.0:
         dc = compressed_grasp_length_m(params)
         ax.axhline(dc, color="tab:red", ls=":", lw=1.2, label=f"compressed grasp length d - 2F_sq/k_g = {dc:.4g} m")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("length [m]")
-    ax.set_title(f"Object length estimate — {title}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    paths.append(_save(fig, out_dir / FIGURES[0]))
+    paths.append(_finish(fig, ax, "length [m]", f"Object length estimate — {title}", out_dir / FIGURES[0]))
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     for i, colour in zip(ROBOTS, ("tab:blue", "tab:orange")):
         ax.plot(t, np.degrees(columns[column(CTRL, f"eh_eps{i}")]), color=colour, label=f"eps_{i} (robot {i})")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("angular error [deg]")
-    ax.set_title(f"Angular errors eps_i = phi_hat_i - phi_o — {title}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    paths.append(_save(fig, out_dir / FIGURES[1]))
+    paths.append(_finish(fig, ax, "angular error [deg]", f"Angular errors eps_i = phi_hat_i - phi_o — {title}",
+                         out_dir / FIGURES[1]))
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(t, columns[column(OBJECT, "eh_fint")], color="tab:green", label="object (grasp springs)")
     ax.plot(t, columns[column(CTRL, "eh_fint_model")], color="tab:purple", ls="--", lw=1,
             label="rigid-model closed form (spec 7.3)")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("internal force [N] (> 0 compressed)")
-    ax.set_title(f"Internal force — {title}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    paths.append(_save(fig, out_dir / FIGURES[2]))
+    paths.append(_finish(fig, ax, "internal force [N] (> 0 compressed)", f"Internal force — {title}",
+                         out_dir / FIGURES[2]))
     return paths
 
 
