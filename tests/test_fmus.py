@@ -29,7 +29,7 @@ from fmpy.validation import validate_fmu
 
 from controller.hybrid import HybridController
 from controller.trajectory import CircleTask
-from coopfmu import params as P
+from foundation import params as P
 from observer.velocity import VelocityObserver
 from plant.arm import ArmPlant
 from plant.contact import ContactParams, ObjectContact

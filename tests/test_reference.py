@@ -17,9 +17,9 @@ import pytest
 
 import coopfmu.cli as cli
 from controller.trajectory import CircleTask
-from coopfmu import circle_signals as sig
-from coopfmu.params import ParameterError, load, robot_names
-from coopfmu.reference import CircleReference, SimulationError, run_reference
+from foundation.signals import circle as sig
+from foundation.params import ParameterError, load, robot_names
+from coopfmu.scenarios.circle.reference import CircleReference, SimulationError, run_reference
 from coopfmu.results import read_csv
 from plant.arm import ArmDynamics
 from plant.integrate import rk4_step
