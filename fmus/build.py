@@ -238,7 +238,7 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
 
     import importlib
 
-    from master.fmu_xml import patch_model_description
+    from fmus.model_description import patch_model_description
 
     from .adapter import MetadataProbe
     from .ports import base_unit

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from foundation.values import infer_type
+
 UNIT_TOKENS = {"m", "m2", "s", "s2", "kg", "N", "rad", "A", "V", "ohm", "H"}
 
 
@@ -99,20 +101,6 @@ class ScalarSpec:
     description: str
 
 
-def _kind(value: Any) -> str:
-    """FMI type of a parameter value. (master.ssp.infer_type says the same, but this module is shipped
-    inside every FMU and the master is not.)"""
-    if isinstance(value, bool):  # before int: bool is an int subclass
-        return "Boolean"
-    if isinstance(value, int):
-        return "Integer"
-    if isinstance(value, float):
-        return "Real"
-    if isinstance(value, str):
-        return "String"
-    raise TypeError(f"unsupported parameter value {value!r}")
-
-
 def parameter_scalars(params: Mapping[str, Any], keys: Iterable[str], comments: Mapping[str, str],
                       rename: Mapping[str, str] | None = None) -> list[ScalarSpec]:
     """FMI scalars for every leaf under each dotted key prefix in ``keys``.
@@ -138,11 +126,11 @@ def parameter_scalars(params: Mapping[str, Any], keys: Iterable[str], comments: 
         unit = unit_from_key(key)
         if isinstance(node, list):
             for i, v in enumerate(node):
-                kind = _kind(v)
+                kind = infer_type(v)
                 specs.append(ScalarSpec(f"{fmi_name(key)}[{i + 1}]", key, i, kind, v,
                                         unit if kind == "Real" else "", description))
         else:
-            kind = _kind(node)
+            kind = infer_type(node)
             specs.append(ScalarSpec(fmi_name(key), key, None, kind, node, unit if kind == "Real" else "",
                                     description))
 

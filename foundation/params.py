@@ -13,6 +13,8 @@ import tomllib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from . import values
+
 DATA_DIR = Path(__file__).resolve().parent / "data"
 
 
@@ -118,11 +120,9 @@ def _normalize_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) ->
 def parse_value(text: str, key: str = "value") -> Any:
     """Parse one override value written in TOML syntax; a bare word is taken as a string."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", text):
-            return text
-        raise ParameterError(f"override {key}: cannot parse value {text!r} (use TOML syntax)") from None
+        return values.parse_literal(text, where=f"override {key}")
+    except values.ValueTypeError as exc:
+        raise ParameterError(str(exc)) from None
 
 
 def get_by_key(params: Mapping[str, Any], key: str) -> Any:
@@ -150,28 +150,17 @@ def set_by_key(params: dict[str, Any], key: str, value: Any, source: str = "para
 
 
 def _coerce(old: Any, value: Any, key: str, source: str) -> Any:
-    if isinstance(old, bool):
-        if isinstance(value, bool):
-            return value
-        if value in (0, 1):
-            return bool(value)
-    elif isinstance(old, float):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
-    elif isinstance(old, int):
-        # a count or an index: an integral float (1.0 from a master) is accepted, 1.5 is not
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        if isinstance(value, float) and value.is_integer():
-            return int(value)
-    elif isinstance(old, str):
-        if isinstance(value, str):
-            return value
-    elif isinstance(old, list):
+    """``value`` with the type of the entry ``old`` it replaces (lists element-wise, lengths kept)."""
+    if isinstance(old, list):
         if isinstance(value, list) and len(value) == len(old):
             return [_coerce(o, v, f"{key}[{i}]", source) for i, (o, v) in enumerate(zip(old, value))]
         raise ParameterError(f"{source}: parameter {key!r} expects a list of {len(old)} values, got {value!r}")
-    raise ParameterError(f"{source}: parameter {key!r} expects {type(old).__name__}, got {value!r}")
+    fmi_type = values.infer_type(old, where=key)
+    try:
+        return values.coerce(value, fmi_type, where=key)
+    except values.ValueTypeError:
+        raise ParameterError(f"{source}: parameter {key!r} expects {values.PYTHON_TYPE_NAMES[fmi_type]}, "
+                             f"got {value!r}") from None
 
 
 def _leaves(node: Mapping[str, Any], prefix: str = ""):

@@ -13,12 +13,10 @@ Public API::
 * :func:`inspect` -- describe an FMU or SSP system (``master.inspect``)
 * :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
 * :func:`load_system` -- only the checks before time zero (``master.system``)
-* :func:`patch_model_description` -- add dependencies/units to a built FMU (``master.fmu_xml``)
 * :class:`SystemCheckError` (``.problems``) and :class:`MasterError` (``master.errors``)
 """
 
 from .errors import FmuLogMessage, MasterError, Problem, SystemCheckError
-from .fmu_xml import patch_model_description
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, RunResult, delay_table, run_system
 from .ssp import (
@@ -48,7 +46,6 @@ __all__ = [
     "ParameterValue",
     "load_system",
     "System",
-    "patch_model_description",
     "SystemCheckError",
     "MasterError",
     "Problem",

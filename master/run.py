@@ -255,7 +255,7 @@ class _Execution:
             if undeclared:
                 text += (f"; outputs {undeclared} declare no ModelStructure dependencies, which FMI 2.0 reads as "
                          "'depends on all inputs' -- if they have no direct feedthrough, declare dependencies=\"\" "
-                         "(master.fmu_xml.patch_model_description) to remove the loop")
+                         "(e.g. fmus.model_description.patch_model_description for pythonfmu builds) to remove the loop")
             self.system.warnings.append(text)
             warnings.warn(text, stacklevel=4)  # the caller of run_system
         alg = self.algorithm

@@ -20,9 +20,11 @@ FORBIDDEN = {
     "plant": ("fmus", "master", "coopfmu"),
     "controller": ("fmus", "master", "coopfmu"),
     "observer": ("fmus", "master", "coopfmu"),
-    "fmus": ("coopfmu",),
+    "fmus": ("master", "coopfmu"),
     "master": ("foundation", "plant", "controller", "observer", "fmus", "coopfmu"),
 }
+# the generic modules of the foundation that the master (which knows nothing of robots) may use
+MASTER_MAY_IMPORT = {"foundation.values"}
 
 
 def imported_packages(path: Path) -> set[str]:
@@ -32,8 +34,11 @@ def imported_packages(path: Path) -> set[str]:
     found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(alias.name.split(".")[0] for alias in node.names)
+            found.update(alias.name.split(".")[0] for alias in node.names
+                         if not (package == "master" and alias.name in MASTER_MAY_IMPORT))
         elif isinstance(node, ast.ImportFrom):
+            if package == "master" and not node.level and node.module in MASTER_MAY_IMPORT:
+                continue
             found.add(package if node.level else (node.module or "").split(".")[0])
     return found & set(OURS)
 

@@ -32,12 +32,12 @@ from master import (  # noqa: E402
     SystemCheckError,
     SystemSpec,
     inspect,
-    patch_model_description,
     read_ssp,
     run_system,
     write_ssp,
 )
 from master.ssp import NS  # noqa: E402
+from fmus.model_description import patch_model_description  # noqa: E402
 
 
 @pytest.fixture(scope="session")

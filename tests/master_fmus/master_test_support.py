@@ -2,7 +2,7 @@
 
 Each pythonfmu script has a project-wide unique module name (``coopfmu_test_*``)
 because all pythonfmu FMUs of a process share one interpreter and ``sys.modules``.
-pythonfmu writes no ``dependencies``: :func:`master.fmu_xml.patch_model_description`
+pythonfmu writes no ``dependencies``: :func:`fmus.model_description.patch_model_description`
 adds the declared direct feedthrough (and units) after the build.
 """
 
@@ -44,7 +44,7 @@ _BUILT: dict[str, dict[str, Path]] = {}
 def _build_python(stem: str, dest: Path) -> Path:
     from pythonfmu import FmuBuilder
 
-    from master.fmu_xml import patch_model_description
+    from fmus.model_description import patch_model_description
 
     fmu = FmuBuilder.build_FMU(HERE / f"{stem}.py", dest=dest, needsExecutionTool=False)
     deps, units = PYTHON_FMUS[stem]
@@ -122,7 +122,7 @@ def build_all(dest: Path) -> dict[str, Path]:
     key = str(dest)
     if key in _BUILT:
         return _BUILT[key]
-    from master.fmu_xml import patch_model_description
+    from fmus.model_description import patch_model_description
 
     dest.mkdir(parents=True, exist_ok=True)
     out: dict[str, Path] = {}
