@@ -144,6 +144,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
+    from fmus.native_build import toolchain
+    for problem in toolchain().problems:  # the FMUs then keep pythonfmu's binary (fmus/native_build.py)
+        print(f"coopfmu build: warning: the FMUs will run only inside a Python process: {problem}",
+              file=sys.stderr)
     for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
         print(f"{'built  ' if rebuilt else 'current'} {path}")
     return 0
@@ -164,6 +168,11 @@ def cmd_validate(args: argparse.Namespace) -> int:
             print(f"    {problem}")
         failed += bool(problems)
     return 1 if failed else 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from .doctor import run_doctor
+    return run_doctor([Path(p) for p in args.fmus])
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
@@ -229,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
     build.add_argument("--force", action="store_true", help="rebuild even if the FMUs are current")
     build.set_defaults(func=cmd_build)
+
+    doc = sub.add_parser("doctor", help="check what a host without Python needs to run our FMUs here")
+    doc.add_argument("fmus", nargs="*", default=["build/fmus"], help="FMUs or folders of FMUs (default build/fmus)")
+    doc.set_defaults(func=cmd_doctor)
 
     val = sub.add_parser("validate", help="fmpy validation plus coopfmu's checks (units, dependencies)")
     val.add_argument("dir", nargs="?", default="build/fmus", help="folder of FMUs, or one FMU")

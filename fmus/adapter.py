@@ -39,6 +39,16 @@ class PortSpec:
     kind: str = "Real"
 
 
+@dataclass(frozen=True)
+class ExperimentKeys:
+    """Dotted parameter keys of an FMU's DefaultExperiment: the step size the block is meant for and its
+    scenario's start and stop time [s] (None: not written)."""
+
+    step_size: str
+    stop_time: str
+    start_time: str | None = None
+
+
 class ValueReferenceError(LookupError):
     """An FMI call named a value reference that is not a variable of the requested type."""
 
@@ -51,6 +61,8 @@ class Adapter:
     #: dotted keys exposed as FMI parameters, and their renaming to FMI names
     parameter_keys: tuple[str, ...] = ()
     parameter_rename: Mapping[str, str] = {}
+    #: the FMU's DefaultExperiment, read from the parameter source at build time
+    default_experiment_keys: ExperimentKeys | None = None
 
     def __init__(self, slave: Any):
         self.slave = slave

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
+from . import native_build
+
 REPO_PACKAGES = ("plant", "controller", "observer", "fmus")
 COOPFMU_FILES = ("__init__.py", "params.py", "circle_signals.py")
 _ROOT = Path(__file__).resolve().parent.parent
@@ -60,6 +62,7 @@ import os as _os
 import sys as _sys
 
 from pythonfmu import Fmi2Slave
+from pythonfmu.default_experiment import DefaultExperiment as _DefaultExperiment
 
 
 def _use_shipped_packages(resources):
@@ -87,6 +90,7 @@ class {model_name}(Fmi2Slave):
     description = {description!r}
     author = "coopfmu"
     version = {version!r}
+    default_experiment = _DefaultExperiment({default_experiment})
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -183,6 +187,7 @@ def source_hash() -> str:
     """Hash of every file an FMU ships, of the build script and of the pythonfmu version."""
     import pythonfmu
     digest = hashlib.sha256(pythonfmu.__version__.encode())
+    native_build.update_digest(digest)  # the native loader and the Python it records (fmus/native_build.py)
     for path in _source_files():
         digest.update(str(path.relative_to(_ROOT)).encode())
         digest.update(path.read_bytes())
@@ -232,7 +237,8 @@ def _is_current(fmu: Path, digest: str) -> bool:
         return False
 
 
-def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
+def build_block(block: BlockFmu, out_dir: Path, digest: str,
+                native: native_build.NativeBuild | None = None) -> Path:
     """Build one FMU into ``out_dir`` (replacing it atomically) and complete its modelDescription."""
     from pythonfmu import FmuBuilder
 
@@ -253,7 +259,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
         script = src / f"coopfmu_{block.script_stem}_{digest}.py"
         script.write_text(_SCRIPT.format(description=adapter_cls.description, adapter_module=block.adapter_module,
                                          adapter_class=block.adapter_class, vendor=vendor,
-                                         model_name=block.model_name, version=digest))
+                                         model_name=block.model_name, version=digest,
+                                         default_experiment=default_experiment_arguments(adapter_cls)))
         staging = Path(tmp) / "out"
         path_before, modules_before = list(sys.path), set(sys.modules)
         try:
@@ -273,6 +280,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str) -> Path:
         patch_model_description(built, dependencies=adapter.dependencies(), units=adapter.units,
                                 base_units={u: base_unit(u) for u in set(adapter.units.values())},
                                 descriptions={k: v for k, v in adapter.descriptions.items() if v})
+        if native is not None:  # our loader as the linux64 binary (fmus/native_build.py)
+            native.install(built, block.model_name)
         tmp_target = target.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(target)
@@ -291,13 +300,33 @@ def build_all(out_dir: Path | str = "build/fmus", force: bool = False,
     check_sources()
     digest = source_hash()
     result: dict[str, tuple[Path, bool]] = {}
+    stale = []
     for block in blocks:
         target = out_dir / f"{block.model_name}.fmu"
         if not force and _is_current(target, digest):
             result[block.model_name] = (target, False)
-            continue
-        result[block.model_name] = (build_block(block, out_dir, digest), True)
+        else:
+            stale.append(block)
+    if stale:
+        with tempfile.TemporaryDirectory(prefix="coopfmu_native_") as native_dir:
+            native = native_build.prepare(Path(native_dir), _ROOT, [b.adapter_module for b in BLOCKS],
+                                          _OUR_PACKAGES)
+            for block in stale:
+                result[block.model_name] = (build_block(block, out_dir, digest, native), True)
     return result
+
+
+def default_experiment_arguments(adapter_cls: type) -> str:
+    """``start_time=..., stop_time=..., step_size=...`` of a block's DefaultExperiment, read from its
+    scenario's parameter source through the keys the adapter names (the step size it is meant for)."""
+    keys = adapter_cls.default_experiment_keys
+    if keys is None:
+        raise BuildError(f"{adapter_cls.__module__}.{adapter_cls.__name__} declares no default_experiment_keys")
+    from coopfmu import params as P
+    params = P.load(adapter_cls.scenario)
+    values = {name: float(P.get_by_key(params, key)) for name, key in
+              (("start_time", keys.start_time), ("stop_time", keys.stop_time), ("step_size", keys.step_size)) if key}
+    return ", ".join(f"{name}={value!r}" for name, value in values.items())
 
 
 def check_fmu(path: Path) -> list[str]:

@@ -16,7 +16,7 @@ from coopfmu import circle_signals as sig
 from plant.contact import ContactParams, ObjectContact
 from plant.sensors import force_sensors
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 _CONTACT_OUTPUTS = [([sig.contact_port(i, f"Fc_{a}") for a in sig.AXES], sig.contact_port(i, "lambda"),
                      sig.contact_port(i, "pen"), sig.contact_port(i, "slip")) for i in (1, 2)]
@@ -27,6 +27,8 @@ _TIP_INPUTS = {i: sig.axes(sig.contact_port(i, "ee")) + [sig.contact_port(i, f"e
 
 class ContactAdapter(Adapter):
     description = "The grasped box (3 DOF) and its two compliant contacts with Coulomb limit and force sensors"
+    #: exchanges with the plants at their fast step (spec §8.3), inside the circle run
+    default_experiment_keys = ExperimentKeys("cosimulation.plant_contact_step_s", "cell.stop_time_s")
     parameter_keys = ("object", "task.squeeze_force_N", "cell.gravity_m_per_s2", "simulation.internal_step_s",
                       "simulation.force_noise", "simulation.force_noise_seed", "robots.A465.index",
                       "robots.A465.sensors.force_noise_sigma_N", "robots.A255.index",

@@ -15,7 +15,7 @@ from coopfmu import circle_signals as sig
 from controller.hybrid import HybridController
 from plant.grasp import initial_joint_angles
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 ROBOT = "A465"
 _STATE_INPUTS = sig.joints("q") + ["lambda"] + sig.joints("qhat") + sig.joints("qhatdot") + sig.joints("qodot")
@@ -23,6 +23,8 @@ _STATE_INPUTS = sig.joints("q") + ["lambda"] + sig.joints("qhat") + sig.joints("
 
 class ControllerAdapter(Adapter):
     description = "Hybrid force/position controller of one arm (orthogonalization, observer-based; baseline or tanh)"
+    #: runs at its sample
+    default_experiment_keys = ExperimentKeys("cell.sample_time_s", "cell.stop_time_s")
     parameter_keys = (f"robots.{ROBOT}", "task", "object.grasp_length_m", "object.centre_initial_m",
                       "cell.sample_time_s", "cell.stop_time_s", "cell.gravity_m_per_s2", "controller",
                       "simulation.amp_mode")

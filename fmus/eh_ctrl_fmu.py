@@ -39,7 +39,7 @@ from typing import Any
 from controller.adaptive_length import (AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters,
                                         active_squeeze_force_N)
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 AXES = ("x", "y")
 ROBOTS = (1, 2)
@@ -79,6 +79,8 @@ class EhCtrlAdapter(Adapter):
     description = ("EH_Ctrl: Erhart-Hirche force/velocity laws of both robots with the central adaptive "
                    "estimation of delta = 1/d (merged: psi needs both angular errors)")
     scenario = "uncertain_length"
+    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
+                                             "simulation.start_time_s")
     parameter_keys = ("controller.gains", "task", "sensing")
 
     def configure(self, defaults: dict[str, Any]) -> None:

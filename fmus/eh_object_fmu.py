@@ -32,7 +32,7 @@ from typing import Any
 from controller.adaptive_length import active_squeeze_force_N
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 AXES = ("x", "y")
 ROBOTS = (1, 2)
@@ -54,6 +54,8 @@ class EhObjectAdapter(Adapter):
     description = ("EH_Object: planar rigid object held at two grasp points by isotropic spring-dampers "
                    "(RK4 sub-steps), Erhart-Hirche scenario")
     scenario = "uncertain_length"
+    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
+                                             "simulation.start_time_s")
     parameter_keys = ("object",)
 
     def configure(self, defaults: dict[str, Any]) -> None:

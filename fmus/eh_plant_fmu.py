@@ -25,7 +25,7 @@ from controller.adaptive_length import active_squeeze_force_N
 from plant.planar_object import initial_effector_positions_m
 from plant.velocity_effector import VelocityEffectors
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 AXES = ("x", "y")
 ROBOTS = (1, 2)
@@ -51,6 +51,8 @@ class EhPlantAdapter(Adapter):
     description = ("EH_Plant: two velocity-controlled planar end effectors (dx/dt = v^r, optional first-order "
                    "lag), Erhart-Hirche scenario")
     scenario = "uncertain_length"
+    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
+                                             "simulation.start_time_s")
     parameter_keys = ("effectors.velocity_lag_s",)
 
     def configure(self, defaults: dict[str, Any]) -> None:

@@ -14,13 +14,15 @@ from coopfmu import circle_signals as sig
 from observer.velocity import VelocityObserver
 from plant.grasp import initial_joint_angles
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 ROBOT = "A465"
 
 
 class ObserverAdapter(Adapter):
     description = "Velocity observer of one arm (no tachometers): joint-velocity estimate from the encoders"
+    #: runs at the controller sample
+    default_experiment_keys = ExperimentKeys("cell.sample_time_s", "cell.stop_time_s")
     parameter_keys = (f"robots.{ROBOT}.gains.Lambda_z_per_s", f"robots.{ROBOT}.gains.k_d_per_s", "cell.sample_time_s")
     parameter_rename = {f"robots.{ROBOT}": "robot"}
 

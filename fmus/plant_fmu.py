@@ -14,7 +14,7 @@ from coopfmu import circle_signals as sig
 from plant.arm import ArmPlant
 from plant.grasp import initial_joint_angles
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 ROBOT = "A465"  # the robot whose values are the start values
 _U, _FC = sig.joints("u"), sig.axes("Fc")
@@ -33,6 +33,8 @@ def _robot_keys(params: dict[str, Any]) -> tuple[str, ...]:
 
 class PlantAdapter(Adapter):
     description = "One CRS arm (joints 1-3): Pinocchio rigid-body dynamics, DC motors behind gears, encoders"
+    #: exchanges with the contact at its fast step (spec §8.3), inside the circle run
+    default_experiment_keys = ExperimentKeys("cosimulation.plant_contact_step_s", "cell.stop_time_s")
     parameter_rename = {f"robots.{ROBOT}": "robot"}
 
     def configure(self, defaults: dict[str, Any]) -> None:
