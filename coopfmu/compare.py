@@ -112,7 +112,7 @@ def load_summary(run_dir: Path) -> dict[str, Any]:
             what += f" (no run folder {path.parent})"
         raise ComparisonError(f"{path}: {what}; a run folder must hold the summary.json of its run")
     try:
-        summary = json.loads(path.read_text())
+        summary = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ComparisonError(f"{path}: malformed summary, not valid JSON: {exc}") from exc
     if not isinstance(summary, dict):

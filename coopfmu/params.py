@@ -87,7 +87,7 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
     """
     path = Path(path) if path is not None else scenario_file(scenario)
     try:
-        params = tomllib.loads(path.read_text())
+        params = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
     for key, value in _normalize_overrides(overrides).items():

@@ -315,7 +315,7 @@ def _run_title(run_dir: Path) -> str:
     """``"proposed controller, co-simulation (runs/rp)"`` from summary.json when it is readable, else the
     folder; the folder is left out when it only repeats the controller's name."""
     try:
-        summary = json.loads((run_dir / "summary.json").read_text())
+        summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
         controller, kind = summary.get("controller"), summary.get("kind")
     except (OSError, ValueError, AttributeError):
         controller, kind = None, None

@@ -24,7 +24,7 @@ class CsvRecorder:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
-        self._file = open(self.path, "w", newline="")
+        self._file = open(self.path, "w", newline="", encoding="utf-8")
         self._file.write(",".join(_csv_name(c) for c in ["time", *self.columns]) + "\n")
         self._file.flush()
         self._flush_every = flush_every
@@ -64,7 +64,7 @@ def _csv_name(name: str) -> str:
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
     """Columns of a results CSV as float arrays keyed by header name."""
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
         header = next(reader)
         rows = [[float(v) for v in row] for row in reader if row]

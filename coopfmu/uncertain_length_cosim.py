@@ -315,7 +315,7 @@ def plot_length_overlay(run_dirs: Sequence[Path], out_path: Path) -> Path:
             summary_path, csv_path = run_dir / "summary.json", run_dir / "results.csv"
             if not (summary_path.is_file() and csv_path.is_file()):
                 raise ValueError(f"{run_dir}: a run folder needs summary.json and results.csv")
-            summary = json.loads(summary_path.read_text())
+            summary = json.loads(summary_path.read_text(encoding="utf-8"))
             if str(summary.get("scenario", "")).replace("_", "-") != "uncertain-length":
                 raise ValueError(f"{run_dir}: not an uncertain-length run (scenario {summary.get('scenario')!r})")
             cols = read_csv(csv_path)

@@ -212,13 +212,14 @@ def _rewrite_imports(text: str, vendor: str, path: Path) -> str:
 def _vendor(dest: Path, vendor: str) -> None:
     root = dest / vendor
     root.mkdir(parents=True)
-    (root / "__init__.py").write_text('"""coopfmu packages shipped inside an FMU (relocated imports)."""\n')
+    (root / "__init__.py").write_text('"""coopfmu packages shipped inside an FMU (relocated imports)."""\n',
+                                      encoding="utf-8")
     for path in _source_files():
         rel = path.relative_to(_ROOT)
         target = root / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         if path.suffix == ".py":
-            target.write_text(_rewrite_imports(path.read_text(), vendor, path))
+            target.write_text(_rewrite_imports(path.read_text(encoding="utf-8"), vendor, path), encoding="utf-8")
         else:
             shutil.copy2(path, target)
 
@@ -232,7 +233,7 @@ def _is_current(fmu: Path, digest: str) -> bool:
     if not (fmu.is_file() and stamp.is_file()):
         return False
     try:
-        return json.loads(stamp.read_text()).get("source_hash") == digest and zipfile.is_zipfile(fmu)
+        return json.loads(stamp.read_text(encoding="utf-8")).get("source_hash") == digest and zipfile.is_zipfile(fmu)
     except (OSError, ValueError):
         return False
 
@@ -260,7 +261,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
         script.write_text(_SCRIPT.format(description=adapter_cls.description, adapter_module=block.adapter_module,
                                          adapter_class=block.adapter_class, vendor=vendor,
                                          model_name=block.model_name, version=digest,
-                                         default_experiment=default_experiment_arguments(adapter_cls)))
+                                         default_experiment=default_experiment_arguments(adapter_cls)),
+                          encoding="utf-8")
         staging = Path(tmp) / "out"
         path_before, modules_before = list(sys.path), set(sys.modules)
         try:
@@ -285,7 +287,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
         tmp_target = target.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(target)
-    _stamp_path(target).write_text(json.dumps({"source_hash": digest, "model_name": block.model_name}) + "\n")
+    _stamp_path(target).write_text(json.dumps({"source_hash": digest, "model_name": block.model_name}) + "\n",
+                                   encoding="utf-8")
     return target
 
 

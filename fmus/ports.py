@@ -75,7 +75,7 @@ def toml_comments(path: Path) -> dict[str, str]:
     """``{"robots.A465.d1_m": "floor to shoulder [S4,S5]", ...}`` from the comments in a TOML file."""
     comments: dict[str, str] = {}
     section = ""
-    for line in Path(path).read_text().splitlines():
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
         m = _SECTION.match(line)
         if m:
             section = m.group(1).strip()

@@ -32,7 +32,7 @@ def built_fmus(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("fmus")
     proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "build", "--out", str(out), "--force"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, encoding="utf-8")
     assert proc.returncode == 0, f"coopfmu build failed:\n{proc.stdout}\n{proc.stderr}"
     paths = {block.model_name: out / f"{block.model_name}.fmu" for block in BLOCKS}
     missing = [name for name, path in paths.items() if not path.is_file()]

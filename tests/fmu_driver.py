@@ -211,7 +211,7 @@ def run(calls: list[dict[str, Any]]) -> dict[str, Any]:
 
 def main(argv: list[str]) -> int:
     source = argv[1] if len(argv) > 1 else "-"
-    text = sys.stdin.read() if source == "-" else Path(source).read_text()
+    text = sys.stdin.read() if source == "-" else Path(source).read_text(encoding="utf-8")
     out = run(json.loads(text))
     sys.stdout.flush()
     print("\n" + json.dumps(out))

@@ -83,7 +83,7 @@ def test_cosimulation_files_describe_the_run(runs):
     n = round(13.005 / 0.009) + 1
     assert data["time"].size == n
     assert np.allclose(data["time"], np.arange(n) * 0.009, rtol=0, atol=1e-12)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     for key in ("scenario", "controller", "simulated_time_s", "wall_time_s", "robots", "algorithm", "steps",
                 "fmu_calls", "real_time_factor"):
         assert key in summary

@@ -57,7 +57,7 @@ RTOL = ATOL = 1e-12
 def drive(calls: list[dict[str, Any]], expect_ok: bool = True, timeout: float = 120.0) -> dict[str, Any]:
     """Run ``calls`` in a fresh process; return ``{"results": [...], "logs": {...}}``."""
     proc = subprocess.run([sys.executable, str(DRIVER), "-"], input=json.dumps(calls), capture_output=True,
-                          text=True, timeout=timeout, cwd=str(TESTS))
+                          text=True, timeout=timeout, cwd=str(TESTS), encoding="utf-8")
     assert proc.returncode == 0, f"driver crashed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     lines = [line for line in proc.stdout.splitlines() if line.strip()]
     assert lines, f"driver printed nothing:\n{proc.stderr[-3000:]}"
@@ -353,7 +353,7 @@ def test_fmpy_validation_and_coopfmu_validate(built_fmus):
         assert validate_fmu(str(path)) == [], model
     folder = next(iter(built_fmus.values())).parent
     proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "validate", str(folder)], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=120, encoding="utf-8")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     for model in ALL:
         assert re.search(rf"^ok\s+.*{model}\.fmu$", proc.stdout, re.M), proc.stdout
@@ -696,7 +696,7 @@ def run_in_copy(copy: Path, args: list[str], timeout: float = 300.0) -> subproce
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["PYTHONPATH"] = str(copy)
     return subprocess.run([sys.executable, *args], cwd=str(copy), env=env, capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, encoding="utf-8")
 
 
 _BUILD_PLANT = ("import sys, fmus.build as b; assert b.__file__.startswith(sys.argv[1]), b.__file__; "
@@ -707,8 +707,8 @@ ENCODER_OFFSET_RAD = 0.5
 def test_fmus_built_from_different_sources_do_not_share_code(built_fmus, params, h, tmp_path):
     copy = copy_sources(tmp_path / "src")
     sensors = copy / "plant" / "sensors.py"   # a visible change: the encoders of the copy read 0.5 rad more
-    sensors.write_text(sensors.read_text() + "\n\n_read = Encoder.read\nEncoder.read = lambda self, q: "
-                       f"_read(self, q) + {ENCODER_OFFSET_RAD}\n")
+    sensors.write_text(sensors.read_text(encoding="utf-8") + "\n\n_read = Encoder.read\nEncoder.read = lambda self, q: "
+                       f"_read(self, q) + {ENCODER_OFFSET_RAD}\n", encoding="utf-8")
     out_dir = tmp_path / "patched"
     proc = run_in_copy(copy, ["-c", _BUILD_PLANT, str(copy), str(out_dir)])
     assert proc.returncode == 0, proc.stderr
@@ -749,7 +749,7 @@ def test_corrupt_fmu_archives_are_reported(built_fmus, tmp_path):
             dst.writestr(item, content[: len(content) // 3] if item.filename == "modelDescription.xml" else content)
 
     proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "validate", str(tmp_path)], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=120, encoding="utf-8")
     assert proc.returncode != 0
     assert re.search(r"^ok\s+.*Good\.fmu$", proc.stdout, re.M), proc.stdout
     for name in ("Truncated", "BadXml"):
@@ -757,7 +757,7 @@ def test_corrupt_fmu_archives_are_reported(built_fmus, tmp_path):
         assert re.search(rf"{name}\.fmu: cannot be read as an FMI 2.0 FMU", proc.stdout), proc.stdout
     # one corrupt FMU alone also fails
     alone = subprocess.run([sys.executable, "-m", "coopfmu.cli", "validate", str(truncated)], capture_output=True,
-                           text=True, timeout=120)
+                           text=True, timeout=120, encoding="utf-8")
     assert alone.returncode != 0 and "Truncated.fmu" in alone.stdout
 
     with pytest.raises(zipfile.BadZipFile, match="not a zip file"):
@@ -772,9 +772,9 @@ def test_corrupt_fmu_archives_are_reported(built_fmus, tmp_path):
 def test_a_broken_source_fails_the_build_naming_the_file(tmp_path):
     copy = copy_sources(tmp_path / "src")
     adapter = copy / "fmus" / "observer_fmu.py"
-    lines = adapter.read_text().splitlines()
+    lines = adapter.read_text(encoding="utf-8").splitlines()
     broken_line = len(lines) + 2
-    adapter.write_text("\n".join(lines) + "\n\ndef broken(:\n    pass\n")
+    adapter.write_text("\n".join(lines) + "\n\ndef broken(:\n    pass\n", encoding="utf-8")
     out_dir = tmp_path / "out"
     proc = run_in_copy(copy, ["-m", "coopfmu.cli", "build", "--out", str(out_dir), "--force"])
     assert proc.returncode != 0, proc.stdout

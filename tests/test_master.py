@@ -61,7 +61,7 @@ def conn(a: str, b: str, **kw) -> ConnectionSpec:
 
 
 def read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f))
     return rows[0], rows[1:]
 
@@ -82,7 +82,7 @@ def ssd_folder(tmp: Path, body: str, fmus: dict[str, Path], experiment: str = ""
   </ssd:System>
   {experiment}
 </ssd:SystemStructureDescription>
-"""
+""", encoding="utf-8"
     )
     return tmp
 
@@ -221,7 +221,7 @@ def test_first_order_lag_matches_analytic(fmus, tmp_path, algorithm):
   <ssv:Parameters>
     <ssv:Parameter name="offset"><ssv:Real value="{U}"/></ssv:Parameter>
   </ssv:Parameters>
-</ssv:ParameterSet>"""
+</ssv:ParameterSet>""", encoding="utf-8"
     )
     body = f"""
     <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>
@@ -398,12 +398,13 @@ def check_problems(excinfo) -> list[str]:
 
 
 def test_malformed_xml(tmp_path):
-    (tmp_path / "SystemStructure.ssd").write_text("<ssd:SystemStructureDescription version='1.0'>\n<oops")
+    (tmp_path / "SystemStructure.ssd").write_text("<ssd:SystemStructureDescription version='1.0'>\n<oops",
+                                                  encoding="utf-8")
     with pytest.raises(SystemCheckError) as ei:
         run_system(tmp_path, tmp_path / "out")
     (p,) = check_problems(ei)
     assert "SystemStructure.ssd" in p and "malformed XML" in p
-    assert json.loads((tmp_path / "out" / "summary.json").read_text())["status"] == "failed"
+    assert json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))["status"] == "failed"
 
 
 def test_missing_and_corrupt_fmu(fmus, tmp_path):
@@ -545,7 +546,7 @@ def assert_partial_output(out: Path, completed_steps: int, h: float):
     assert header[0] == "time"
     assert len(rows) == completed_steps + 1  # t0 plus every completed step
     assert float(rows[-1][0]) == pytest.approx(completed_steps * h)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "failed" and summary["steps"] == completed_steps
     return summary
 
@@ -607,7 +608,7 @@ def test_interrupt_leaves_valid_files(fmus, tmp_path):
         run_system(faulty_system(fmus, "faulty"), tmp_path, progress=progress)
     header, rows = read_csv(tmp_path / "results.csv")
     assert len(rows) == 4
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    summary = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "interrupted" and summary["steps"] == 3
     assert ei.value.result.summary["status"] == "interrupted"
 
@@ -620,7 +621,7 @@ def test_interrupt_leaves_valid_files(fmus, tmp_path):
 def test_summary_and_csv(fmus, tmp_path):
     spec, _ = two_mass(fmus, base=0.001, fast_step=0.001, ctrl_step=0.009, stop=0.18)
     res = run_system(spec, tmp_path, real_time=50.0, progress=True)
-    s = json.loads((tmp_path / "summary.json").read_text())
+    s = json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))
     assert s == json.loads(json.dumps(res.summary))
     assert s["status"] == "completed" and s["error"] is None and s["algorithm"] == "gauss-seidel"
     assert s["steps"] == 20 and s["simulated_time_s"] == pytest.approx(0.18)
@@ -636,7 +637,7 @@ def test_summary_and_csv(fmus, tmp_path):
     # the caller adds its own keys and rewrites the summary atomically
     res.summary["robot_metric"] = 1.5
     res.write_summary()
-    assert json.loads((tmp_path / "summary.json").read_text())["robot_metric"] == 1.5
+    assert json.loads((tmp_path / "summary.json").read_text(encoding="utf-8"))["robot_metric"] == 1.5
     assert res.to_structured()["mass1.x"][-1] == res["mass1.x"][-1]
 
 

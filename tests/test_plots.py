@@ -61,7 +61,7 @@ def write_run(folder, series, summary=None):
         for k, tk in enumerate(series["time"]):
             rec.write(tk, [series[n][k] for n in names])
     if summary is not None:
-        (folder / "summary.json").write_text(json.dumps(summary))
+        (folder / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     return folder
 
 
@@ -142,7 +142,7 @@ def test_compare_runs_relative_changes(tmp_path, capsys):
         assert change["position_index_m"]["proposed"] == pytest.approx(-50.0)
         assert cmp_["indices"][robot]["force_index_n"] == {"baseline": 0.4, "proposed": 0.2}
     # default output folder: the parent of the first run
-    written = json.loads((tmp_path / "runs" / "comparison.json").read_text())
+    written = json.loads((tmp_path / "runs" / "comparison.json").read_text(encoding="utf-8"))
     assert written["relative_change_pct"]["A255"]["force_index_n"]["proposed"] == pytest.approx(-50.0)
     assert_png(tmp_path / "runs" / "comparison.png")
     table = capsys.readouterr().out
@@ -166,7 +166,7 @@ def test_relative_change_undefined():
 
 def write_summary(folder, summary):
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").write_text(json.dumps(summary))
+    (folder / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
     return folder
 
 
@@ -176,7 +176,7 @@ def test_compare_runs_missing_and_malformed_summary(tmp_path):
         compare_runs([good, tmp_path / "absent"], tmp_path, print_table=False)
     bad = tmp_path / "bad"
     bad.mkdir()
-    (bad / "summary.json").write_text("{not json")
+    (bad / "summary.json").write_text("{not json", encoding="utf-8")
     with pytest.raises(ComparisonError, match=r"bad[/\\]summary\.json: malformed"):
         compare_runs([good, bad], tmp_path, print_table=False)
     incomplete = circle_summary("proposed", 0.002, 0.2)

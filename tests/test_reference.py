@@ -62,7 +62,7 @@ def test_full_runs_complete_and_record_what_they_return(runs):
         recorded = read_csv(folder / "results.csv")
         assert list(recorded) == ["time", *result.columns]
         np.testing.assert_array_equal(np.column_stack(list(recorded.values())), result.data)  # repr round-trips
-        summary = json.loads((folder / "summary.json").read_text())
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
         assert summary["status"] == "completed" and summary["controller"] == controller
         assert summary["robots"] == json.loads(json.dumps(result.summary["robots"]))
 
@@ -347,7 +347,8 @@ def test_bad_parameters_fail_before_any_file(tmp_path, capsys, override, key, fr
 def test_cli_exit_code_and_message_in_a_subprocess(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "reference", "circle", "--out", str(out),
-                           "--set", "object.mass_kg=-0.4"], cwd=REPO, capture_output=True, text=True, timeout=120)
+                           "--set", "object.mass_kg=-0.4"], cwd=REPO, capture_output=True, text=True, timeout=120,
+                          encoding="utf-8")
     assert proc.returncode == 2
     assert "parameter error" in proc.stderr and "object.mass_kg" in proc.stderr and "> 0 kg" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -398,7 +399,7 @@ def nan_from_the_arm_dynamics_at(monkeypatch):
 
 def check_partial_results(out: Path, params, t_last: float) -> None:
     """results.csv holds every completed sample (whole rows, finite, on the grid) and nothing after."""
-    text = (out / "results.csv").read_text()
+    text = (out / "results.csv").read_text(encoding="utf-8")
     assert text.endswith("\n")
     lines = text.splitlines()
     assert len({line.count(",") for line in lines}) == 1            # whole rows only
@@ -407,7 +408,7 @@ def check_partial_results(out: Path, params, t_last: float) -> None:
     n = round(t_last / h) + 1
     np.testing.assert_allclose(data["time"], np.arange(n) * h, rtol=0, atol=1e-12)
     assert all(np.all(np.isfinite(v)) for v in data.values())
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "failed" and summary["samples_written"] == n
     assert "SimulationError" in summary["error"] and f"t = {t_last:.6f} s" in summary["error"]
 
@@ -453,7 +454,7 @@ def test_non_finite_controller_output_is_caught_at_its_sample(tmp_path, monkeypa
         run_reference(params, out, stop_time_s=1.008)
     data = read_csv(out / "results.csv")
     assert data["time"][-1] == pytest.approx(t_bad - params["cell"]["sample_time_s"], abs=1e-12)
-    assert json.loads((out / "summary.json").read_text())["status"] == "failed"
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8"))["status"] == "failed"
 
 
 def test_cli_success_prints_the_summary(tmp_path, capsys):
@@ -463,4 +464,5 @@ def test_cli_success_prints_the_summary(tmp_path, capsys):
     assert head["status"] == "completed" and head["controller"] == "baseline"
     assert head["simulated_time_s"] == pytest.approx(0.09)
     assert len(read_csv(out / "results.csv")["time"]) == 11
-    assert set(json.loads((out / "summary.json").read_text())["robots"]) == set(robot_names(load("circle")))
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert set(summary["robots"]) == set(robot_names(load("circle")))

@@ -61,7 +61,8 @@ def fmu_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("eh_fmus")
     code = ("import sys; from pathlib import Path; from coopfmu.uncertain_length_cosim import ensure_fmus; "
             "ensure_fmus(Path(sys.argv[1]))")
-    proc = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True, text=True, timeout=300,
+                          encoding="utf-8")
     assert proc.returncode == 0, f"building the EH FMUs failed:\n{proc.stdout}\n{proc.stderr}"
     return out
 
@@ -277,7 +278,7 @@ def test_ssp_binds_every_parameter_from_the_toml(fmu_dir, tmp_path):
 
 def test_run_files_summary_and_plots(runs, tmp_path):
     run, out, _ = runs[("oracle", 0.7)]
-    saved = json.loads((out / "summary.json").read_text())
+    saved = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     for key in ("scenario", "true_length_m", "initial_length_m", "length_estimate_final_m", "length_estimate_at_s",
                 "max_angle_error_deg", "max_internal_force_n", "wall_time_s", "sensing", "real_time_factor"):
         assert key in saved, key
@@ -329,4 +330,4 @@ def test_fmu_rejects_force_sensing_without_squeeze_at_initialization(fmu_dir, tm
         run_system(ssp, tmp_path / "run", algorithm="jacobi", progress=False,
                    parameter_overrides={f"{CTRL}.sensing.force.squeeze_force_N": 0.0})
     rows = (tmp_path / "run" / "results.csv")
-    assert not rows.exists() or len(rows.read_text().splitlines()) <= 1
+    assert not rows.exists() or len(rows.read_text(encoding="utf-8").splitlines()) <= 1

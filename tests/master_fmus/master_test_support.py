@@ -91,12 +91,13 @@ def build_c_fmu(dest: Path) -> Path | None:
     proc = subprocess.run(
         [cc, "-shared", "-fPIC", "-O1", f"-I{include}", "-o", str(lib), str(HERE / "coopfmu_test_cerror.c")],
         capture_output=True,
-        text=True,
+        text=True, encoding="utf-8"
     )
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)
         return None
-    (work / "modelDescription.xml").write_text(C_MODEL_DESCRIPTION.format(guid="{" + str(uuid.uuid4()) + "}"))
+    (work / "modelDescription.xml").write_text(C_MODEL_DESCRIPTION.format(guid="{" + str(uuid.uuid4()) + "}"),
+                                               encoding="utf-8")
     fmu = dest / "CoopfmuTestCerror.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.write(work / "modelDescription.xml", "modelDescription.xml")
