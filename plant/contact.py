@@ -81,7 +81,6 @@ class ContactModel:
     def __init__(self, p: ContactParams):
         self.p = p
         self._half = 0.5 * p.grasp_length_m
-        self._g = np.array([0.0, 0.0, -p.gravity_m_per_s2])
         self._g0 = float(p.gravity_m_per_s2)
         self._inv_m = 1.0 / p.mass_kg
         self._consts = tuple(float(v) for v in (
@@ -118,59 +117,62 @@ class ContactModel:
             (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
             as Python floats. The arrays are tiny, so numpy's per-call overhead would dominate.
         """
-        kn, bn, kt, bt, mu, eps, half, release_rate, max_rate = self._consts
         xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
-        # contact 1 (A465 side, sigma = -1) and contact 2 (A255 side, sigma = +1); the same expressions
-        # with sigma written out.
         x1, y1, z1, x2, y2, z2 = tips_x
         vx1, vy1, vz1, vx2, vy2, vz2 = tips_v
-        d1 = -1.0 * (xo + -1.0 * half - x1)
-        dd1 = -1.0 * (vxo - vx1)
-        d2 = 1.0 * (xo + 1.0 * half - x2)
-        dd2 = 1.0 * (vxo - vx2)
-        l1 = kn * d1 + bn * dd1 if d1 > 0.0 else 0.0
-        if l1 < 0.0:
-            l1 = 0.0
-        l2 = kn * d2 + bn * dd2 if d2 > 0.0 else 0.0
-        if l2 < 0.0:
-            l2 = 0.0
-        # tangential plane (y, z): zeta = P_t (x_i - x_o) - a_i
-        zy1 = (y1 - yo) - ay1
-        zz1 = (z1 - zo) - az1
-        zy2 = (y2 - yo) - ay2
-        zz2 = (z2 - zo) - az2
-        vty1, vtz1 = vy1 - vyo, vz1 - vzo
-        vty2, vtz2 = vy2 - vyo, vz2 - vzo
-        if l1 > 0.0:
-            rate = min(kt * math.sqrt(vty1 * vty1 + vtz1 * vtz1) / (mu * l1 + eps), max_rate)
-            ady1, adz1 = rate * zy1, rate * zz1
-            fy1 = -kt * zy1 - bt * (vty1 - ady1)
-            fz1 = -kt * zz1 - bt * (vtz1 - adz1)
-            f_t, limit = math.sqrt(fy1 * fy1 + fz1 * fz1), mu * l1
-            if f_t > limit:  # Coulomb: the tangential force cannot exceed mu lambda
-                fy1, fz1 = fy1 * (limit / f_t), fz1 * (limit / f_t)
-        else:
-            ady1, adz1 = release_rate * zy1, release_rate * zz1
-            fy1 = fz1 = 0.0
-        if l2 > 0.0:
-            rate = min(kt * math.sqrt(vty2 * vty2 + vtz2 * vtz2) / (mu * l2 + eps), max_rate)
-            ady2, adz2 = rate * zy2, rate * zz2
-            fy2 = -kt * zy2 - bt * (vty2 - ady2)
-            fz2 = -kt * zz2 - bt * (vtz2 - adz2)
-            f_t, limit = math.sqrt(fy2 * fy2 + fz2 * fz2), mu * l2
-            if f_t > limit:  # Coulomb: the tangential force cannot exceed mu lambda
-                fy2, fz2 = fy2 * (limit / f_t), fz2 * (limit / f_t)
-        else:
-            ady2, adz2 = release_rate * zy2, release_rate * zz2
-            fy2 = fz2 = 0.0
-        fx1 = l1 * -1.0
-        fx2 = l2 * 1.0
+        contact = self._contact_floats
+        l1, d1, fx1, fy1, fz1, ady1, adz1, stick1 = contact(-1.0, xo, yo, zo, vxo, vyo, vzo,
+                                                            x1, y1, z1, vx1, vy1, vz1, ay1, az1)
+        l2, d2, fx2, fy2, fz2, ady2, adz2, stick2 = contact(1.0, xo, yo, zo, vxo, vyo, vzo,
+                                                            x2, y2, z2, vx2, vy2, vz2, ay2, az2)
+        # (3.1): xdd_o = g - (F_c1 + F_c2) / m_o, with g = -g0 e_z
         inv_m = self._inv_m
-        dstate = [vxo, vyo, vzo, -(0.0 + fx1 + fx2) * inv_m, -(0.0 + fy1 + fy2) * inv_m,
-                  -self._g0 - (0.0 + fz1 + fz2) * inv_m,
+        dstate = [vxo, vyo, vzo,
+                  -(fx1 + fx2) * inv_m, -(fy1 + fy2) * inv_m, -self._g0 - (fz1 + fz2) * inv_m,
                   0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
-        return (dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2),
-                (kt * math.sqrt(zy1 * zy1 + zz1 * zz1), kt * math.sqrt(zy2 * zy2 + zz2 * zz2)))
+        return dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2), (stick1, stick2)
+
+    def _contact_floats(self, sigma: float, xo: float, yo: float, zo: float, vxo: float, vyo: float, vzo: float,
+                        x: float, y: float, z: float, vx: float, vy: float, vz: float, ay: float, az: float) -> tuple:
+        """One contact on Python floats (the same law for both; spec §3.2-§3.4).
+
+        Args:
+            sigma: the side sigma_i (-1 A465, +1 A255), so n_i = sigma_i e_x and P_t,i keeps y and z.
+            xo .. vzo: object centre x_o [m] and velocity v_o [m/s], world frame.
+            x .. vz: tool tip x_i [m] and velocity v_i [m/s].
+            ay, az: the tangential anchor a_i [m] (its x entry is 0).
+
+        Returns:
+            (lambda_i [N], delta_i [m], F_c,i x, y, z [N] on the tool tip, adot_i y, z [m/s],
+            stick force |k_t zeta_i| [N])
+        """
+        kn, bn, kt, bt, mu, eps, half, release_rate, max_rate = self._consts
+        # §3.2: delta_i = n_i^T (c_i - x_i) with c_i = x_o + sigma_i L_g/2 e_x; deltadot_i = n_i^T (v_o - v_i)
+        delta = sigma * (xo + sigma * half - x)
+        delta_rate = sigma * (vxo - vx)
+        # (3.2): unilateral spring-damper; the clip at zero stops the damper from pulling
+        lam = kn * delta + bn * delta_rate if delta > 0.0 else 0.0
+        if lam < 0.0:
+            lam = 0.0
+        # §3.4, position-driven form: zeta_i = P_t (x_i - x_o) - a_i, v_t,i = P_t (v_i - v_o)
+        zeta_y, zeta_z = (y - yo) - ay, (z - zo) - az
+        vt_y, vt_z = vy - vyo, vz - vzo
+        if lam > 0.0:
+            # adot_i = k_t |v_t,i| zeta_i / (mu lambda_i + eps_F), at most max_bristle_rate_per_s
+            rate = min(kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps), max_rate)
+            ad_y, ad_z = rate * zeta_y, rate * zeta_z
+            # (3.3): F_t,i = -k_t zeta_i - b_t zetadot_i, zetadot_i = v_t,i - adot_i
+            ft_y = -kt * zeta_y - bt * (vt_y - ad_y)
+            ft_z = -kt * zeta_z - bt * (vt_z - ad_z)
+            ft, limit = math.sqrt(ft_y * ft_y + ft_z * ft_z), mu * lam
+            if ft > limit:  # Coulomb: the tangential force cannot exceed mu lambda
+                ft_y, ft_z = ft_y * (limit / ft), ft_z * (limit / ft)
+        else:   # no normal force: the tangential spring is released and carries no force
+            ad_y, ad_z = release_rate * zeta_y, release_rate * zeta_z
+            ft_y = ft_z = 0.0
+        # F_c,i = lambda_i n_i + F_t,i
+        return (lam, delta, sigma * lam, ft_y, ft_z, ad_y, ad_z,
+                kt * math.sqrt(zeta_y * zeta_y + zeta_z * zeta_z))
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
         """1 where the stick force exceeds ``slip_ratio`` of the Coulomb limit mu lambda (or no contact)."""
@@ -269,3 +271,4 @@ class ObjectContact:
         if self.force_sensors is not None:
             for sensor, s in zip(self.force_sensors, state["sensors"]):
                 sensor.set_state(s)
+
