@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Mapping
 
 import numpy as np
 import pinocchio as pin
@@ -65,36 +65,59 @@ class HybridGains:
                    K_T_N=float(g["K_T_N"]), mu_T_per_N_s=float(g["mu_T_per_N_s"]))
 
 
-class ConstraintProjection(NamedTuple):
-    """Projectors of one scalar constraint at q (spec §3.8); a = J_phi^T."""
+class ScalarConstraint:
+    """The projectors of one scalar constraint at q, and their derivatives along a joint velocity v (spec
+    §3.8), as operators on 3-vectors of Python floats.
 
-    a: np.ndarray            # J_phi^T (3,) [m/rad]
-    J_phi_pinv: np.ndarray   # J_phi^+ = a / (a^T a) (3,) [rad/m]
-    P: np.ndarray            # J_phi^+ J_phi (3x3), normal-space projector
-    Q: np.ndarray            # I - P (3x3), tangent-space projector (rank 2)
+    With a = J_phi^T = J^T n [m/rad] and a_dot = Jdot(q, v)^T n [m/rad/s]:
+    J_phi^+ = a / (a^T a) [rad/m], P = J_phi^+ J_phi, Q = I - P, and
 
+        Pdot = (a_dot a^T + a a_dot^T) / (a^T a) - 2 (a^T a_dot) a a^T / (a^T a)^2,   Qdot = -Pdot,
+        J_phi^+dot = a_dot / (a^T a) - 2 (a^T a_dot) a / (a^T a)^2.
 
-def constraint_projection(jacobian: np.ndarray, normal: np.ndarray) -> ConstraintProjection:
-    """J_phi = n^T J and its projectors, for the plane constraint phi(x) = n^T (x - x_f)."""
-    a = jacobian.T @ normal
-    aa = float(a @ a)
-    if not aa > 0.0:
-        raise ValueError("the constraint Jacobian J_phi = n^T J is zero: the arm cannot move along the normal")
-    J_phi_pinv = a / aa
-    P = np.outer(J_phi_pinv, a)
-    return ConstraintProjection(a, J_phi_pinv, P, np.eye(a.size) - P)
-
-
-def projection_derivatives(a: np.ndarray, a_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Pdot, J_phi^+dot) for a scalar constraint with a = J_phi^T and its time derivative a_dot (spec §3.8).
-
-    Qdot = -Pdot.
+    The controller applies Q and Qdot to vectors, so neither matrix is formed.
     """
-    aa = float(a @ a)
-    a_adot = float(a @ a_dot)
-    P_dot = (np.outer(a_dot, a) + np.outer(a, a_dot)) / aa - 2.0 * a_adot * np.outer(a, a) / aa ** 2
-    J_phi_pinv_dot = a_dot / aa - 2.0 * a_adot * a / aa ** 2
-    return P_dot, J_phi_pinv_dot
+
+    __slots__ = ("a", "a_dot", "aa", "pinv", "pinv_dot", "_c2")
+
+    def __init__(self, a: list, a_dot: list):
+        a0, a1, a2 = a
+        b0, b1, b2 = a_dot
+        aa = a0 * a0 + a1 * a1 + a2 * a2
+        if not aa > 0.0:
+            raise ValueError("the constraint Jacobian J_phi = n^T J is zero: the arm cannot move along the normal")
+        c2 = 2.0 * (a0 * b0 + a1 * b1 + a2 * b2) / (aa * aa)          # 2 (a^T a_dot) / (a^T a)^2
+        self.a, self.a_dot, self.aa, self._c2 = a, a_dot, aa, c2
+        self.pinv = [a0 / aa, a1 / aa, a2 / aa]                               # J_phi^+
+        self.pinv_dot = [b0 / aa - c2 * a0, b1 / aa - c2 * a1, b2 / aa - c2 * a2]   # J_phi^+dot
+
+    @classmethod
+    def of_jacobians(cls, jacobian: list, jacobian_dot: list, normal) -> "ScalarConstraint":
+        """From J(q) and Jdot(q, v) (nested lists, world-frame translation rows first) and the unit normal n:
+        a = J^T n, a_dot = Jdot^T n."""
+        n0, n1, n2 = normal
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jacobian[0:3]
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = jacobian_dot[0:3]
+        return cls([n0 * j00 + n1 * j10 + n2 * j20, n0 * j01 + n1 * j11 + n2 * j21, n0 * j02 + n1 * j12 + n2 * j22],
+                   [n0 * d00 + n1 * d10 + n2 * d20, n0 * d01 + n1 * d11 + n2 * d21, n0 * d02 + n1 * d12 + n2 * d22])
+
+    def tangent(self, w) -> list:
+        """Q w = w - J_phi^+ (a^T w)."""
+        a0, a1, a2 = self.a
+        p0, p1, p2 = self.pinv
+        w0, w1, w2 = w
+        s = a0 * w0 + a1 * w1 + a2 * w2
+        return [w0 - p0 * s, w1 - p1 * s, w2 - p2 * s]
+
+    def tangent_rate(self, w) -> list:
+        """Qdot w = -Pdot w = -[(a_dot (a^T w) + a (a_dot^T w)) / (a^T a) - 2 (a^T a_dot)(a^T w) a / (a^T a)^2]."""
+        a0, a1, a2 = self.a
+        b0, b1, b2 = self.a_dot
+        w0, w1, w2 = w
+        aa, c2 = self.aa, self._c2
+        s, sd = a0 * w0 + a1 * w1 + a2 * w2, b0 * w0 + b1 * w1 + b2 * w2
+        return [-((b0 * s + a0 * sd) / aa - c2 * s * a0), -((b1 * s + a1 * sd) / aa - c2 * s * a1),
+                -((b2 * s + a2 * sd) / aa - c2 * s * a2)]
 
 
 @dataclass(frozen=True)
@@ -191,7 +214,7 @@ class HybridController:
             return self.lambda_d_N - g.k_F_per_s * dF - saturated
         return self.lambda_d_N - saturated  # "replace"
 
-    # --- one sample -----------------------------------------------------------------------------
+    # --- one sample: the steps of spec §5.8 -------------------------------------------------------
     def outputs(self, t_s: float, q_rad: np.ndarray, lambda_meas_N: float, qhat_rad: np.ndarray,
                 qhat_dot_rad_s: np.ndarray, qo_dot_rad_s: np.ndarray) -> ControllerOutput:
         """Command for the sample starting at ``t_s`` (pure: the state dF is not changed).
@@ -202,87 +225,93 @@ class HybridController:
             lambda_meas_N: measured normal force lambda_k (> 0 squeezing).
             qhat_rad, qhat_dot_rad_s, qo_dot_rad_s: observer outputs at t_k (3,) each.
         """
-        q = np.asarray(q_rad, float)
-        qo_dot_arr = np.asarray(qo_dot_rad_s, float)
-        qh0, qh1, qh2 = np.asarray(qhat_rad, float).tolist()
-        qhd0, qhd1, qhd2 = np.asarray(qhat_dot_rad_s, float).tolist()
-        qo0, qo1, qo2 = qo_dot_arr.tolist()
-        g = self.gains
-        lam_q, beta, xi = g.Lambda_per_s, g.beta_per_s, g.xi_m_per_N_s2
+        q, qo_dot = np.asarray(q_rad, float), np.asarray(qo_dot_rad_s, float)
+        qo = qo_dot.tolist()
+        # step 1: the references of §4
         x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot = self.task.robot_reference_floats(self.name, t_s)
-        qd0, qd1, qd2 = q_d.tolist()
-        qdd0, qdd1, qdd2 = qd_dot
-        qddd0, qddd1, qddd2 = qd_ddot
-
-        # One kinematics pass of the nominal model gives x = FK(q), J(q) and Jdot(q, q_o_dot).
-        model, data, frame = self.model.model, self.model.data, self.model.tip_frame
-        pin.computeJointJacobiansTimeVariation(model, data, q, qo_dot_arr)
-        x = pin.updateFramePlacement(model, data, frame).translation.tolist()
-        J = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
-        Jd = pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
-        n0, n1, n2 = self._normal_f
-        # a = J_phi^T = J^T n and a_dot = Jdot^T n (spec §3.8)
-        a0, a1, a2 = (n0 * J[0][0] + n1 * J[1][0] + n2 * J[2][0], n0 * J[0][1] + n1 * J[1][1] + n2 * J[2][1],
-                      n0 * J[0][2] + n1 * J[1][2] + n2 * J[2][2])
-        b0, b1, b2 = (n0 * Jd[0][0] + n1 * Jd[1][0] + n2 * Jd[2][0], n0 * Jd[0][1] + n1 * Jd[1][1] + n2 * Jd[2][1],
-                      n0 * Jd[0][2] + n1 * Jd[1][2] + n2 * Jd[2][2])
-        aa = a0 * a0 + a1 * a1 + a2 * a2
-        if not aa > 0.0:
-            raise ValueError("the constraint Jacobian J_phi = n^T J is zero: the arm cannot move along the normal")
-        p0, p1, p2 = a0 / aa, a1 / aa, a2 / aa                      # J_phi^+ = a / (a^T a)
-        ab = a0 * b0 + a1 * b1 + a2 * b2
-        c2 = 2.0 * ab / (aa * aa)
-        pd0, pd1, pd2 = b0 / aa - c2 * a0, b1 / aa - c2 * a1, b2 / aa - c2 * a2   # J_phi^+dot
-
-        f0, f1, f2 = self._face_f
-        delta_p = (n0 * (x[0] - f0) + n1 * (x[1] - f1) + n2 * (x[2] - f2)) - self.p_d_m
+        # steps 2-3 (the observer outputs are inputs): J_phi, J_phi^+, Q at q_k (§3.8); Delta p, Delta lambda (§5.1)
+        x, constraint, delta_p = self._constraint_at(q, qo_dot)
         delta_lambda = float(lambda_meas_N) - self.lambda_d_N
         dF = self.dF_N_s
+        # step 4: nominal reference (5.1), (5.5) and s_o (5.4)
         F, F_dot = self._reference_force_integral(dF, delta_lambda)
-        # p_d is constant (spec §3.8), so pd_dot = pd_ddot = 0.
-        at0, at1, at2 = qdd0 - lam_q * (qh0 - qd0), qdd1 - lam_q * (qh1 - qd1), qdd2 - lam_q * (qh2 - qd2)
-        a_f = -beta * delta_p + xi * F
-        # Q w = w - J_phi^+ (a^T w); Qdot w = -Pdot w with
-        # Pdot w = (a_dot (a^T w) + a (a_dot^T w)) / aa - 2 (a^T a_dot)(a^T w) a / aa^2 (spec §3.8).
-        a_at = a0 * at0 + a1 * at1 + a2 * at2
-        b_at = b0 * at0 + b1 * at1 + b2 * at2
-        w0, w1, w2 = (qddd0 - lam_q * (qhd0 - qdd0), qddd1 - lam_q * (qhd1 - qdd1), qddd2 - lam_q * (qhd2 - qdd2))
-        a_w = a0 * w0 + a1 * w1 + a2 * w2
-        normal_acc = -beta * (a0 * qo0 + a1 * qo1 + a2 * qo2) + xi * F_dot
-        qr_dot = [at0 - p0 * a_at + p0 * a_f, at1 - p1 * a_at + p1 * a_f, at2 - p2 * a_at + p2 * a_f]
-        qr_ddot = [-((b0 * a_at + a0 * b_at) / aa - c2 * a_at * a0) + (w0 - p0 * a_w) + pd0 * a_f + p0 * normal_acc,
-                   -((b1 * a_at + a1 * b_at) / aa - c2 * a_at * a1) + (w1 - p1 * a_w) + pd1 * a_f + p1 * normal_acc,
-                   -((b2 * a_at + a2 * b_at) / aa - c2 * a_at * a2) + (w2 - p2 * a_w) + pd2 * a_f + p2 * normal_acc]
-        s_o = [qo0 - qr_dot[0], qo1 - qr_dot[1], qo2 - qr_dot[2]]
+        qr_dot, qr_ddot = self._nominal_reference(
+            constraint, delta_p, F, F_dot, q_d.tolist(), qd_dot, qd_ddot, np.asarray(qhat_rad, float).tolist(),
+            np.asarray(qhat_dot_rad_s, float).tolist(), qo)
+        s_o = [qo[0] - qr_dot[0], qo[1] - qr_dot[1], qo[2] - qr_dot[2]]
         qr_dot_arr, qr_ddot_arr = np.array(qr_dot), np.array(qr_ddot)
-
-        if self.coriolis_arg == "qr":
-            dynamics = pin.rnea(model, data, q, qr_dot_arr, qr_ddot_arr).tolist()  # H qrdd + C(q, qr_dot) qr_dot + g
-        else:
-            dynamics = (self.model.rnea(q, np.zeros(N_JOINTS), qr_ddot_arr)
-                        + self.model.coriolis_matrix(q, qo_dot_arr) @ qr_dot_arr).tolist()
-        f_n = self._normal_force_command(dF)
-        visc, K_R = self._viscous_f, self._K_R_f
-        tau = [dynamics[0] + visc[0] * qr_dot[0] - K_R[0] * s_o[0] - a0 * f_n,
-               dynamics[1] + visc[1] * qr_dot[1] - K_R[1] * s_o[1] - a1 * f_n,
-               dynamics[2] + visc[2] * qr_dot[2] - K_R[2] * s_o[2] - a2 * f_n]
-        tau_arr = np.array(tau)
-
-        if self._mode_c:
-            k, u_max = self._volts_per_N_m, self._u_max
-            u_raw = [tau[0] / k, tau[1] / k, tau[2] / k]
-            u_l = [-u_max if v < -u_max else (u_max if v > u_max else v) for v in u_raw]   # np.clip semantics
-            u = np.array(u_l)
-            usat = np.array([a != b for a, b in zip(u_l, u_raw)])
-        else:
-            u_raw_arr = self.motors.command_for_torque(tau_arr, np.asarray(qhat_dot_rad_s, float))
-            u = self.motors.clip_command(u_raw_arr)
-            usat = u != u_raw_arr
+        # step 5: tau = H q_r_ddot + C q_r_dot + g + D q_r_dot - K_R s_o - J_phi^T f_n (5.6)/(5.7)
+        rigid = self._rigid_body_terms(q, qo_dot, qr_dot_arr, qr_ddot_arr)
+        visc, K_R, a, f_n = self._viscous_f, self._K_R_f, constraint.a, self._normal_force_command(dF)
+        tau = [rigid[0] + visc[0] * qr_dot[0] - K_R[0] * s_o[0] - a[0] * f_n,
+               rigid[1] + visc[1] * qr_dot[1] - K_R[1] * s_o[1] - a[1] * f_n,
+               rigid[2] + visc[2] * qr_dot[2] - K_R[2] * s_o[2] - a[2] * f_n]
+        # step 6: amplifier command (§2.1), saturated
+        u, usat = self._command(tau, qhat_dot_rad_s)
         return ControllerOutput(
-            u_V=u, usat=usat, tau_cmd_N_m=tau_arr, qrdd_rad_s2=qr_ddot_arr, qr_dot_rad_s=qr_dot_arr,
+            u_V=u, usat=usat, tau_cmd_N_m=np.array(tau), qrdd_rad_s2=qr_ddot_arr, qr_dot_rad_s=qr_dot_arr,
             s_o_rad_s=np.array(s_o), x_m=np.array(x), x_d_m=np.array(x_d), xd_dot_m_s=np.array(xd_dot), q_d_rad=q_d,
             qd_dot_rad_s=np.array(qd_dot), qd_ddot_rad_s2=np.array(qd_ddot), lambda_d_N=self.lambda_d_N,
             delta_lambda_N=delta_lambda, dF_N_s=dF, delta_p_m=delta_p, normal_force_cmd_N=f_n)
+
+    def _constraint_at(self, q: np.ndarray, qo_dot: np.ndarray) -> tuple[list, ScalarConstraint, float]:
+        """(x = FK(q) [m], the constraint at q along q_o_dot, Delta p = phi(x) - p_d [m]).
+
+        One kinematics pass of the nominal model gives x, J(q) and Jdot(q, q_o_dot), the measurable stand-in
+        for Jdot(q, qdot) (§5.3); phi(x) = n^T (x - x_f) (§3.8).
+        """
+        model, data, frame = self.model.model, self.model.data, self.model.tip_frame
+        pin.computeJointJacobiansTimeVariation(model, data, q, qo_dot)
+        x = pin.updateFramePlacement(model, data, frame).translation.tolist()
+        J = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
+        J_dot = pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
+        (n0, n1, n2), (f0, f1, f2) = self._normal_f, self._face_f
+        delta_p = (n0 * (x[0] - f0) + n1 * (x[1] - f1) + n2 * (x[2] - f2)) - self.p_d_m
+        return x, ScalarConstraint.of_jacobians(J, J_dot, self._normal_f), delta_p
+
+    def _nominal_reference(self, constraint: ScalarConstraint, delta_p: float, F: float, F_dot: float, q_d: list,
+                           qd_dot: list, qd_ddot: list, qhat: list, qhat_dot: list, qo_dot: list) -> tuple[list, list]:
+        """(q_r_dot [rad/s], q_r_ddot [rad/s^2]) of (5.1) and (5.5), with p_d constant (§3.8: pd_dot = pd_ddot = 0):
+
+            q_r_dot  = Q a_t + J_phi^+ a_f,   a_t = qd_dot - Lambda (q_hat - q_d),   a_f = -beta dp + xi F
+            q_r_ddot = Qdot a_t + Q w + J_phi^+dot a_f + J_phi^+ (-beta J_phi q_o_dot + xi F_dot),
+                       w = qd_ddot - Lambda (q_hat_dot - qd_dot)
+        """
+        g = self.gains
+        lam_q, beta, xi = g.Lambda_per_s, g.beta_per_s, g.xi_m_per_N_s2
+        a_t = [qd_dot[0] - lam_q * (qhat[0] - q_d[0]), qd_dot[1] - lam_q * (qhat[1] - q_d[1]),
+               qd_dot[2] - lam_q * (qhat[2] - q_d[2])]
+        a_f = -beta * delta_p + xi * F
+        w = [qd_ddot[0] - lam_q * (qhat_dot[0] - qd_dot[0]), qd_ddot[1] - lam_q * (qhat_dot[1] - qd_dot[1]),
+             qd_ddot[2] - lam_q * (qhat_dot[2] - qd_dot[2])]
+        a = constraint.a
+        normal_acc = -beta * (a[0] * qo_dot[0] + a[1] * qo_dot[1] + a[2] * qo_dot[2]) + xi * F_dot   # J_phi q_o_dot
+        p, p_dot = constraint.pinv, constraint.pinv_dot
+        Q_at, Qdot_at, Q_w = constraint.tangent(a_t), constraint.tangent_rate(a_t), constraint.tangent(w)
+        qr_dot = [Q_at[0] + p[0] * a_f, Q_at[1] + p[1] * a_f, Q_at[2] + p[2] * a_f]
+        qr_ddot = [Qdot_at[0] + Q_w[0] + p_dot[0] * a_f + p[0] * normal_acc,
+                   Qdot_at[1] + Q_w[1] + p_dot[1] * a_f + p[1] * normal_acc,
+                   Qdot_at[2] + Q_w[2] + p_dot[2] * a_f + p[2] * normal_acc]
+        return qr_dot, qr_ddot
+
+    def _rigid_body_terms(self, q: np.ndarray, qo_dot: np.ndarray, qr_dot: np.ndarray,
+                          qr_ddot: np.ndarray) -> list:
+        """H(q) q_r_ddot + C(q, v_c) q_r_dot + g(q) [N m] of the nominal model, v_c = q_r_dot or q_o_dot (§5.4)."""
+        if self.coriolis_arg == "qr":   # one RNEA pass
+            return pin.rnea(self.model.model, self.model.data, q, qr_dot, qr_ddot).tolist()
+        inertia_and_gravity = self.model.rnea(q, np.zeros(N_JOINTS), qr_ddot)   # H qrdd + g
+        return (inertia_and_gravity + self.model.coriolis_matrix(q, qo_dot) @ qr_dot).tolist()
+
+    def _command(self, tau: list, qhat_dot_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u [V] clipped to +-command_max_V, True where clipped) for the torque ``tau`` (§2.1)."""
+        if self._mode_c:   # u = tau / (K_t K_a); np.clip semantics on floats
+            k, u_max = self._volts_per_N_m, self._u_max
+            u_raw = [tau[0] / k, tau[1] / k, tau[2] / k]
+            u = [-u_max if v < -u_max else (u_max if v > u_max else v) for v in u_raw]
+            return np.array(u), np.array([a != b for a, b in zip(u, u_raw)])
+        u_raw_arr = self.motors.command_for_torque(np.array(tau), np.asarray(qhat_dot_rad_s, float))
+        u_arr = self.motors.clip_command(u_raw_arr)
+        return u_arr, u_arr != u_raw_arr
 
     def update(self, step_size_s: float, lambda_meas_N: float) -> None:
         """Advance the force-error integral over one sample: dF <- dF + h (lambda_k - lambda_d)."""

@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from closed_form_arm import ClosedFormArm
-from controller.hybrid import HybridController, constraint_projection, projection_derivatives
+from controller.hybrid import HybridController, ScalarConstraint
 from controller.performance import l2_index
 from controller.trajectory import CircleTask
 from coopfmu.params import load
@@ -41,6 +42,20 @@ def perturbed_inputs(ctrl: HybridController, t: float, seed: int):
 
 
 # --- projectors (§3.8) ---------------------------------------------------------------------------
+def constraint_projection(jacobian: np.ndarray, normal: np.ndarray) -> SimpleNamespace:
+    """The projectors the controller applies (:class:`ScalarConstraint`), as matrices: Q is the operator
+    applied to the unit vectors, P = I - Q."""
+    c = ScalarConstraint.of_jacobians(jacobian.tolist(), np.zeros_like(jacobian).tolist(), normal.tolist())
+    Q = np.column_stack([c.tangent(e) for e in np.eye(3).tolist()])
+    return SimpleNamespace(a=np.array(c.a), J_phi_pinv=np.array(c.pinv), P=np.eye(3) - Q, Q=Q)
+
+
+def projection_derivatives(a: np.ndarray, a_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Pdot = -Qdot, J_phi^+dot) as the controller applies them, Qdot applied to the unit vectors."""
+    c = ScalarConstraint(np.asarray(a, float).tolist(), np.asarray(a_dot, float).tolist())
+    return -np.column_stack([c.tangent_rate(e) for e in np.eye(3).tolist()]), np.array(c.pinv_dot)
+
+
 @pytest.mark.parametrize("name", ROBOTS)
 def test_projector_properties_along_the_task(task, name):
     model = task.models[name]

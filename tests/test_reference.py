@@ -183,7 +183,7 @@ def test_the_object_follows_the_circle(runs):
 def matrix_form_law(ctrl, t, q, lam, qhat, qhat_dot, qo_dot):
     """(5.1), (5.5), (5.6)/(5.7) written with the projector matrices of §3.8 and H, C, g from the mass matrix,
     the Christoffel Coriolis matrix and the gravity vector (not RNEA); the mode-C drive inversion of §2.1."""
-    from controller.hybrid import constraint_projection, projection_derivatives
+    from constraint_matrices import constraint_projection, projection_derivatives
     g, model, n = ctrl.gains, ctrl.model, ctrl.face_normal
     ref = ctrl.task.robot_reference(ctrl.name, t)
     proj = constraint_projection(model.jacobian(q), n)
