@@ -75,6 +75,59 @@ class ContactParams:
         return SIGMA[:, None] * E_X
 
 
+def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps: float, half: float,
+                     release_rate: float, max_rate: float):
+    """The law of one contact (spec §3.2-§3.4) on Python floats, with the contact constants bound: k_n, b_n
+    [N/m, N s/m], k_t, b_t, mu, eps_F [N], L_g/2 [m], 1/release_time [1/s] and max_bristle_rate [1/s].
+
+    The constants are bound in a closure because this is the innermost call of every simulation with the
+    object: reading them from the instance costs about a tenth of the call.
+    """
+
+    def one_contact(sigma: float, xo: float, yo: float, zo: float, vxo: float, vyo: float, vzo: float,
+                    x: float, y: float, z: float, vx: float, vy: float, vz: float, ay: float, az: float) -> tuple:
+        """One contact on Python floats (the same law for both; spec §3.2-§3.4).
+
+        Args:
+            sigma: the side sigma_i (-1 A465, +1 A255), so n_i = sigma_i e_x and P_t,i keeps y and z.
+            xo .. vzo: object centre x_o [m] and velocity v_o [m/s], world frame.
+            x .. vz: tool tip x_i [m] and velocity v_i [m/s].
+            ay, az: the tangential anchor a_i [m] (its x entry is 0).
+
+        Returns:
+            (lambda_i [N], delta_i [m], F_c,i x, y, z [N] on the tool tip, adot_i y, z [m/s],
+            stick force |k_t zeta_i| [N])
+        """
+        # §3.2: delta_i = n_i^T (c_i - x_i) with c_i = x_o + sigma_i L_g/2 e_x; deltadot_i = n_i^T (v_o - v_i)
+        delta = sigma * (xo + sigma * half - x)
+        delta_rate = sigma * (vxo - vx)
+        # (3.2): unilateral spring-damper; the clip at zero stops the damper from pulling
+        lam = kn * delta + bn * delta_rate if delta > 0.0 else 0.0
+        if lam < 0.0:
+            lam = 0.0
+        # §3.4, position-driven form: zeta_i = P_t (x_i - x_o) - a_i, v_t,i = P_t (v_i - v_o)
+        zeta_y, zeta_z = (y - yo) - ay, (z - zo) - az
+        vt_y, vt_z = vy - vyo, vz - vzo
+        if lam > 0.0:
+            # adot_i = k_t |v_t,i| zeta_i / (mu lambda_i + eps_F), at most max_bristle_rate_per_s
+            rate = min(kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps), max_rate)
+            ad_y, ad_z = rate * zeta_y, rate * zeta_z
+            # (3.3): F_t,i = -k_t zeta_i - b_t zetadot_i, zetadot_i = v_t,i - adot_i
+            ft_y = -kt * zeta_y - bt * (vt_y - ad_y)
+            ft_z = -kt * zeta_z - bt * (vt_z - ad_z)
+            ft, limit = math.sqrt(ft_y * ft_y + ft_z * ft_z), mu * lam
+            if ft > limit:  # Coulomb: the tangential force cannot exceed mu lambda
+                ft_y, ft_z = ft_y * (limit / ft), ft_z * (limit / ft)
+        else:   # no normal force: the tangential spring is released and carries no force
+            ad_y, ad_z = release_rate * zeta_y, release_rate * zeta_z
+            ft_y = ft_z = 0.0
+        # F_c,i = lambda_i n_i + F_t,i
+        return (lam, delta, sigma * lam, ft_y, ft_z, ad_y, ad_z,
+                kt * math.sqrt(zeta_y * zeta_y + zeta_z * zeta_z))
+
+    return one_contact
+
+
 class ContactModel:
     """Equations of the object and both contacts; no state of its own (see :class:`ObjectContact`)."""
 
@@ -83,10 +136,10 @@ class ContactModel:
         self._half = 0.5 * p.grasp_length_m
         self._g0 = float(p.gravity_m_per_s2)
         self._inv_m = 1.0 / p.mass_kg
-        self._consts = tuple(float(v) for v in (
+        self._contact_floats = _one_contact_law(*(float(v) for v in (
             p.normal_stiffness_N_per_m, p.normal_damping_N_s_per_m, p.tangential_stiffness_N_per_m,
             p.tangential_damping_N_s_per_m, p.friction_coefficient, p.friction_epsilon_N, self._half,
-            1.0 / p.release_time_s, p.max_bristle_rate_per_s))
+            1.0 / p.release_time_s, p.max_bristle_rate_per_s)))
 
     def contact_points(self, x_o: np.ndarray) -> np.ndarray:
         """Contact points c_i on the object faces (2, 3) [m]."""
@@ -131,48 +184,6 @@ class ContactModel:
                   -(fx1 + fx2) * inv_m, -(fy1 + fy2) * inv_m, -self._g0 - (fz1 + fz2) * inv_m,
                   0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
         return dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2), (stick1, stick2)
-
-    def _contact_floats(self, sigma: float, xo: float, yo: float, zo: float, vxo: float, vyo: float, vzo: float,
-                        x: float, y: float, z: float, vx: float, vy: float, vz: float, ay: float, az: float) -> tuple:
-        """One contact on Python floats (the same law for both; spec §3.2-§3.4).
-
-        Args:
-            sigma: the side sigma_i (-1 A465, +1 A255), so n_i = sigma_i e_x and P_t,i keeps y and z.
-            xo .. vzo: object centre x_o [m] and velocity v_o [m/s], world frame.
-            x .. vz: tool tip x_i [m] and velocity v_i [m/s].
-            ay, az: the tangential anchor a_i [m] (its x entry is 0).
-
-        Returns:
-            (lambda_i [N], delta_i [m], F_c,i x, y, z [N] on the tool tip, adot_i y, z [m/s],
-            stick force |k_t zeta_i| [N])
-        """
-        kn, bn, kt, bt, mu, eps, half, release_rate, max_rate = self._consts
-        # §3.2: delta_i = n_i^T (c_i - x_i) with c_i = x_o + sigma_i L_g/2 e_x; deltadot_i = n_i^T (v_o - v_i)
-        delta = sigma * (xo + sigma * half - x)
-        delta_rate = sigma * (vxo - vx)
-        # (3.2): unilateral spring-damper; the clip at zero stops the damper from pulling
-        lam = kn * delta + bn * delta_rate if delta > 0.0 else 0.0
-        if lam < 0.0:
-            lam = 0.0
-        # §3.4, position-driven form: zeta_i = P_t (x_i - x_o) - a_i, v_t,i = P_t (v_i - v_o)
-        zeta_y, zeta_z = (y - yo) - ay, (z - zo) - az
-        vt_y, vt_z = vy - vyo, vz - vzo
-        if lam > 0.0:
-            # adot_i = k_t |v_t,i| zeta_i / (mu lambda_i + eps_F), at most max_bristle_rate_per_s
-            rate = min(kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps), max_rate)
-            ad_y, ad_z = rate * zeta_y, rate * zeta_z
-            # (3.3): F_t,i = -k_t zeta_i - b_t zetadot_i, zetadot_i = v_t,i - adot_i
-            ft_y = -kt * zeta_y - bt * (vt_y - ad_y)
-            ft_z = -kt * zeta_z - bt * (vt_z - ad_z)
-            ft, limit = math.sqrt(ft_y * ft_y + ft_z * ft_z), mu * lam
-            if ft > limit:  # Coulomb: the tangential force cannot exceed mu lambda
-                ft_y, ft_z = ft_y * (limit / ft), ft_z * (limit / ft)
-        else:   # no normal force: the tangential spring is released and carries no force
-            ad_y, ad_z = release_rate * zeta_y, release_rate * zeta_z
-            ft_y = ft_z = 0.0
-        # F_c,i = lambda_i n_i + F_t,i
-        return (lam, delta, sigma * lam, ft_y, ft_z, ad_y, ad_z,
-                kt * math.sqrt(zeta_y * zeta_y + zeta_z * zeta_z))
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
         """1 where the stick force exceeds ``slip_ratio`` of the Coulomb limit mu lambda (or no contact)."""
@@ -271,4 +282,3 @@ class ObjectContact:
         if self.force_sensors is not None:
             for sensor, s in zip(self.force_sensors, state["sensors"]):
                 sensor.set_state(s)
-
