@@ -1,6 +1,6 @@
 """Per-call cost of the two per-sample equation blocks: the contact model and the hybrid controller law.
 
-    python benchmarks/bench_equations.py [--against REV] [--rounds 31] [--calls 4000]
+    python benchmarks/bench_equations.py [--against REV [--whole-runs N]] [--rounds 31] [--calls 4000]
 
 Times ``ContactModel.evaluate_floats`` (the innermost call of every simulation with the object; 56 358
 calls per circle run) and ``HybridController.outputs`` (one per robot and sample) on fixed inputs that
@@ -10,7 +10,11 @@ variants at rest and with perturbed inputs.
 With ``--against REV`` the same two files as they are at git revision REV (``plant/contact.py``,
 ``controller/hybrid.py``) are loaded side by side under private module names, the rounds alternate
 between the two versions, and the script prints the ratio of the median per-call times (this tree /
-REV) and the largest difference of their results, all measured in one process. Nothing is asserted.
+REV) and the largest difference of their results, all measured in one process. ``--whole-runs N`` adds
+N alternating monolithic circle references per controller (13.005 s each) with this tree's and REV's
+contact model and controller swapped into ``coopfmu.reference``: the median main-thread CPU time
+(``time.thread_time``, which does not count time the process spends descheduled) and wall time of each,
+and their ratios. Nothing is asserted.
 """
 from __future__ import annotations
 
@@ -123,6 +127,29 @@ def controller_results(ctrls, cases) -> np.ndarray:
     return np.array(out, float)
 
 
+def whole_run_times(versions: dict, params_by_variant: dict, runs: int) -> dict:
+    """{label: {variant: (median CPU s, median wall s)}} of alternating reference runs with each version's
+    ContactModel, ContactParams and HybridController in ``coopfmu.reference``."""
+    import coopfmu.reference as reference
+    names = ("ContactModel", "ContactParams", "HybridController")
+    saved = tuple(getattr(reference, n) for n in names)
+    samples = {label: {v: [] for v in params_by_variant} for label in versions}
+    try:
+        for _ in range(runs):
+            for label, (contact, hybrid) in versions.items():
+                for name, cls in zip(names, (contact.ContactModel, contact.ContactParams, hybrid.HybridController)):
+                    setattr(reference, name, cls)
+                for variant, params in params_by_variant.items():
+                    cpu0, wall0 = time.thread_time(), time.perf_counter()
+                    reference.run_reference(params)
+                    samples[label][variant].append((time.thread_time() - cpu0, time.perf_counter() - wall0))
+    finally:
+        for name, cls in zip(names, saved):
+            setattr(reference, name, cls)
+    return {label: {v: tuple(statistics.median(x[i] for x in s) for i in (0, 1)) for v, s in d.items()}
+            for label, d in samples.items()}
+
+
 def max_relative_difference(a: np.ndarray, b: np.ndarray) -> float:
     scale = np.maximum(np.abs(a), np.abs(b))
     diff = np.abs(a - b)
@@ -134,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--against", help="git revision to compare with (e.g. main, HEAD~1)")
     parser.add_argument("--rounds", type=int, default=31, help="timing rounds per version (median shown)")
     parser.add_argument("--calls", type=int, default=4000, help="calls per round")
+    parser.add_argument("--whole-runs", type=int, default=0,
+                        help="with --against: alternating full reference runs per version and controller")
     args = parser.parse_args(argv)
 
     import controller.hybrid as hybrid_now
@@ -145,6 +174,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.against:
             versions[args.against] = (load_at_revision(args.against, "contact", Path(folder)),
                                       load_at_revision(args.against, "hybrid", Path(folder)))
+        if args.against and args.whole_runs > 0:
+            whole = whole_run_times(versions, params_by_variant, args.whole_runs)
+            for variant in params_by_variant:
+                (c_now, w_now), (c_old, w_old) = whole["this tree"][variant], whole[args.against][variant]
+                print(f"reference run, {variant}: CPU {c_now:.3f} s vs {c_old:.3f} s (ratio {c_now / c_old:.3f}), "
+                      f"wall {w_now:.3f} s vs {w_old:.3f} s (ratio {w_now / w_old:.3f}); median of "
+                      f"{args.whole_runs} alternating runs, this tree vs {args.against}")
         setups = {label: (contact_cases(c, params_by_variant["proposed"]), controller_cases(h, params_by_variant))
                   for label, (c, h) in versions.items()}
         per_call = {label: {"contact": [], "controller": []} for label in setups}
