@@ -12,7 +12,7 @@ With ``--against REV`` the same two files as they are at git revision REV (``pla
 between the two versions, and the script prints the ratio of the median per-call times (this tree /
 REV) and the largest difference of their results, all measured in one process. ``--whole-runs N`` adds
 N alternating monolithic circle references per controller (13.005 s each) with this tree's and REV's
-contact model and controller swapped into ``coopfmu.reference``: the median main-thread CPU time
+contact model and controller swapped into ``coopfmu.scenarios.circle.reference``: the median main-thread CPU time
 (``time.thread_time``, which does not count time the process spends descheduled) and wall time of each,
 and their ratios. Nothing is asserted.
 """
@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from coopfmu.params import load  # noqa: E402
+from foundation.params import load  # noqa: E402
 
 FILES = {"contact": ("plant/contact.py", "plant"), "hybrid": ("controller/hybrid.py", "controller")}
 
@@ -129,8 +129,8 @@ def controller_results(ctrls, cases) -> np.ndarray:
 
 def whole_run_times(versions: dict, params_by_variant: dict, runs: int) -> dict:
     """{label: {variant: (median CPU s, median wall s)}} of alternating reference runs with each version's
-    ContactModel, ContactParams and HybridController in ``coopfmu.reference``."""
-    import coopfmu.reference as reference
+    ContactModel, ContactParams and HybridController in ``coopfmu.scenarios.circle.reference``."""
+    import coopfmu.scenarios.circle.reference as reference
     names = ("ContactModel", "ContactParams", "HybridController")
     saved = tuple(getattr(reference, n) for n in names)
     samples = {label: {v: [] for v in params_by_variant} for label in versions}

@@ -153,7 +153,7 @@ class HybridController:
     State layout (``get_state``): ``[dF (N s)]``, initially 0.
 
     Args:
-        params: nested parameters from :func:`coopfmu.params.load`.
+        params: nested parameters from :func:`foundation.params.load`.
         name: robot name.
         task: the shared task description; built from ``params`` when omitted (pass one built from the
             same ``params`` to share it between the two controllers).
