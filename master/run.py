@@ -103,6 +103,7 @@ import numpy as np
 
 from .errors import MasterError, SystemCheckError
 from .fmu import FmuInstance, VariableInfo
+from .fmu_cache import current_cache
 from .graph import condensation_levels, gauss_seidel_order
 from .ssp import SystemSpec, read_ssp
 from .system import Component, Connection, System, load_system
@@ -699,6 +700,9 @@ def run_system(
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
 
+    FMUs are unpacked into a temporary folder removed after the run, or taken from the
+    :class:`~master.fmu_cache.ExtractedFmuCache` installed with ``master.fmu_cache.reusing``.
+
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
         Summary keys: ``algorithm``, ``status`` ("completed" | "failed" |
@@ -788,13 +792,14 @@ def run_system(
     try:
         import fmpy
 
+        cache = current_cache()
         unzipped: dict[Path, str] = {}
         for k, (name, comp) in enumerate(system.components.items()):
             p = comp.model.path
             if p not in unzipped:
                 d = tmp_root / f"fmu{len(unzipped)}"
                 try:
-                    unzipped[p] = fmpy.extract(str(p), str(d))
+                    unzipped[p] = cache.unzip_dir(p) if cache is not None else fmpy.extract(str(p), str(d))
                 except Exception as e:
                     raise MasterError(f"component {name!r}: cannot extract {p}: {e}", component=name, call="extract") from e
             inst = FmuInstance(name, comp.model, unzipped[p])
