@@ -12,6 +12,8 @@ from typing import Any, Sequence
 
 from foundation import params as P
 
+from .campaign.plan import CampaignError
+
 
 def _progress_bar(total_label: str):
     """A tqdm bar with ETA on a terminal, nothing otherwise."""
@@ -167,7 +169,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from .campaign.store import is_campaign
     from .compare import compare_runs
+    if len(args.dirs) == 1 and is_campaign(Path(args.dirs[0])):
+        from .campaign.cli import compare_campaign
+        compare_campaign(Path(args.dirs[0]), Path(args.out) if args.out else None)
+        return 0
     compare_runs([Path(d) for d in args.dirs], Path(args.out) if args.out else None)
     return 0
 
@@ -234,8 +241,12 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("dir", nargs="?", default="build/fmus", help="folder of FMUs, or one FMU")
     val.set_defaults(func=cmd_validate)
 
+    from .campaign.cli import add_sweep_parser
+    add_sweep_parser(sub)
+
     cmp_ = sub.add_parser("compare", help="compare runs (performance indices, plots)")
-    cmp_.add_argument("dirs", nargs="+", help="run folders holding summary.json and results.csv")
+    cmp_.add_argument("dirs", nargs="+", help="run folders holding summary.json and results.csv, or one "
+                                               "campaign folder of coopfmu sweep")
     cmp_.add_argument("--out", default=None, help="folder for the comparison plot (default: the first run's parent)")
     cmp_.set_defaults(func=cmd_compare)
     return parser
@@ -248,6 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except P.ParameterError as exc:
         print(f"coopfmu: parameter error: {exc}", file=sys.stderr)
+        return 2
+    except CampaignError as exc:
+        print(f"coopfmu: campaign error: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:  # every error reaches the user with its type and message, exit code 1
         from plant.robot import InverseKinematicsError

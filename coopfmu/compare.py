@@ -166,7 +166,8 @@ def relative_change_pct(value: float | None, reference: float | None) -> float |
 
 
 # --- comparing ----------------------------------------------------------------------------------------
-def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool = True) -> dict[str, Any]:
+def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool = True,
+                 labels: Sequence[str] | None = None) -> dict[str, Any]:
     """Compare the summaries of ``dirs`` (run folders of one scenario).
 
     Args:
@@ -175,6 +176,7 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
         out: folder for ``comparison.json`` and ``comparison.png``; default: the parent of the first
             run folder.
         print_table: print the table to stdout.
+        labels: the runs' names in the table (default: the controller, else the folder name).
 
     Returns:
         ``{"scenario", "reference", "runs": [{label, dir, controller, status}], "indices":
@@ -203,7 +205,9 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
     for p, s in zip(paths, summaries):
         _check(s, spec, p)
 
-    labels = _labels(dirs, summaries)
+    labels = list(labels) if labels is not None else _labels(dirs, summaries)
+    if len(labels) != len(dirs) or len(set(labels)) != len(labels):
+        raise ComparisonError(f"labels {labels} must name each of the {len(dirs)} runs once")
     by_label = dict(zip(labels, summaries))
     # a scenario without per-robot figures compares the top level of the summaries as one row group
     groups = {lab: (s["robots"] if spec.per_robot else {"run": s}) for lab, s in by_label.items()}
