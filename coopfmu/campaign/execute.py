@@ -9,8 +9,10 @@
 * A run that raises is a ``failed`` row with the error. A worker process that dies (a crash inside an
   FMU) is replaced by its nanny and its run is a ``failed`` row too: the local cluster is made with
   ``distributed.scheduler.allowed-failures = 0``, so the scheduler does not hand the run to another
-  worker, and the client sees ``KilledWorker``. (A scheduler you start yourself decides this with its
-  own configuration.)
+  worker, and the client sees ``KilledWorker``; with ``worker-saturation = 1.0`` a worker holds no
+  queued run that would die with it. (A scheduler you start yourself decides both with its own
+  configuration: ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=0`` and
+  ``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=1.0`` in its environment.)
 
 Remote workers need the same installation of coopfmu and the FMUs at the same ``--fmu-dir`` path.
 """
@@ -21,6 +23,7 @@ import logging
 import os
 import time
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
@@ -31,6 +34,10 @@ from .plan import CampaignError, CampaignPlan, RunSpec
 from .store import RUNS_DIR, RunsTable
 
 CONNECT_TIMEOUT_S = 10.0
+# allowed-failures 0: a run whose worker died is failed at once, not handed to the next worker (where it
+# could kill that one too). worker-saturation 1.0: a worker holds only the run it is running, so a dying
+# worker takes down no queued run with it (with the default 1.1 a one-thread worker holds two).
+LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}
 
 _worker_cache: ExtractedFmuCache | None = None
 
@@ -112,7 +119,9 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
     n = workers if workers is not None else (os.cpu_count() or 1)
     if n < 1:
         raise CampaignError(f"--workers {n}: expected at least 1 worker process")
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG), warnings.catch_warnings():
+        # the scheduler's HTTP server falls back to a free port when 8787 is taken: nothing to warn about
+        warnings.filterwarnings("ignore", message="Port .* is already in use")
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
                                silence_logs=logging.ERROR)
     try:
@@ -184,7 +193,7 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
     bar = tqdm(total=len(plan.runs), initial=report.skipped, unit="run", desc=f"sweep {plan.scenario}",
                disable=False if progress else (None if progress is None else True), dynamic_ncols=True)
     try:
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             run = futures.pop(future)
             try:
                 out = dict(future.result())

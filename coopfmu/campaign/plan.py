@@ -184,7 +184,7 @@ def make_plan(scenario: Any, params: Sequence[str], *, fixed: Iterable[str] = ()
     seed = (0 if seed is None else int(seed)) if ranges else None
     plan = CampaignPlan(scenario=scenario.name, stop_time_s=stop_time_s, fixed=fixed_values, axes=axes,
                         ranges=ranges, samples=int(samples or 0), seed=seed,
-                        figure_names=list(scenario.figure_names()))
+                        figure_names=list(scenario.figure_names(_load(scenario, fixed_values, "--set"), stop_time_s)))
     plan.runs = _runs(scenario, plan)
     return plan
 
@@ -291,7 +291,11 @@ def _runs(scenario: Any, plan: CampaignPlan) -> list[RunSpec]:
             spec = RunSpec("", values)
             overrides = plan.overrides(spec)
             label = ", ".join(f"{k}={v!r}" for k, v in values.items())
-            _load(scenario, overrides, f"run with {label}")  # combinations (e.g. start < end) checked too
+            params = _load(scenario, overrides, f"run with {label}")  # combinations (start < end) too
+            try:
+                scenario.check_run(params, plan.stop_time_s)  # what the run itself would reject at once
+            except P.ParameterError as exc:
+                raise CampaignError(f"run with {label}: {exc}") from None
             run_id = run_identity(plan.scenario, plan.stop_time_s, overrides)
             if run_id in seen:
                 continue  # an integer range can draw the same point twice: one run, one row

@@ -1,0 +1,79 @@
+"""Campaign throughput with 1 and 2 worker processes, and the campaign's per-run overhead, in one run.
+
+The same grid (both controllers x ``--stiffnesses`` contact stiffnesses, ``--stop-time`` each) is run
+
+* bare: ``run_cosim`` of each run one after the other in this process, after one warm-up run (so
+  imports and the first unpacking are not counted), without per-run plots, as the campaign runs them;
+* as a campaign on a ``LocalCluster`` of 1 worker, then of 2 workers (each run in a worker process, its
+  row appended to ``runs.csv``); the cluster's start-up is reported apart, the campaign's time runs from
+  the first submission to the last row.
+
+Printed: the throughput ratio (runs/s with 2 workers over runs/s with 1; goal >= 1.7 on 2 cores) and the
+per-run overhead of the 1-worker campaign over the bare runs (goal <= 10 %).
+
+    python benchmarks/bench_campaign.py [--stop-time 2.007] [--stiffnesses 1e4 2e4 4e4 8e4]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from coopfmu.campaign.execute import dask_client, execute  # noqa: E402
+from coopfmu.campaign.plan import make_plan  # noqa: E402
+from coopfmu.campaign.store import open_campaign  # noqa: E402
+from coopfmu.cosim import ensure_fmus, run_cosim  # noqa: E402
+from coopfmu.scenarios import get_scenario  # noqa: E402
+
+
+def _campaign(plan, fmu_dir: Path, workers: int, folder: Path) -> tuple[float, float, int]:
+    """(cluster start-up s, campaign wall s, ok runs)."""
+    t0 = time.perf_counter()
+    with dask_client(workers=workers) as client:
+        startup = time.perf_counter() - t0
+        table = open_campaign(folder, plan, resume=False)
+        report = execute(plan, table, client, folder, fmu_dir, progress=False)
+    return startup, report.wall_time_s, report.ok
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--stop-time", type=float, default=2.007)
+    parser.add_argument("--stiffnesses", nargs="+", default=["1e4", "2e4", "4e4", "8e4"])
+    args = parser.parse_args()
+
+    sc = get_scenario("circle")
+    plan = make_plan(sc, ["controller=baseline,proposed",
+                          "object.normal_stiffness_N_per_m=" + ",".join(args.stiffnesses)],
+                     stop_time_s=args.stop_time)
+    n = len(plan.runs)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        fmu_dir = (tmp / "fmus").resolve()
+        ensure_fmus(fmu_dir)
+        run_cosim(sc, sc.load_params(plan.overrides(plan.runs[0])), tmp / "warmup", fmu_dir=fmu_dir,
+                  stop_time_s=plan.stop_time_s, progress=False, plots=False)
+        t0 = time.perf_counter()
+        for k, run in enumerate(plan.runs):
+            run_cosim(sc, sc.load_params(plan.overrides(run)), tmp / "bare" / run.run_id, fmu_dir=fmu_dir,
+                      stop_time_s=plan.stop_time_s, progress=False, plots=False)
+        bare = time.perf_counter() - t0
+        start1, wall1, ok1 = _campaign(plan, fmu_dir, 1, tmp / "c1")
+        start2, wall2, ok2 = _campaign(plan, fmu_dir, 2, tmp / "c2")
+    assert ok1 == ok2 == n, (ok1, ok2, n)
+    print(f"grid: {n} circle runs of {args.stop_time} s (both controllers x k_n {args.stiffnesses}); "
+          f"{os.cpu_count()} cores")
+    print(f"bare runs in one process:   {bare:7.2f} s  ({bare / n:.3f} s per run)")
+    print(f"campaign, 1 worker:         {wall1:7.2f} s  ({wall1 / n:.3f} s per run; cluster start-up {start1:.2f} s)")
+    print(f"campaign, 2 workers:        {wall2:7.2f} s  ({wall2 / n:.3f} s per run; cluster start-up {start2:.2f} s)")
+    print(f"throughput 2 vs 1 workers:  {wall1 / wall2:.2f} x   (goal >= 1.7)")
+    print(f"per-run overhead, 1 worker: {100 * (wall1 / bare - 1):+.1f} %  (goal <= 10 %)")
+
+
+if __name__ == "__main__":
+    main()
