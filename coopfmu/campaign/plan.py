@@ -294,8 +294,8 @@ def _runs(scenario: Any, plan: CampaignPlan) -> list[RunSpec]:
             params = _load(scenario, overrides, f"run with {label}")  # combinations (start < end) too
             try:
                 scenario.check_run(params, plan.stop_time_s)  # what the run itself would reject at once
-            except P.ParameterError as exc:
-                raise CampaignError(f"run with {label}: {exc}") from None
+            except Exception as exc:  # ParameterError, an unreachable trajectory, ...
+                raise CampaignError(f"run with {label}: {type(exc).__name__}: {exc}") from None
             run_id = run_identity(plan.scenario, plan.stop_time_s, overrides)
             if run_id in seen:
                 continue  # an integer range can draw the same point twice: one run, one row

@@ -11,8 +11,15 @@ import numpy as np
 
 from controller import performance as perf
 
-from foundation.signals import circle as sig
 from foundation.params import robot_names
+from foundation.signals import circle as sig
+
+
+#: the per-robot figures of :func:`circle_summary` (campaign columns ``<robot>.<key>``)
+ROBOT_FIGURE_KEYS = ("position_index_m", "force_index_n", "position_index_motion_m", "force_index_motion_n",
+                     "max_position_error_m", "max_force_error_n", "min_normal_force_n", "slip_samples",
+                     "saturated_samples", "rms_command_v", "max_command_v", "observer_rms_velocity_error_rad_s",
+                     "observer_max_velocity_error_rad_s")
 
 
 def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):
