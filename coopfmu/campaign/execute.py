@@ -9,15 +9,16 @@
 * A run that raises is a ``failed`` row with the error. A worker process that dies (a crash inside an
   FMU) is replaced by its nanny and its run is a ``failed`` row too: the local cluster is made with
   ``distributed.scheduler.allowed-failures = 0``, so the scheduler does not hand the run to another
-  worker, and the client sees ``KilledWorker``; with ``worker-saturation = 1.0`` a worker holds no
-  queued run that would die with it. (A scheduler you start yourself decides both with its own
-  configuration: ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=0`` and
-  ``DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION=1.0`` in its environment.)
+  worker, and the client sees ``KilledWorker``. (A scheduler you start yourself decides this with its
+  own configuration, e.g. ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=0`` in its environment.) The
+  client keeps only as many runs in flight as the cluster has threads, so no run waits on a worker and
+  dies with it for another run's crash.
 
 Remote workers need the same installation of coopfmu and the FMUs at the same ``--fmu-dir`` path.
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import os
@@ -35,9 +36,8 @@ from .store import RUNS_DIR, RunsTable
 
 CONNECT_TIMEOUT_S = 10.0
 # allowed-failures 0: a run whose worker died is failed at once, not handed to the next worker (where it
-# could kill that one too). worker-saturation 1.0: a worker holds only the run it is running, so a dying
-# worker takes down no queued run with it (with the default 1.1 a one-thread worker holds two).
-LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0, "distributed.scheduler.worker-saturation": 1.0}
+# could kill that one too)
+LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0}
 
 _worker_cache: ExtractedFmuCache | None = None
 
@@ -187,13 +187,26 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
     report = CampaignReport(planned=len(plan.runs), skipped=len(plan.runs) - len(pending))
     wall0 = time.perf_counter()
     tag = uuid.uuid4().hex[:8]  # a resumed campaign on a long-lived scheduler gets fresh task keys
-    futures = {client.submit(run_fn, plan.scenario, plan.overrides(r), str(run_dir(folder, r)), str(fmu_dir),
-                             plan.stop_time_s, key=f"coopfmu-run-{r.run_id}-{tag}", retries=0): r
-               for r in pending}
+    queue = collections.deque(pending)
+    futures: dict[Any, RunSpec] = {}
+    completed = as_completed(loop=client.loop)
+
+    def submit_while_a_thread_is_free() -> None:
+        # Only as many runs in flight as the cluster has threads: a run assigned to a worker waits there,
+        # and would be lost (KilledWorker) with a worker that dies running another run.
+        slots = max(1, sum(client.nthreads().values()))
+        while queue and len(futures) < slots:
+            r = queue.popleft()
+            f = client.submit(run_fn, plan.scenario, plan.overrides(r), str(run_dir(folder, r)), str(fmu_dir),
+                              plan.stop_time_s, key=f"coopfmu-run-{r.run_id}-{tag}", retries=0)
+            futures[f] = r
+            completed.add(f)
+
     bar = tqdm(total=len(plan.runs), initial=report.skipped, unit="run", desc=f"sweep {plan.scenario}",
                disable=False if progress else (None if progress is None else True), dynamic_ncols=True)
     try:
-        for future in as_completed(futures, loop=client.loop):
+        submit_while_a_thread_is_free()
+        for future in completed:
             run = futures.pop(future)
             try:
                 out = dict(future.result())
@@ -214,6 +227,7 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
                 report.failed += 1
             bar.set_postfix_str(f"ok {report.ok}, failed {report.failed}", refresh=False)
             bar.update(1)
+            submit_while_a_thread_is_free()
     finally:
         bar.close()
         for future in futures:
