@@ -22,6 +22,7 @@ import numpy as np
 from .algorithm import ALGORITHMS, MODES, FixedStepAlgorithm, delay_table
 from .errors import MasterError, SystemCheckError
 from .fmu import FmuInstance
+from .fmu_cache import current_cache
 from .observers import Recorder, make_progress
 from .results import RunResult, write_json_atomic
 from .ssp import SystemSpec, read_ssp
@@ -63,6 +64,9 @@ def run_system(
             overruns in the summary.
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
+
+    FMUs are unpacked into a temporary folder removed after the run, or taken from the
+    :class:`~master.fmu_cache.ExtractedFmuCache` installed with ``master.fmu_cache.reusing``.
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
@@ -229,13 +233,14 @@ class _Execution:
         """Extract each FMU once, instantiate every component and write its start values."""
         import fmpy
 
+        cache = current_cache()
         unzipped: dict[Path, str] = {}
         for name, comp in self.system.components.items():
             p = comp.model.path
             if p not in unzipped:
                 d = self.tmp_root / f"fmu{len(unzipped)}"
                 try:
-                    unzipped[p] = fmpy.extract(str(p), str(d))
+                    unzipped[p] = cache.unzip_dir(p) if cache is not None else fmpy.extract(str(p), str(d))
                 except Exception as e:
                     raise MasterError(f"component {name!r}: cannot extract {p}: {e}", component=name, call="extract") from e
             inst = FmuInstance(name, comp.model, unzipped[p])

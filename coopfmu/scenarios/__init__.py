@@ -13,6 +13,7 @@ that the code which runs, compares or sweeps scenarios uses without branching on
     sc.run_keys(params, kind)            # what every summary carries, also a failed run's
     sc.summarize(params, columns)        # its figures from recorded columns (reference and co-simulation)
     sc.figures(summary)                  # flat {name: number} of its scalar figures (campaigns, compare)
+    sc.figure_names(params, stop_time_s) # every name figures() can give such a run (runs.csv header)
     sc.run_reference(params, out_dir, stop_time_s=None, progress=None)  # .summary, .series; same columns
     sc.plot_run(run_dir, params, columns=None)     # -> written PNG paths
     sc.comparison                        # coopfmu.compare.ScenarioComparison: its table rows and figures

@@ -76,6 +76,11 @@ class Scenario:
         """Flat ``{name: number}`` of the scenario's scalar figures in ``summary`` (None values left out)."""
         raise NotImplementedError
 
+    def figure_names(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> list[str]:
+        """Every name :meth:`figures` can return for a run with ``params`` (the figure columns of a
+        campaign's ``runs.csv``, fixed before any run); a run may leave some out (None values)."""
+        raise NotImplementedError
+
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None,
                       stop_time_s: float | None = None, progress: Callable[[int, int], None] | None = None):
         """The monolithic reference; with ``out_dir`` it writes ``results.csv`` and ``summary.json``.

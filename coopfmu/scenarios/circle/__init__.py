@@ -84,6 +84,12 @@ class CircleScenario(Scenario):
             flat.update(numeric_items(values, f"{robot}."))
         return flat
 
+    def figure_names(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> list[str]:
+        from foundation.params import robot_names
+
+        from .metrics import ROBOT_FIGURE_KEYS
+        return [f"{robot}.{key}" for robot in robot_names(params) for key in ROBOT_FIGURE_KEYS]
+
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):
         from .reference import run_reference

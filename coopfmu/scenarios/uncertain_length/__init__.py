@@ -69,6 +69,10 @@ class UncertainLengthScenario(Scenario):
         flat.update(numeric_items(summary.get("length_estimate_at_s") or {}, "length_estimate_at_s."))
         return flat
 
+    def figure_names(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> list[str]:
+        from .metrics import SUMMARY_TIMES_S
+        return [*FIGURE_KEYS, *(f"length_estimate_at_s.{t:g}" for t in SUMMARY_TIMES_S)]
+
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):
         from .reference import run
