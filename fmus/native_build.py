@@ -15,7 +15,9 @@ binary is pythonfmu's, unchanged.
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
+import json
 import os
 import platform
 import shutil
@@ -138,12 +140,25 @@ def third_party_modules(root: Path, entry_modules: Iterable[str], own_packages: 
     return sorted(found)
 
 
+@functools.lru_cache(maxsize=None)
+def _interpreter_default_path() -> tuple[str, ...]:
+    """``sys.path`` of a fresh start of this interpreter (``-E``: without PYTHONPATH; run from ``/``).
+
+    Not this process's ``sys.path``: a test runner, a Dask worker or a script inserts entries of its own,
+    and the FMUs (whose source hash covers this path) would then be rebuilt by every process.
+    """
+    code = "import json, sys; print(json.dumps(sys.path))"
+    proc = subprocess.run([sys.executable, "-E", "-c", code], capture_output=True, text=True,
+                          encoding="utf-8", cwd="/", timeout=60, check=True)
+    return tuple(json.loads(proc.stdout))
+
+
 def recorded_path() -> list[str]:
-    """The build interpreter's ``sys.path`` an FMU should see: existing folders and archives, without the
-    working folder and this source tree (an FMU runs on the code it ships)."""
-    skip = {"", os.getcwd(), str(_ROOT)}
+    """The ``sys.path`` an FMU should see: the build interpreter's default one (existing folders and
+    archives), without the working folder and this source tree (an FMU runs on the code it ships)."""
+    skip = {"", "/", os.getcwd(), str(_ROOT)}
     out: list[str] = []
-    for entry in sys.path:
+    for entry in _interpreter_default_path():
         if entry in skip or entry in out or not os.path.exists(entry):
             continue
         if Path(entry).resolve() == _ROOT:

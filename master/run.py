@@ -5,6 +5,9 @@ instantiates the FMUs, lets :class:`~master.algorithm.FixedStepAlgorithm` initia
 step them, feeds the observers (:mod:`master.observers`) after every macro step, paces the
 loop to the wall clock on request, and always ends with freed instances and a written
 ``summary.json`` (:mod:`master.results`), whatever stopped the run.
+
+FMUs are unpacked into a temporary folder removed after the run, or taken from the
+:class:`~master.fmu_cache.ExtractedFmuCache` installed with ``master.fmu_cache.reusing``.
 """
 
 from __future__ import annotations
@@ -64,9 +67,6 @@ def run_system(
             overruns in the summary.
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
-
-    FMUs are unpacked into a temporary folder removed after the run, or taken from the
-    :class:`~master.fmu_cache.ExtractedFmuCache` installed with ``master.fmu_cache.reusing``.
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.

@@ -95,8 +95,10 @@ def test_failed_run_is_recorded_while_the_others_finish(local_grid):
 def test_workers_reuse_unpacked_fmus(local_grid):
     result, _ = local_grid
     n_fmus = len(get_scenario("circle").fmu_models)
-    # each of the 2 workers unpacks each FMU once (a replaced worker would unpack again), not once per run
-    assert 0 < result.report.fmu_extractions <= 2 * n_fmus < 6 * n_fmus
+    # each of the 2 workers unpacks each FMU once, and once more after each failed run (a failure may be
+    # fmi2Fatal, which FMI 2.0 makes final for every instance of that binary): fewer than once per run
+    failed = result.report.failed
+    assert 0 < result.report.fmu_extractions <= (2 + failed) * n_fmus < 6 * n_fmus
 
 
 def test_each_run_folder_holds_its_results(local_grid):

@@ -11,8 +11,9 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-#: objects whose ``open`` is not the built-in one (zip members are bytes)
-_BINARY_OPENERS = ("zf", "zin", "zout", "zipfile", "tarfile")
+#: objects whose ``open`` is not the built-in one: zip members are bytes, ``os.open`` gives a file descriptor,
+#: ``RunsTable.open`` is a constructor of ours (it opens its file with an encoding)
+_BINARY_OPENERS = ("zf", "zin", "zout", "zipfile", "tarfile", "os", "RunsTable")
 
 
 def _mode(call: ast.Call) -> str | None:

@@ -22,6 +22,8 @@ import collections
 import contextlib
 import logging
 import os
+import shutil
+import tempfile
 import time
 import uuid
 import warnings
@@ -49,10 +51,11 @@ def _fmu_cache() -> ExtractedFmuCache:
         from distributed import get_worker
 
         try:
-            root: Path | None = Path(get_worker().local_directory) / "coopfmu-fmus"
-        except ValueError:  # called outside a Dask worker (a direct call): a temporary folder
-            root = None
-        _worker_cache = ExtractedFmuCache(root)
+            parent: str | None = get_worker().local_directory
+        except ValueError:  # called outside a Dask worker (a direct call): the system's temporary folder
+            parent = None
+        # a new folder for every cache: a binary loaded from a folder stays loaded under that name
+        _worker_cache = ExtractedFmuCache(Path(tempfile.mkdtemp(prefix="coopfmu-fmus-", dir=parent)))
     return _worker_cache
 
 
@@ -84,7 +87,23 @@ def run_in_worker(scenario_name: str, overrides: Mapping[str, Any], run_dir: str
         out["error"] = f"{type(exc).__name__}: {exc}"
     out["wall_time_s"] = time.perf_counter() - wall0
     out["fmu_extractions"] = cache.extractions - extractions0
+    if out["status"] != "ok":
+        _forget_fmu_cache()
     return out
+
+
+def _forget_fmu_cache() -> None:
+    """Drop this worker's unpacked FMUs after a failed run.
+
+    A failed run may have ended with fmi2Fatal, which FMI 2.0 (section 2.1.3) defines as corrupting *all*
+    instances of that FMU: the loaded binary must not be used again, and the next run would load the
+    same binary from the same folder. A fresh folder is a fresh load.
+    """
+    global _worker_cache
+    if _worker_cache is not None:
+        _worker_cache.close()
+        shutil.rmtree(_worker_cache.root, ignore_errors=True)  # unlinked files stay mapped where loaded
+        _worker_cache = None
 
 
 @contextlib.contextmanager
