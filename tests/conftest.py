@@ -38,3 +38,24 @@ def built_fmus(tmp_path_factory):
     missing = [name for name, path in paths.items() if not path.is_file()]
     assert not missing, f"coopfmu build did not write {missing}:\n{proc.stdout}"
     return paths
+
+
+@pytest.fixture(scope="session")
+def c_fmus(tmp_path_factory):
+    """The C test FMUs (``master_test_support.build_c_fmus``), compiled once per session.
+
+    Only a machine without a C compiler skips (the reason is printed by ``-ra``); a compilation error fails
+    every test that uses them, with the compiler's messages.
+    """
+    import sys
+    from pathlib import Path
+
+    from fmus.c_build import CompilerMissing
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "master_fmus"))
+    import master_test_support
+
+    try:
+        return master_test_support.build_c_fmus(tmp_path_factory.mktemp("c_fmus"))
+    except CompilerMissing as exc:
+        pytest.skip(f"C test FMUs not built: {exc}")

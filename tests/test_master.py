@@ -557,11 +557,9 @@ def faulty_system(fmus, fmu, **params):
     )
 
 
-def test_fmu_returning_fmi2error(fmus, tmp_path):
-    if fmus["cerror"] is None:
-        pytest.skip("no C compiler to build the fmi2Error test FMU")
+def test_fmu_returning_fmi2error(fmus, c_fmus, tmp_path):
     with pytest.raises(MasterError) as ei:
-        run_system(faulty_system(fmus, "cerror", fail_at=0.35), tmp_path)
+        run_system(faulty_system({**fmus, **c_fmus}, "cfault", mode=3, fail_at=0.35), tmp_path)
     e = ei.value
     assert (e.component, e.call, e.status) == ("bad", "fmi2DoStep", "fmi2Error")
     assert e.time == pytest.approx(0.4)
@@ -575,7 +573,7 @@ def test_fmu_returning_fmi2error(fmus, tmp_path):
 
 def test_fmu_raising_is_fmi2fatal_with_python_message(fmus, tmp_path):
     with pytest.raises(MasterError) as ei:
-        run_system(faulty_system(fmus, "faulty", mode=1, fail_at=0.35), tmp_path)
+        run_system(faulty_system(fmus, "faulty", mode=4, fail_at=0.35), tmp_path)
     e = ei.value
     assert (e.component, e.call, e.status) == ("bad", "fmi2DoStep", "fmi2Fatal")
     assert "t=0.4" in str(e) and "RuntimeError" in str(e) and "solver diverged at t=0.4" in str(e)
@@ -584,14 +582,14 @@ def test_fmu_raising_is_fmi2fatal_with_python_message(fmus, tmp_path):
 
 def test_fmu_discarding_step(fmus, tmp_path):
     with pytest.raises(MasterError) as ei:
-        run_system(faulty_system(fmus, "faulty", mode=3, fail_at=0.55), tmp_path)
+        run_system(faulty_system(fmus, "faulty", mode=2, fail_at=0.55), tmp_path)
     assert ei.value.status == "fmi2Discard" and "cannot complete step at t=0.6" in str(ei.value)
     assert_partial_output(tmp_path, 6, 0.1)
 
 
 def test_nan_output(fmus, tmp_path):
     with pytest.raises(MasterError) as ei:
-        run_system(faulty_system(fmus, "faulty", mode=2, fail_at=0.35), tmp_path)
+        run_system(faulty_system(fmus, "faulty", mode=5, fail_at=0.35), tmp_path)
     e = ei.value
     assert (e.component, e.variable) == ("bad", "y") and e.time == pytest.approx(0.5)
     assert "'y' is nan at t=0.5" in str(e)

@@ -1,4 +1,4 @@
-"""Build the master tests' FMUs (pythonfmu + one small C FMU) once per process.
+"""Build the master tests' FMUs (pythonfmu scripts and the fault-injection C FMU) once per process.
 
 Each pythonfmu script has a project-wide unique module name (``coopfmu_test_*``)
 because all pythonfmu FMUs of a process share one interpreter and ``sys.modules``.
@@ -8,10 +8,6 @@ adds the declared direct feedthrough (and units) after the build.
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-import sys
-import uuid
 import zipfile
 from pathlib import Path
 
@@ -53,55 +49,68 @@ def _build_python(stem: str, dest: Path) -> Path:
     return Path(fmu)
 
 
-C_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="CoopfmuTestCerror" guid="{guid}"
+# The fault-injection C FMU, with and without variable communication step sizes (discard -> retry or stop).
+C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="CoopfmuTestCfault" guid="{{8d3f2b61-5e0c-4a7b-9c1d-2f6e0a4b7c90}}"
     generationTool="coopfmu tests" variableNamingConvention="flat">
-  <CoSimulation modelIdentifier="CoopfmuTestCerror" canHandleVariableCommunicationStepSize="true"/>
+  <CoSimulation modelIdentifier="CoopfmuTestCfault" canHandleVariableCommunicationStepSize="{variable}"/>
+  <UnitDefinitions><Unit name="s"><BaseUnit s="1"/></Unit></UnitDefinitions>
   <LogCategories>
+    <Category name="logStatusDiscard"/>
     <Category name="logStatusError"/>
+    <Category name="logStatusFatal"/>
   </LogCategories>
+  <DefaultExperiment startTime="0" stopTime="1" stepSize="0.1"/>
   <ModelVariables>
     <ScalarVariable name="y" valueReference="0" causality="output" variability="continuous" initial="exact">
-      <Real start="0"/>
+      <Real start="0" unit="s"/>
     </ScalarVariable>
-    <ScalarVariable name="fail_at" valueReference="1" causality="parameter" variability="fixed" initial="exact">
-      <Real start="1e300"/>
+    <ScalarVariable name="steps" valueReference="11" causality="output" variability="discrete" initial="exact">
+      <Integer start="0"/>
+    </ScalarVariable>
+    <ScalarVariable name="mode" valueReference="10" causality="parameter" variability="fixed">
+      <Integer start="0"/>
+    </ScalarVariable>
+    <ScalarVariable name="fail_at" valueReference="1" causality="parameter" variability="fixed">
+      <Real start="1e300" unit="s"/>
+    </ScalarVariable>
+    <ScalarVariable name="sleep_s" valueReference="2" causality="parameter" variability="fixed">
+      <Real start="0" unit="s"/>
+    </ScalarVariable>
+    <ScalarVariable name="max_step_s" valueReference="3" causality="parameter" variability="fixed">
+      <Real start="0" unit="s"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
     <Outputs>
       <Unknown index="1" dependencies=""/>
+      <Unknown index="2" dependencies=""/>
     </Outputs>
   </ModelStructure>
 </fmiModelDescription>
 """
+C_FAULT_MODES = {"none": 0, "terminate": 1, "discard": 2, "error": 3, "fatal": 4, "nan": 5, "sleep": 6}
+
+_BUILT_C: dict[str, dict[str, Path]] = {}
 
 
-def build_c_fmu(dest: Path) -> Path | None:
-    """Compile the C FMU that returns fmi2Error; ``None`` when no C compiler is available."""
-    import fmpy
+def build_c_fmus(dest: Path) -> dict[str, Path]:
+    """The C test FMUs: 'cfault' (variable step sizes) and 'cfault_fixed' (fixed step), once per process.
 
-    cc = shutil.which("gcc") or shutil.which("cc")
-    if cc is None:
-        return None
-    work = dest / "cerror_build"
-    (work / "binaries" / fmpy.platform).mkdir(parents=True, exist_ok=True)
-    lib = work / "binaries" / fmpy.platform / f"CoopfmuTestCerror{fmpy.sharedLibraryExtension}"
-    include = Path(fmpy.__file__).parent / "c-code"
-    proc = subprocess.run(
-        [cc, "-shared", "-fPIC", "-O1", f"-I{include}", "-o", str(lib), str(HERE / "coopfmu_test_cerror.c")],
-        capture_output=True,
-        text=True,
-    )
-    if proc.returncode != 0:
-        sys.stderr.write(proc.stderr)
-        return None
-    (work / "modelDescription.xml").write_text(C_MODEL_DESCRIPTION.format(guid="{" + str(uuid.uuid4()) + "}"))
-    fmu = dest / "CoopfmuTestCerror.fmu"
-    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
-        zf.write(work / "modelDescription.xml", "modelDescription.xml")
-        zf.write(lib, f"binaries/{fmpy.platform}/{lib.name}")
-    return fmu
+    Raises ``fmus.c_build.CompilerMissing`` (the only reason a test may skip) or ``CBuildError`` with the
+    compiler's messages (a test using a C FMU then fails).
+    """
+    from fmus.c_build import build_c_fmu
+
+    key = str(dest)
+    if key not in _BUILT_C:
+        dest.mkdir(parents=True, exist_ok=True)
+        source = [HERE / "coopfmu_test_cfault.c"]
+        _BUILT_C[key] = {
+            name: build_c_fmu(source, C_FAULT_MODEL_DESCRIPTION.format(variable=variable), dest / f"{name}.fmu")
+            for name, variable in (("cfault", "true"), ("cfault_fixed", "false"))
+        }
+    return _BUILT_C[key]
 
 
 def _strip_initial_unknowns(fmu: Path, target: Path) -> Path:
@@ -118,7 +127,7 @@ def _strip_initial_unknowns(fmu: Path, target: Path) -> Path:
 
 def build_all(dest: Path) -> dict[str, Path]:
     """Build every test FMU into ``dest`` (once per process).  Keys: 'ramp', 'gain', ...,
-    plus 'gain_m'/'gain_s' (gain with units m / s) and 'cerror' (may be None)."""
+    plus 'gain_m'/'gain_s' (gain with units m / s); the C FMUs come from :func:`build_c_fmus`."""
     key = str(dest)
     if key in _BUILT:
         return _BUILT[key]
@@ -131,6 +140,5 @@ def build_all(dest: Path) -> dict[str, Path]:
     out["gain_m"] = patch_model_description(out["gain"], units={"u": "m", "y": "m"}, output_path=dest / "gain_m.fmu")
     out["gain_s"] = patch_model_description(out["gain"], units={"u": "s", "y": "s"}, output_path=dest / "gain_s.fmu")
     out["latch_noinit"] = _strip_initial_unknowns(out["latch"], dest / "latch_noinit.fmu")
-    out["cerror"] = build_c_fmu(dest)
     _BUILT[key] = out
     return out
