@@ -23,31 +23,17 @@ algebraic loop object -> controller (force feedback) -> plant (eh_v = eh_vr) -> 
 which the master solves by fixed-point iteration (loop gain k_p b_g = 0.2, about 15 sweeps per step)
 to a non-causal solution that biases the force-sensed length estimate by about -2 mm (0.4759 m
 instead of 0.4779 m at 60 s, measured in-process). The left limit reproduces the exchange order of
-the in-process reference (coopfmu.uncertain_length) exactly.
+the in-process reference (coopfmu.scenarios.uncertain_length.reference) exactly.
 """
 from __future__ import annotations
 
 from typing import Any
 
-from controller.adaptive_length import active_squeeze_force_N
+from foundation.params import active_squeeze_force_N
+from foundation.signals.uncertain_length import AXES, ROBOTS, position as x, velocity as v, force as f
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
 
 from .adapter import Adapter, PortSpec
-
-AXES = ("x", "y")
-ROBOTS = (1, 2)
-
-
-def x(i: int, a: str) -> str:
-    return f"eh_x{i}_{a}"
-
-
-def v(i: int, a: str) -> str:
-    return f"eh_v{i}_{a}"
-
-
-def f(i: int, a: str) -> str:
-    return f"eh_f{i}_{a}"
 
 
 class EhObjectAdapter(Adapter):
