@@ -161,6 +161,9 @@ def cmd_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
     for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
         print(f"{'built  ' if rebuilt else 'current'} {path}")
+    if args.with_c_observer:
+        from fmus.c_build import build_c_observer
+        print(f"built   {build_c_observer(Path(args.out))}")
     return 0
 
 
@@ -242,6 +245,9 @@ def build_parser() -> argparse.ArgumentParser:
     build = sub.add_parser("build", help="build every block as an FMI 2.0 co-simulation FMU")
     build.add_argument("--out", default="build/fmus", help="output folder (default build/fmus)")
     build.add_argument("--force", action="store_true", help="rebuild even if the FMUs are current")
+    build.add_argument("--with-c-observer", action="store_true",
+                       help="also compile the velocity observer written in C (CoopfmuCVelocityObserver.fmu, "
+                            "fmus/c_observer/) with the machine's C compiler; see docs/third_party_block.md")
     build.set_defaults(func=cmd_build)
 
     val = sub.add_parser("validate", help="fmpy validation plus coopfmu's checks (units, dependencies)")
