@@ -14,10 +14,11 @@ Public API::
 * :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
 * :func:`load_system` -- only the checks before time zero (``master.system``)
 * :func:`patch_model_description` -- add dependencies/units to a built FMU (``master.fmu_xml``)
-* :class:`SystemCheckError` (``.problems``) and :class:`MasterError` (``master.errors``)
+* :class:`SystemCheckError` (``.problems``), :class:`MasterError` and the run outcomes
+  :class:`StepDiscarded`, :class:`FmuTerminated`, :class:`RunInterrupted` (``master.errors``)
 """
 
-from .errors import FmuLogMessage, MasterError, Problem, SystemCheckError
+from .errors import FmuLogMessage, FmuTerminated, MasterError, Problem, RunInterrupted, StepDiscarded, SystemCheckError
 from .fmu_xml import patch_model_description
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, RunResult, delay_table, run_system
@@ -51,6 +52,9 @@ __all__ = [
     "patch_model_description",
     "SystemCheckError",
     "MasterError",
+    "StepDiscarded",
+    "FmuTerminated",
+    "RunInterrupted",
     "Problem",
     "FmuLogMessage",
 ]

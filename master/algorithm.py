@@ -84,7 +84,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from .errors import MasterError
+from .errors import FmuTerminated, MasterError, StepDiscarded, format_time
 from .fmu import FmuInstance, VariableInfo
 from .graph import condensation_levels, gauss_seidel_order
 from .system import Component, Connection, System
@@ -96,6 +96,8 @@ LOOP_RTOL = 1e-9
 LOOP_ATOL = 1e-12
 LOOP_MAX_ITER = 100
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: a discarded step is split in halves at most this deep (pieces >= step / 2**10)
+MAX_STEP_HALVINGS = 10
 MODES = ("init", "step")  # Initialization Mode (InitialUnknowns) and stepping (ModelStructure/Outputs)
 
 
@@ -235,6 +237,8 @@ class FixedStepAlgorithm:
         self.ins: list[_In] = []
         self.outs: list[_Out] = []
         self.mode = "init"
+        #: per component, how many discarded steps were completed in smaller pieces
+        self.retried_steps: dict[str, int] = {}
 
     # -- the exchange plan ----------------------------------------------------
 
@@ -347,7 +351,7 @@ class FixedStepAlgorithm:
             t = self.system.time_at(m)
             raise MasterError(
                 f"component {o.rt.name!r} ({o.rt.comp.model.path.name}): output {o.var.name!r} is {v!r} "
-                f"at t={t:.9g} s",
+                f"at t={format_time(t)}",
                 component=o.rt.name,
                 call="check",
                 time=t,
@@ -421,7 +425,7 @@ class FixedStepAlgorithm:
                 return
         t = self.system.time_at(m)
         raise MasterError(
-            f"algebraic loop did not converge at t={t:.9g} s after {LOOP_MAX_ITER} fixed-point iterations "
+            f"algebraic loop did not converge at t={format_time(t)} after {LOOP_MAX_ITER} fixed-point iterations "
             f"(last change {last_res:.3g}, tolerance {LOOP_ATOL:g} + {LOOP_RTOL:g}*|y|); "
             f"loop variables: {', '.join(loop.names)}",
             component=loop.outputs[0].rt.name if loop.outputs else "",
@@ -443,25 +447,67 @@ class FixedStepAlgorithm:
 
     def step_tick(self, m: int) -> None:
         """All due components step from ``t_m``; then the exchange at ``t_{m+1}``."""
-        t = self.system.time_at(m)
         gs = self.algorithm == "gauss-seidel"
         for rt in self.order:
             if m % rt.d:
                 continue
             if gs and rt.la_in_groups:
                 self._set_inputs(rt.la_in_groups, m)
-            self._step_component(rt, t)
+            self._step_component(rt, m)
             if gs and rt.la_out_groups:
                 for g in rt.la_out_groups:
                     self._read(g, None, m + rt.d)  # these values are at the end of rt's step
         self.exchange(m + 1, (m + 1) % self.D == 0)
 
-    def _step_component(self, rt: Runtime, t: float) -> None:
-        """One ``fmi2DoStep`` of ``rt`` from ``t``: the one place where a step's FMI status becomes an
-        outcome (today: anything but fmi2OK raises :class:`MasterError` in :meth:`FmuInstance.do_step`)."""
-        rt.inst.do_step(t, rt.d * self.h)
+    def _step_component(self, rt: Runtime, m: int) -> None:
+        """One ``fmi2DoStep`` of ``rt`` from ``t_m`` to ``t_{m+d}``: the one place where a step's FMI status
+        becomes an outcome (fmi2Error/fmi2Fatal already raised :class:`MasterError` in
+        :meth:`FmuInstance.do_step`; fmi2Discard is handled by :meth:`_after_discard`)."""
+        t, t_end = self.system.time_at(m), self.system.time_at(m + rt.d)
+        if not rt.inst.do_step(t, rt.d * self.h):
+            self._after_discard(rt, t, t_end, 0)
         for o in rt.outs.values():
             o.stale = True
+
+    def _after_discard(self, rt: Runtime, t: float, t_end: float, halvings: int) -> None:
+        """fmi2Discard from ``fmi2DoStep(t, t_end - t)``: the FMU ended (:class:`FmuTerminated`), or the rest of
+        the step is retried in two halves from ``fmi2LastSuccessfulTime`` with the inputs held (so the step
+        still ends at ``t_end`` with what the other components see unchanged), at most
+        :data:`MAX_STEP_HALVINGS` times deep; else :class:`StepDiscarded`."""
+        inst = rt.inst
+        where = f"component {rt.name!r} ({rt.comp.model.path.name})"
+        messages = list(inst.messages)[-20:]
+        if inst.terminated():
+            t_stop = inst.last_successful_time()
+            t_stop = t if t_stop is None else t_stop
+            raise FmuTerminated(f"{where} ended the simulation at t={format_time(t_stop)} (fmi2DoStep from "
+                                f"t={format_time(t)} returned fmi2Discard, fmi2Terminated = true)",
+                                component=rt.name, call="fmi2DoStep", time=t_stop, status="fmi2Discard",
+                                fmu_messages=messages)
+        t_ok = inst.last_successful_time() if rt.comp.model.can_variable_step else None
+        why = self._why_no_retry(rt, t, t_end, t_ok, halvings)
+        if why:
+            raise StepDiscarded(f"{where}: fmi2DoStep returned fmi2Discard at t={format_time(t)} "
+                                f"(step {format_time(t_end - t)}); not retried: {why}",
+                                component=rt.name, call="fmi2DoStep", time=t, status="fmi2Discard",
+                                fmu_messages=messages)
+        self.retried_steps[rt.name] = self.retried_steps.get(rt.name, 0) + 1
+        t_mid = t_ok + 0.5 * (t_end - t_ok)
+        for a, b in ((t_ok, t_mid), (t_mid, t_end)):
+            if not inst.do_step(a, b - a):
+                self._after_discard(rt, a, b, halvings + 1)
+
+    @staticmethod
+    def _why_no_retry(rt: Runtime, t: float, t_end: float, t_ok: float | None, halvings: int) -> str:
+        if not rt.comp.model.can_variable_step:
+            return "the FMU does not declare canHandleVariableCommunicationStepSize"
+        if t_ok is None:
+            return "the FMU does not report fmi2LastSuccessfulTime"
+        if not t <= t_ok < t_end:
+            return f"its fmi2LastSuccessfulTime {format_time(t_ok)} is not within the step"
+        if halvings >= MAX_STEP_HALVINGS:
+            return f"still discarding after {MAX_STEP_HALVINGS} halvings"
+        return ""
 
 
 def delay_table(system: System, algorithm: str, order: Sequence[str]) -> list[dict[str, Any]]:

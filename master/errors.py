@@ -103,6 +103,39 @@ class MasterError(Exception):
         super().__init__(text)
 
 
+class StepDiscarded(MasterError):
+    """``fmi2DoStep`` returned fmi2Discard and the step could not be retried smaller (run status "discarded")."""
+
+
+class FmuTerminated(MasterError):
+    """An FMU ended the simulation itself: fmi2Discard with ``fmi2Terminated`` (run status "terminated").
+
+    Not a failure: :func:`~master.run.run_system` returns normally. ``time`` is where the FMU's model ended
+    (its ``fmi2LastSuccessfulTime`` when it tells, else the start of the step).
+    """
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped the run (status "interrupted"); ``signal_name``, ``exit_code`` (128 + signal
+    number, as a shell reports it) and ``aborted`` (a second signal stopped it inside a step)."""
+
+    def __init__(self, signum: int, aborted: bool = False):
+        import signal
+
+        self.signum = signum
+        self.signal_name = signal.Signals(signum).name
+        self.exit_code = 128 + signum
+        self.aborted = aborted
+        how = "aborted at once by a second" if aborted else "interrupted by"
+        super().__init__(f"{how} {self.signal_name}")
+
+
+def format_time(t_s: float | None) -> str:
+    """A simulation time for messages: ``0.009 s`` (12 significant digits hide the grid's round-off, as in
+    ``t0 + n*h`` = 0.009000000000000001)."""
+    return "?" if t_s is None else f"{t_s:.12g} s"
+
+
 @dataclass
 class CheckReport:
     """Collects problems and warnings while checking; raises once at the end."""

@@ -42,15 +42,18 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
     fmi2Integer,
     fmi2Real,
+    fmi2LastSuccessfulTime,
     fmi2String,
+    fmi2Terminated,
     fmi2ValueReference,
 )
 
-from .errors import CheckReport, FmuLogMessage, MasterError
+from .errors import CheckReport, FmuLogMessage, MasterError, format_time
 
 __all__ = ["VariableInfo", "FmuModel", "FmuInstance", "load_fmu_model", "STATUS_LABELS"]
 
 STATUS_LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
+_DISCARD = STATUS_LABELS.index("DISCARD")
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean, "String": fmi2String}
 
 
@@ -82,6 +85,8 @@ class FmuModel:
     deps_step: dict[str, list[str] | None] = field(default_factory=dict)
     deps_init: dict[str, list[str] | None] = field(default_factory=dict)
     can_get_set_state: bool = False
+    can_variable_step: bool = False  # canHandleVariableCommunicationStepSize
+    default_step_size: float | None = None  # DefaultExperiment stepSize (s)
 
     @property
     def inputs(self) -> list[VariableInfo]:
@@ -200,6 +205,11 @@ def _dependencies(md: Any, variables: dict[str, VariableInfo]
     return deps_step, deps_init
 
 
+def _default_step_size(md: Any) -> float | None:
+    step = getattr(md.defaultExperiment, "stepSize", None) if md.defaultExperiment is not None else None
+    return float(step) if step is not None else None
+
+
 def load_fmu_model(
     path: str | os.PathLike, report: CheckReport, component: str = "", display: str | None = None
 ) -> FmuModel | None:
@@ -226,6 +236,8 @@ def load_fmu_model(
         deps_step=deps_step,
         deps_init=deps_init,
         can_get_set_state=bool(getattr(md.coSimulation, "canGetAndSetFMUstate", False)),
+        can_variable_step=bool(getattr(md.coSimulation, "canHandleVariableCommunicationStepSize", False)),
+        default_step_size=_default_step_size(md),
     )
 
 
@@ -315,6 +327,8 @@ class FmuInstance:
         _NEXT_ENV[0] += 1
         self._callbacks: fmi2CallbackFunctions | None = None
         self.failed_status: str | None = None  # "fmi2Error" / "fmi2Fatal" once a call returned it
+        self.discard_count = 0  # fmi2DoStep calls that returned fmi2Discard
+        self.teardown = "not instantiated"  # what terminate_and_free did (the summary's "teardown")
 
     # -- error handling -------------------------------------------------------
 
@@ -327,7 +341,7 @@ class FmuInstance:
                 self.failed_status = status
         else:
             what = f"{call} raised {type(exc).__name__}: {exc}"
-        t = "" if self.time is None else f" at t={self.time:.9g} s"
+        t = "" if self.time is None else f" at t={format_time(self.time)}"
         return MasterError(
             f"component {self.name!r} ({self.model.path.name}): {what}{t}",
             component=self.name,
@@ -397,15 +411,46 @@ class FmuInstance:
     def exit_initialization_mode(self) -> None:
         self._call("fmi2ExitInitializationMode", "other", self.slave.exitInitializationMode)
 
-    def do_step(self, t: float, h: float) -> None:
-        """``fmi2DoStep(t, h)``: advance from communication point ``t`` by ``h`` (s)."""
+    def do_step(self, t: float, h: float) -> bool:
+        """``fmi2DoStep(t, h)``: advance from communication point ``t`` by ``h`` (s).
+
+        Returns ``True`` when the step completed (fmi2OK/fmi2Warning), ``False`` when the FMU returned
+        fmi2Discard (see :meth:`terminated` and :meth:`last_successful_time`); raises
+        :class:`MasterError` for fmi2Error, fmi2Fatal, fmi2Pending and failed calls.
+        """
         self.time = t
         self.counts["doStep"] += 1
         try:
             self.slave.fmi2DoStep(self.slave.component, t, h, 1)
-        except (FMICallException, OSError, ctypes.ArgumentError) as e:
+        except FMICallException as e:
+            if e.status == _DISCARD:
+                self.discard_count += 1
+                return False
+            raise self._fail("fmi2DoStep", e) from e
+        except (OSError, ctypes.ArgumentError) as e:
             raise self._fail("fmi2DoStep", e) from e
         self.time = t + h
+        return True
+
+    def terminated(self) -> bool:
+        """``fmi2GetBooleanStatus(fmi2Terminated)``; an FMU that cannot tell (status not fmi2OK) has not ended."""
+        value = fmi2Boolean()
+        self.counts["other"] += 1
+        try:
+            status = self.slave.fmi2GetBooleanStatus(self.slave.component, fmi2Terminated, ctypes.byref(value))
+        except (FMICallException, OSError, ctypes.ArgumentError):
+            return False
+        return status == 0 and bool(value.value)
+
+    def last_successful_time(self) -> float | None:
+        """``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` in s, ``None`` when the FMU cannot tell."""
+        value = fmi2Real()
+        self.counts["other"] += 1
+        try:
+            status = self.slave.fmi2GetRealStatus(self.slave.component, fmi2LastSuccessfulTime, ctypes.byref(value))
+        except (FMICallException, OSError, ctypes.ArgumentError):
+            return None
+        return float(value.value) if status == 0 else None
 
     def terminate_and_free(self, fatal: bool = False) -> list[str]:
         """Terminate and free the instance; never raises, returns problems as text.
@@ -422,11 +467,13 @@ class FmuInstance:
         if self.slave is None:
             return errors
         if fatal or self.failed_status == "fmi2Fatal":
+            self.teardown = "left loaded after fmi2Fatal"
             _LEAKED.append(self)
             errors.append(f"{self.name}: not freed after fmi2Fatal (FMI 2.0 allows no further calls)")
             self.slave = None
             return errors
         if self._instantiated:
+            self.teardown = "freed after fmi2Error" if self.failed_status else "terminated and freed"
             if self.failed_status is None:
                 try:
                     self.slave.terminate()

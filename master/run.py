@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import tempfile
+import threading
 import time as _time
 import warnings
 from pathlib import Path
@@ -20,7 +22,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .algorithm import ALGORITHMS, MODES, FixedStepAlgorithm, delay_table
-from .errors import MasterError, SystemCheckError
+from .errors import FmuTerminated, MasterError, RunInterrupted, StepDiscarded, SystemCheckError
 from .fmu import FmuInstance
 from .observers import Recorder, make_progress
 from .results import RunResult, write_json_atomic
@@ -66,23 +68,28 @@ def run_system(
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
-        Summary keys: ``algorithm``, ``status`` ("completed" | "failed" |
-        "interrupted"), ``error``, ``steps`` (completed macro steps), ``steps_planned``,
-        ``start_time``, ``stop_time``, ``step_size`` (macro step, s),
-        ``base_step_size`` (s), ``simulated_time_s``, ``wall_time_s``,
+        Summary keys: ``algorithm``, ``status`` ("completed" | "terminated" | "discarded" |
+        "failed" | "interrupted", see master/README.md), ``error``, ``stopped_by`` (component,
+        time_s, call, status, message of the FMU that ended the run), ``steps`` (completed macro
+        steps), ``steps_planned``, ``start_time``, ``stop_time``, ``step_size`` (macro step, s),
+        ``base_step_size`` (s), ``step_size_source``, ``simulated_time_s``, ``wall_time_s``,
         ``init_wall_time_s``, ``real_time_factor`` (= simulated / wall),
-        ``fmu_calls`` (per component: doStep/get/set/other counts), ``components``,
-        ``order``, ``delays``, ``algebraic_loops``, ``warnings``, ``real_time``,
-        ``fmu_messages``, ``columns``.
+        ``fmu_calls`` (per component: doStep/get/set/other counts), ``retried_steps``,
+        ``components``, ``order``, ``delays``, ``algebraic_loops``, ``warnings``, ``real_time``,
+        ``fmu_messages``, ``signals_handled``, ``columns``.  An FMU that ends the simulation
+        itself (status "terminated") is a normal end: the rows up to the last whole macro step
+        are returned.
 
     Raises:
         SystemCheckError: before time zero, listing all problems (``summary.json``
             with status "failed" is still written when ``out_dir`` is given).
-        MasterError: an FMU call failed or an output became NaN/Inf; ``results.csv``
-            keeps the completed rows, ``summary.json`` says "failed"; the partial
+        MasterError: an FMU call failed or an output became NaN/Inf (status "failed"), or a
+            discarded step could not be retried (:class:`~master.errors.StepDiscarded`, status
+            "discarded"); ``results.csv`` keeps the completed rows; the partial
             :class:`RunResult` is attached as ``.result``.
-        KeyboardInterrupt: re-raised after writing the files (status "interrupted"),
-            with ``.result`` attached.
+        KeyboardInterrupt: SIGINT/SIGTERM (:class:`~master.errors.RunInterrupted`, handled between
+            steps) or a KeyboardInterrupt from a callback, re-raised after writing the files
+            (status "interrupted"), with ``.result`` attached.
     """
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -181,14 +188,82 @@ class RealTimePacer:
             _time.sleep(-lag)
 
 
-def _outcome(exc: BaseException) -> tuple[str, str]:
-    """(status, error) of a run that ``exc`` stopped: the one place where a stop becomes a status."""
+#: how a run ends, by what stopped it (master/README.md, "FMI status -> run outcome"): (status, re-raise)
+def _outcome(exc: BaseException, interrupts: "InterruptGuard") -> tuple[str, str | None, BaseException | None]:
+    """(status, error, exception to re-raise) of a run that ``exc`` stopped: the one place where a stop
+    becomes a status.  A second signal that aborted a step inside an FMU (which then reports fmi2Fatal or
+    raises) is still an interruption."""
+    if interrupts.aborted is not None and not isinstance(exc, RunInterrupted):
+        exc = interrupts.aborted
+    if isinstance(exc, FmuTerminated):
+        return "terminated", None, None
+    if isinstance(exc, StepDiscarded):
+        return "discarded", str(exc), exc
     if isinstance(exc, MasterError):
-        return "failed", str(exc)
+        return "failed", str(exc), exc
+    if isinstance(exc, RunInterrupted):
+        return "interrupted", str(exc), exc
     if isinstance(exc, KeyboardInterrupt):
-        return "interrupted", "interrupted by the user (KeyboardInterrupt)"
+        return "interrupted", "interrupted by the user (KeyboardInterrupt)", exc
     # a bug or an unexpected library error: still leave valid files
-    return "failed", f"{type(exc).__name__}: {exc}"
+    return "failed", f"{type(exc).__name__}: {exc}", exc
+
+
+def _stop_details(exc: BaseException) -> dict[str, Any] | None:
+    """Which component stopped the run, where and how (the summary's ``stopped_by``)."""
+    if not isinstance(exc, MasterError) or not exc.component:
+        return None
+    return {"component": exc.component, "time_s": exc.time, "call": exc.call, "status": exc.status,
+            "message": exc.reason}
+
+
+class InterruptGuard:
+    """SIGINT and SIGTERM become a request to stop after the current macro step (:meth:`check`).
+
+    The handlers only set a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run
+    in this interpreter: a KeyboardInterrupt there became fmi2Fatal).  A second signal aborts at once: the
+    handler raises :class:`RunInterrupted` wherever Python code runs (``aborted`` keeps it for an FMU that
+    swallows it into fmi2Fatal).  Installed only in the main thread (Python allows signal handlers nowhere
+    else) and not over a signal that is ignored (``nohup``, background jobs); the previous handlers are
+    restored on exit.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested: int | None = None
+        self.aborted: RunInterrupted | None = None
+        self._previous: dict[int, Any] = {}
+        self.installed: list[str] = []
+
+    def __enter__(self) -> "InterruptGuard":
+        if threading.current_thread() is threading.main_thread():
+            for signum in self.SIGNALS:
+                previous = signal.getsignal(signum)
+                if previous is signal.SIG_IGN:
+                    continue
+                self._previous[signum] = signal.signal(signum, self._handle)
+                self.installed.append(signal.Signals(signum).name)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for signum, previous in self._previous.items():
+            signal.signal(signum, previous if previous is not None else signal.SIG_DFL)
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested is not None:
+            self.aborted = RunInterrupted(signum, aborted=True)
+            raise self.aborted
+        self.requested = signum
+        # os.write: safe wherever the main thread was interrupted (print could re-enter a buffered write)
+        os.write(2, f"master: {signal.Signals(signum).name} received: stopping after the current step "
+                    f"(send it again to abort at once)\n".encode())
+
+    def check(self) -> None:
+        """Between steps: end the run if a signal asked for it."""
+        if self.requested is not None:
+            raise RunInterrupted(self.requested)
 
 
 class _Execution:
@@ -205,24 +280,30 @@ class _Execution:
         self.steps_done = 0
         self.init_wall = 0.0
         self.pacer = RealTimePacer(False)
+        self.interrupts = InterruptGuard()  # replaced by the installed one in execute()
         self.tmp_root = Path(tempfile.mkdtemp(prefix="coopfmu_run_"))
         self._close_progress: Callable[[], None] = lambda: None
 
     def execute(self, progress: Any, pacer: RealTimePacer, label: str) -> BaseException | None:
-        """Instantiate, initialize and step to the stop time; the exception that stopped it, if any."""
+        """Instantiate, initialize and step to the stop time; the exception to re-raise, if any."""
         self.pacer = pacer
-        try:
-            self.instantiate()
-            self.algorithm.build(self.instances)
-            self._report_loops()
-            self.initialize()
-            self.init_wall = _time.perf_counter() - self.wall0
-            step_cb, self._close_progress = make_progress(progress, self.system.n_steps, label)
-            self.step_loop(step_cb)
-            self.summary["status"] = "completed"
-        except (Exception, KeyboardInterrupt) as e:
-            self.summary["status"], self.summary["error"] = _outcome(e)
-            return e
+        with InterruptGuard() as interrupts:
+            self.interrupts = interrupts
+            self.summary["signals_handled"] = interrupts.installed
+            try:
+                self.instantiate()
+                self.algorithm.build(self.instances)
+                self._report_loops()
+                self.initialize()
+                interrupts.check()
+                self.init_wall = _time.perf_counter() - self.wall0
+                step_cb, self._close_progress = make_progress(progress, self.system.n_steps, label)
+                self.step_loop(step_cb)
+                self.summary["status"] = "completed"
+            except (Exception, KeyboardInterrupt) as e:
+                self.summary["status"], self.summary["error"], pending = _outcome(e, interrupts)
+                self.summary["stopped_by"] = _stop_details(e)
+                return pending
         return None
 
     def instantiate(self) -> None:
@@ -238,6 +319,7 @@ class _Execution:
                     unzipped[p] = fmpy.extract(str(p), str(d))
                 except Exception as e:
                     raise MasterError(f"component {name!r}: cannot extract {p}: {e}", component=name, call="extract") from e
+            self.interrupts.check()  # instantiating many FMUs takes a while
             inst = FmuInstance(name, comp.model, unzipped[p])
             self.instances[name] = inst
             inst.instantiate()
@@ -292,6 +374,7 @@ class _Execution:
             self.steps_done = k + 1
             step_cb(self.steps_done, t)
             self.pacer.after_step(t - system.start_time)
+            self.interrupts.check()
 
     def teardown(self, spec_to_clean: SystemSpec | None) -> list[str]:
         """Close the observers, free every instance (FMI state machine aware), remove temporary files."""
@@ -321,7 +404,8 @@ class _Execution:
 
     def _final_figures(self) -> dict[str, Any]:
         wall = _time.perf_counter() - self.wall0
-        sim = self.steps_done * self.system.macro_step
+        system = self.system
+        sim = system.time_at(self.steps_done * system.macro_decimation) - system.start_time
         instances = self.instances
         return dict(
             steps=self.steps_done,
@@ -330,6 +414,8 @@ class _Execution:
             init_wall_time_s=self.init_wall,
             real_time_factor=(sim / wall) if wall > 0 else None,
             fmu_calls={n: dict(i.counts) for n, i in instances.items()},
+            retried_steps=dict(self.algorithm.retried_steps),
+            teardown={n: i.teardown for n, i in instances.items()},
             algebraic_loops=[
                 {"mode": mode, "variables": lp.names, "solves": lp.solves, "max_iterations": lp.max_iterations}
                 for mode in MODES

@@ -580,11 +580,15 @@ def test_fmu_raising_is_fmi2fatal_with_python_message(fmus, tmp_path):
     assert_partial_output(tmp_path, 4, 0.1)
 
 
-def test_fmu_discarding_step(fmus, tmp_path):
-    with pytest.raises(MasterError) as ei:
-        run_system(faulty_system(fmus, "faulty", mode=2, fail_at=0.55), tmp_path)
-    assert ei.value.status == "fmi2Discard" and "cannot complete step at t=0.6" in str(ei.value)
-    assert_partial_output(tmp_path, 6, 0.1)
+def test_python_fmu_returning_false_ends_the_run(fmus, tmp_path):
+    """pythonfmu answers a do_step that returns False with fmi2Discard and fmi2Terminated = true: the FMU ended
+    the simulation (status "terminated", not a failure), rows up to the last whole step."""
+    res = run_system(faulty_system(fmus, "faulty", mode=2, fail_at=0.55), tmp_path)
+    assert res.summary["status"] == "terminated" and res.summary["error"] is None
+    assert res.summary["stopped_by"]["component"] == "bad" and res.summary["stopped_by"]["time_s"] == pytest.approx(0.6)
+    assert "cannot complete step at t=0.6" in " ".join(res.summary["fmu_messages"]["bad"])
+    header, rows = read_csv(tmp_path / "results.csv")
+    assert len(rows) == 7 and float(rows[-1][0]) == pytest.approx(0.6)
 
 
 def test_nan_output(fmus, tmp_path):

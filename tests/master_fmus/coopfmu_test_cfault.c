@@ -16,6 +16,7 @@
  *   mode 4  fatal: fmi2Fatal with a log message
  *   mode 5  nan: the step succeeds but y becomes NaN
  *   mode 6  sleep: every step sleeps sleep_s of wall time (for real-time overruns), then succeeds
+ *   mode 7  warning: the step succeeds with fmi2Warning and a log message
  * A pythonfmu FMU cannot produce modes 1-4 faithfully: it maps an exception to fmi2Fatal and has no status
  * functions.  Built with fmus/c_observer/fmi2_common.c.  canHandleVariableCommunicationStepSize is set by the modelDescription the tests write.
  */
@@ -26,7 +27,7 @@
 #include <time.h>
 #include "fmi2Functions.h"
 
-enum { MODE_NONE, MODE_TERMINATE, MODE_DISCARD, MODE_ERROR, MODE_FATAL, MODE_NAN, MODE_SLEEP };
+enum { MODE_NONE, MODE_TERMINATE, MODE_DISCARD, MODE_ERROR, MODE_FATAL, MODE_NAN, MODE_SLEEP, MODE_WARNING };
 enum { VR_Y = 0, VR_FAIL_AT = 1, VR_SLEEP_S = 2, VR_MAX_STEP_S = 3, VR_MODE = 10, VR_STEPS = 11 };
 
 typedef struct {
@@ -172,6 +173,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         case MODE_SLEEP:
             sleep_wall(x->sleep_s);
             return complete(x, t + h);
+        case MODE_WARNING:
+            complete(x, t + h);
+            LOG(x, fmi2Warning, "logStatusWarning", "step from t=%g s is inaccurate", t);
+            return fmi2Warning;
         default:
             return complete(x, t + h);
     }

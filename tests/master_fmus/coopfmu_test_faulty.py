@@ -1,13 +1,14 @@
 """Fault-injection test FMU in Python (pythonfmu); the mode numbers are those of coopfmu_test_cfault.c.
 
 The fault acts in every step that starts at or after fail_at (s); otherwise y = time at the end of the step:
-mode 0: never; 2: do_step returns False (pythonfmu -> fmi2Discard, no status functions, so not terminated);
+mode 0: never; 2: do_step returns False (pythonfmu -> fmi2Discard with fmi2Terminated = true: the FMU ends
+   the simulation);
 4: raise RuntimeError in do_step (pythonfmu -> fmi2Fatal); 5: output y becomes NaN;
 6: sleep sleep_s of wall time in every such step (real-time overruns);
 7: block once: write the file ``marker`` (text: the step's start time), then wait inside do_step until the file
    ``marker + ".release"`` exists (at most 60 s, then raise) -- a signal sent to the process after the marker
    appeared lands while this FMU's Python code runs, deterministically.
-Modes 1 (terminate) and 3 (fmi2Error) need the C FMU: pythonfmu cannot return them.
+A discard without termination (C mode 2) and fmi2Error (mode 3) need the C FMU: pythonfmu cannot return them.
 """
 import os
 import time

@@ -56,6 +56,7 @@ C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
   <CoSimulation modelIdentifier="CoopfmuTestCfault" canHandleVariableCommunicationStepSize="{variable}"/>
   <UnitDefinitions><Unit name="s"><BaseUnit s="1"/></Unit></UnitDefinitions>
   <LogCategories>
+    <Category name="logStatusWarning"/>
     <Category name="logStatusDiscard"/>
     <Category name="logStatusError"/>
     <Category name="logStatusFatal"/>
@@ -89,7 +90,7 @@ C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
   </ModelStructure>
 </fmiModelDescription>
 """
-C_FAULT_MODES = {"none": 0, "terminate": 1, "discard": 2, "error": 3, "fatal": 4, "nan": 5, "sleep": 6}
+C_FAULT_MODES = {"none": 0, "terminate": 1, "discard": 2, "error": 3, "fatal": 4, "nan": 5, "sleep": 6, "warning": 7}
 
 _BUILT_C: dict[str, dict[str, Path]] = {}
 
