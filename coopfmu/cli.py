@@ -11,6 +11,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from foundation import params as P
+from foundation.values import positive_seconds
+
+from master.errors import RunInterrupted
 
 from .cosim import DEFAULT_FMU_DIR, ensure_fmus, run_cosim
 from .scenarios import Scenario, get_scenario, scenario_names
@@ -107,18 +110,30 @@ def cmd_run(args: argparse.Namespace) -> int:
         _print_summary(sc, params, result.summary)
         return 0
     if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options()):
-        raise SystemExit("coopfmu run SYSTEM.ssp: --set and the scenario options apply to our scenarios "
-                         f"({', '.join(scenario_names())}); use --param COMPONENT.VAR=VALUE")
+        raise SystemExit("coopfmu run SYSTEM.ssp|MODEL.fmu: --set and the scenario options apply to our scenarios "
+                         f"({', '.join(scenario_names())}); use --param COMPONENT.VAR=VALUE (VAR=VALUE for an .fmu)")
     from master import run_system
-    overrides = {}
-    for item in args.param:
-        key, _, text = item.partition("=")
-        overrides[key] = P.parse_value(text, key)
-    result = run_system(args.target, Path(args.out), stop_time=args.stop_time, algorithm=args.algorithm,
-                        progress=progress, real_time=real_time, parameter_overrides=overrides)
+    result = run_system(args.target, Path(args.out), stop_time=args.stop_time, step_size=args.step_size,
+                        algorithm=args.algorithm, progress=progress, real_time=real_time,
+                        parameter_overrides=_fmu_parameter_overrides(args.target, args.param))
     print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "status", "steps",
                                                         "simulated_time_s", "wall_time_s", "real_time_factor")}))
+    if result.summary.get("stopped_by"):
+        print(result.summary["stopped_by"]["message"])
     return 0
+
+
+def _fmu_parameter_overrides(target: str, items: Sequence[str]) -> dict[str, Any]:
+    """``--param`` values by ``component.variable``; for a single ``MODEL.fmu`` the items name its variables
+    (the one component is named after the file, :func:`master.ssp.single_fmu_system`)."""
+    prefix = f"{Path(target).stem}." if target.lower().endswith(".fmu") else ""
+    overrides = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise P.ParameterError(f"--param {item!r}: expected {'VAR' if prefix else 'COMPONENT.VAR'}=VALUE")
+        overrides[prefix + key] = P.parse_value(text, key)
+    return overrides
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:
@@ -198,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref = sub.add_parser("reference", help="monolithic reference simulation (the ground truth)")
     ref.add_argument("scenario", choices=names)
     ref.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
-    ref.add_argument("--stop-time", type=float, default=None, help="simulated time [s], a multiple of 9 ms")
+    ref.add_argument("--stop-time", type=positive_seconds, default=None, help="simulated time [s], a multiple of 9 ms")
     _add_scenario_options(ref)
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a parameter of the scenario's foundation/data/*.toml (repeatable)")
@@ -209,25 +224,30 @@ def build_parser() -> argparse.ArgumentParser:
                                        "the comparison")
     demo.add_argument("--out", default="results", help="output folder (default results/)")
     demo.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
-    demo.add_argument("--stop-time", type=float, default=None)
+    demo.add_argument("--stop-time", type=positive_seconds, default=None)
     demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     demo.set_defaults(func=cmd_demo)
 
-    run = sub.add_parser("run", help=f"co-simulate a scenario ({', '.join(names)}) or any SSP system")
-    run.add_argument("target", help=f"a scenario ({', '.join(names)}), or a .ssp archive / folder with "
-                                    "SystemStructure.ssd")
+    run = sub.add_parser("run", help=f"co-simulate a scenario ({', '.join(names)}), any SSP system or one FMU")
+    run.add_argument("target", help=f"a scenario ({', '.join(names)}), a .ssp archive / folder with "
+                                    "SystemStructure.ssd, or one .fmu (all inputs at their start values, all "
+                                    "outputs recorded)")
     run.add_argument("--out", required=True, help="output folder (results.csv, summary.json, plots)")
-    run.add_argument("--stop-time", type=float, default=None, help="simulated time [s]")
+    run.add_argument("--stop-time", type=positive_seconds, default=None,
+                     help="stop time [s] (default: the scenario's, the SSP's or the FMU's DefaultExperiment)")
+    run.add_argument("--step-size", type=positive_seconds, default=None,
+                     help="SSP systems and FMUs: base step [s], overriding the SSP's osp:FixedStepAlgorithm "
+                          "(default: that, else the FMUs' DefaultExperiment stepSize; see master/README.md)")
     run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default=None,
                      help="master algorithm (default: the scenario's or the SSP's cf:Algorithm, else gauss-seidel)")
-    run.add_argument("--real-time", nargs="?", type=float, const=1.0, default=None, metavar="FACTOR",
+    run.add_argument("--real-time", nargs="?", type=positive_seconds, const=1.0, default=None, metavar="FACTOR",
                      help="pace the run to the wall clock (optionally FACTOR times faster); overruns are reported")
     _add_scenario_options(run)
     run.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR), help="where our FMUs are built (default build/fmus)")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario parameter (repeatable)")
     run.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
-                     help="SSP systems: override an FMU parameter after the SSP bindings")
+                     help="SSP systems: override an FMU parameter after the SSP bindings; for one .fmu: VAR=VALUE")
     run.set_defaults(func=cmd_run)
 
     exp = sub.add_parser("export-ssp", help="write a scenario as a complete SSP archive (FMUs + parameters)")
@@ -266,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except RunInterrupted as exc:  # SIGINT/SIGTERM: the run's files are written; exit as a shell reports it
+        print(f"coopfmu: run {exc}; results.csv and summary.json hold the completed steps", file=sys.stderr)
+        return exc.exit_code
     except P.ParameterError as exc:
         print(f"coopfmu: parameter error: {exc}", file=sys.stderr)
         return 2

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from foundation.values import ValueTypeError, parse_literal
+from foundation.values import ValueTypeError, parse_literal, positive_seconds
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
@@ -26,16 +26,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m master", description="FMI 2.0 co-simulation of SSP systems")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="co-simulate a system")
-    r.add_argument("system", help=".ssp archive, folder with SystemStructure.ssd, or .ssd file")
+    r.add_argument("system", help=".ssp archive, folder with SystemStructure.ssd, .ssd file, or one .fmu")
     r.add_argument("--out", required=True, help="output folder for results.csv and summary.json")
-    r.add_argument("--stop-time", type=float, help="stop time in s (default: SSP DefaultExperiment)")
-    r.add_argument("--step-size", type=float, help="base step in s (default: osp:FixedStepAlgorithm baseStepSize)")
+    r.add_argument("--stop-time", type=positive_seconds, help="stop time in s (default: SSP DefaultExperiment)")
+    r.add_argument("--step-size", type=positive_seconds,
+                   help="base step in s (default: osp:FixedStepAlgorithm baseStepSize, else the FMUs' DefaultExperiment)")
     r.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                    help="master algorithm (default: the SSP's cf:Algorithm, else gauss-seidel)")
     r.add_argument("--record", nargs="+", help="variables to record (comp.var or glob); default all outputs")
     r.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
                    help="override an FMU parameter after the SSP bindings (repeatable; VALUE in TOML syntax)")
-    r.add_argument("--real-time", nargs="?", const=1.0, type=float, default=0.0, metavar="FACTOR",
+    r.add_argument("--real-time", nargs="?", const=1.0, type=positive_seconds, default=0.0, metavar="FACTOR",
                    help="pace to the wall clock (optionally FACTOR times faster)")
     r.add_argument("--no-progress", action="store_true")
     i = sub.add_parser("inspect", help="describe an FMU or a system")
@@ -79,9 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     except MasterError as e:
         print(f"simulation failed: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("interrupted; results up to the last completed step are in", args.out, file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # RunInterrupted (SIGINT/SIGTERM) carries 128 + the signal number
+        print(f"{e or 'interrupted'}; results up to the last completed step are in", args.out, file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     s = res.summary
     print(f"{s['status']}: {s['steps']} steps, {s['simulated_time_s']:.6g} s simulated in "
           f"{s['wall_time_s']:.3g} s (real-time factor {s['real_time_factor']:.3g}); results in {args.out}")

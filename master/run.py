@@ -26,7 +26,7 @@ from .errors import FmuTerminated, MasterError, RunInterrupted, StepDiscarded, S
 from .fmu import FmuInstance
 from .observers import Recorder, make_progress
 from .results import RunResult, write_json_atomic
-from .ssp import SystemSpec, read_ssp
+from .ssp import SystemSpec, read_ssp, single_fmu_system
 from .system import System, load_system
 
 __all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "delay_table"]
@@ -47,11 +47,13 @@ def run_system(
 
     Parameters:
         ssp_path: ``.ssp`` archive, folder with ``SystemStructure.ssd``, ``.ssd``
-            file, or a :class:`~master.ssp.SystemSpec`.
+            file, a :class:`~master.ssp.SystemSpec`, or one ``.fmu``
+            (:func:`~master.ssp.single_fmu_system`: all inputs at their start values).
         out_dir: folder for ``results.csv`` and ``summary.json`` (created);
             ``None`` = keep results in memory only.
         stop_time: stop time in s (default: SSP ``DefaultExperiment/@stopTime``).
-        step_size: base step in s (default: ``osp:FixedStepAlgorithm/@baseStepSize``).
+        step_size: base step in s, overriding the SSP; default: ``osp:FixedStepAlgorithm/@baseStepSize``,
+            else the FMUs' ``DefaultExperiment/@stepSize`` (the step rule in :mod:`master.system`).
         algorithm: ``"gauss-seidel"`` or ``"jacobi"``; ``None`` = the system's ``cf:Algorithm``
             annotation, else ``"gauss-seidel"``; see the delay table
             in this module's docstring.
@@ -130,7 +132,12 @@ def _load_checked(ssp_path: str | os.PathLike | SystemSpec, out: Path | None, su
     """Read and check the system; on a :class:`SystemCheckError` write the "failed" summary, clean up, re-raise."""
     spec: SystemSpec | None = None
     try:
-        spec = ssp_path if isinstance(ssp_path, SystemSpec) else read_ssp(ssp_path)
+        if isinstance(ssp_path, SystemSpec):
+            spec = ssp_path
+        elif str(ssp_path).lower().endswith(".fmu"):
+            spec = single_fmu_system(ssp_path)
+        else:
+            spec = read_ssp(ssp_path)
         return spec, load_system(spec, **options)
     except SystemCheckError as e:
         summary.update(error=str(e), problems=[str(p) for p in e.problems], warnings=e.warnings,
@@ -149,6 +156,7 @@ def _system_summary(spec: SystemSpec, system: System) -> dict[str, Any]:
         stop_time=system.stop_time,
         step_size=system.macro_step,
         base_step_size=system.base_step,
+        step_size_source=system.step_size_source,
         steps=0,
         steps_planned=system.n_steps,
         simulated_time_s=0.0,

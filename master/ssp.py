@@ -97,6 +97,7 @@ __all__ = [
     "SystemSpec",
     "read_ssp",
     "write_ssp",
+    "single_fmu_system",
     "infer_type",
 ]
 
@@ -369,6 +370,30 @@ def _locate_ssd(path: Path, report: CheckReport) -> tuple[Path | None, Path | No
     except zipfile.BadZipFile as e:
         report.add(f"not a valid SSP archive (zip): {e}", str(path))
     return None, None
+
+
+def single_fmu_system(fmu_path: str | os.PathLike) -> SystemSpec:
+    """One FMU as a one-component system (``coopfmu run MODEL.fmu``).
+
+    The component is named after the file (``controller.fmu`` -> ``controller``); every input keeps its
+    start value (``cf:UseStartValues`` for all); every output is recorded (the default); start and stop
+    time come from the FMU's ``DefaultExperiment`` (the step rule of :mod:`master.system` then takes its
+    ``stepSize``).  A file that is no FMU is reported by :func:`master.system.load_system`.
+    """
+    path = Path(fmu_path).resolve()
+    start, stop = 0.0, None
+    try:
+        from fmpy import read_model_description
+
+        experiment = read_model_description(str(path)).defaultExperiment
+    except Exception:  # load_system names the file and what is wrong with it
+        experiment = None
+    if experiment is not None:
+        start = float(experiment.startTime) if experiment.startTime is not None else 0.0
+        stop = float(experiment.stopTime) if experiment.stopTime is not None else None
+    name = path.stem
+    component = ComponentSpec(name, str(path), use_start_values="all", fmu_path=path)
+    return SystemSpec(name=name, components=[component], start_time=start, stop_time=stop, label=str(path))
 
 
 def read_ssp(path: str | os.PathLike) -> SystemSpec:

@@ -42,11 +42,16 @@ Unconnected inputs -- the rule
     so "has a start value" cannot tell a forgotten connection from an intended
     default.
 
-Time grid
-    ``h`` = base step (``osp:FixedStepAlgorithm baseStepSize`` or ``step_size=``).
-    Component step ``osp:StepSizeHint`` must be ``d*h`` with integer ``d >= 1``
-    (within 1e-9 relative).  Macro step ``H = lcm(d)*h``.  ``(stop-start)/H`` must
-    be an integer within 1e-9 relative, else the run is refused before time zero.
+Time grid -- the step rule
+    ``h`` = base step, the first of: the caller's ``step_size=`` (``--step-size``),
+    the SSP's ``osp:FixedStepAlgorithm baseStepSize``, the smallest
+    ``DefaultExperiment stepSize`` of the system's FMUs (then each component whose
+    FMU declares one steps with it, unless it has an ``osp:StepSizeHint``); none of
+    them is an error naming ``--step-size``.  A component step (hint or FMU default)
+    must be ``d*h`` with integer ``d >= 1`` (within 1e-9 relative); components
+    without one step at ``h``.  Macro step (one CSV row) ``H = lcm(d)*h``.
+    ``(stop-start)/H`` must be an integer within 1e-9 relative, else the run is
+    refused before time zero.
 """
 
 from __future__ import annotations
@@ -121,6 +126,7 @@ class System:
     macro_decimation: int  # D; macro step H = D*h
     n_steps: int  # number of macro steps from start to stop
     record: list[tuple[str, VariableInfo]]
+    step_size_source: str = ""  # which rule gave the base step (STEP_FROM_*)
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -205,6 +211,7 @@ def load_system(
         base_step=float(grid.base_step),
         macro_decimation=grid.macro_decimation,
         n_steps=grid.n_steps,
+        step_size_source=grid.step_size_source,
         record=rec,
         warnings=report.warnings,
     )
@@ -499,19 +506,27 @@ class TimeGrid:
     base_step: float | None
     macro_decimation: int
     n_steps: int
+    step_size_source: str = ""
+
+
+#: where the base step came from, in the order the rule tries them (summary ``step_size_source``)
+STEP_FROM_CALLER = "--step-size"
+STEP_FROM_SSP = "SSP osp:FixedStepAlgorithm baseStepSize"
+STEP_FROM_FMUS = "FMU DefaultExperiment stepSize"
 
 
 def _check_span(t0: float, h: float | None, stop: float | None, ssd: str, report: CheckReport) -> bool:
     ok = True
     if h is None:
-        report.add("no step size: give step_size=... or add <osp:FixedStepAlgorithm baseStepSize=.../> "
-                   "to ssd:DefaultExperiment", ssd)
+        report.add("no step size: give --step-size (step_size= in Python), or add <osp:FixedStepAlgorithm "
+                   "baseStepSize=.../> to ssd:DefaultExperiment; no FMU of the system declares a "
+                   "DefaultExperiment stepSize either", ssd)
         ok = False
     elif not (math.isfinite(h) and h > 0):
         report.add(f"step size must be a positive number of seconds, got {h!r}", ssd)
         ok = False
     if stop is None:
-        report.add("no stop time: give stop_time=... or ssd:DefaultExperiment stopTime", ssd)
+        report.add("no stop time: give --stop-time (stop_time= in Python) or ssd:DefaultExperiment stopTime", ssd)
         ok = False
     elif not math.isfinite(stop) or stop <= t0:
         report.add(f"stop time {stop!r} s must be after the start time {t0!r} s", ssd)
@@ -519,22 +534,35 @@ def _check_span(t0: float, h: float | None, stop: float | None, ssd: str, report
     return ok
 
 
-def _set_decimations(components: Mapping[str, Component], h: float, ssd: str, report: CheckReport) -> bool:
-    """Each component's step as a whole multiple of ``h`` (``osp:StepSizeHint``; none = ``h``)."""
+def _component_steps(components: Mapping[str, Component], from_fmus: bool) -> dict[str, tuple[float, str]]:
+    """Each component's own step (s) and what gave it: its ``osp:StepSizeHint``, else -- only when the base step
+    comes from the FMUs -- its FMU's ``DefaultExperiment stepSize``. Components absent step at the base step."""
+    steps: dict[str, tuple[float, str]] = {}
+    for name, comp in components.items():
+        if comp.spec.step_size not in (None, 0):
+            steps[name] = (comp.spec.step_size, "osp:StepSizeHint")
+        elif from_fmus and comp.model.default_step_size:
+            steps[name] = (comp.model.default_step_size, "DefaultExperiment stepSize of its FMU")
+    return steps
+
+
+def _set_decimations(components: Mapping[str, Component], h: float, steps: Mapping[str, tuple[float, str]],
+                     ssd: str, report: CheckReport) -> bool:
+    """Each component's step as a whole multiple ``d`` of ``h`` (no own step = ``h``)."""
     ok = True
     for comp in components.values():
-        hint = comp.spec.step_size
-        if hint is None or hint == 0:
+        step, origin = steps.get(comp.name, (None, ""))
+        if step is None:
             comp.decimation = 1
-        elif not (math.isfinite(hint) and hint > 0):
-            report.add(f"osp:StepSizeHint must be a positive step in s, got {hint!r}", ssd, comp.name)
+        elif not (math.isfinite(step) and step > 0):
+            report.add(f"{origin} must be a positive step in s, got {step!r}", ssd, comp.name)
             ok = False
         else:
-            d = round(hint / h)
-            if d < 1 or abs(d * h - hint) > GRID_RTOL * hint:
+            d = round(step / h)
+            if d < 1 or abs(d * h - step) > GRID_RTOL * step:
                 report.add(
-                    f"component step {hint!r} s (osp:StepSizeHint) is not an integer multiple of the base "
-                    f"step {h!r} s (ratio {hint / h:.12g})",
+                    f"component step {step!r} s ({origin}) is not an integer multiple of the base "
+                    f"step {h!r} s (ratio {step / h:.12g}); give --step-size to choose a common base step",
                     ssd, comp.name,
                 )
                 ok = False
@@ -550,26 +578,38 @@ def _macro_step_count(t0: float, stop: float, macro_step: float, ssd: str, repor
     if n_steps < 1 or abs(n_steps * macro_step - span) > GRID_RTOL * span:
         lo, hi = math.floor(ratio) * macro_step + t0, math.ceil(ratio) * macro_step + t0
         report.add(
-            f"the macro step {macro_step!r} s does not divide the simulated span {span!r} s "
-            f"(start {t0!r} s, stop {stop!r} s: {ratio:.12g} steps); use a stop time of "
-            f"{lo:.12g} s or {hi:.12g} s, or a step that divides {span!r} s",
+            f"the macro step {macro_step:.12g} s does not divide the simulated span {span:.12g} s "
+            f"(start {t0:.12g} s, stop {stop:.12g} s: {ratio:.12g} steps); use a stop time of "
+            f"{lo:.12g} s or {hi:.12g} s, or a step that divides {span:.12g} s",
             ssd,
         )
     return n_steps
+
+
+def _base_step(spec: SystemSpec, components: Mapping[str, Component],
+               step_size: float | None) -> tuple[float | None, str]:
+    """The step rule: the caller's step, else the SSP's base step, else the smallest FMU default step."""
+    if step_size is not None:
+        return step_size, STEP_FROM_CALLER
+    if spec.step_size is not None:
+        return spec.step_size, STEP_FROM_SSP
+    defaults = [c.model.default_step_size for c in components.values() if c.model.default_step_size]
+    return (min(defaults), STEP_FROM_FMUS) if defaults else (None, "")
 
 
 def resolve_time_grid(spec: SystemSpec, components: Mapping[str, Component], stop_time: float | None,
                       step_size: float | None, ssd: str, report: CheckReport) -> TimeGrid:
     """Base step, component decimations, macro step and the number of macro steps (see module docstring)."""
     t0 = float(spec.start_time or 0.0)
-    h = step_size if step_size is not None else spec.step_size
+    h, source = _base_step(spec, components, step_size)
     stop = stop_time if stop_time is not None else spec.stop_time
     grid_ok = _check_span(t0, h, stop, ssd, report)
     if h is not None and math.isfinite(h) and h > 0:
-        grid_ok = _set_decimations(components, h, ssd, report) and grid_ok
+        steps = _component_steps(components, source == STEP_FROM_FMUS)
+        grid_ok = _set_decimations(components, h, steps, ssd, report) and grid_ok
     D = math.lcm(*[c.decimation for c in components.values()]) if components else 1
     n_steps = _macro_step_count(t0, stop, D * h, ssd, report) if grid_ok else 0
-    return TimeGrid(t0, stop, h, D, n_steps)
+    return TimeGrid(t0, stop, h, D, n_steps, source)
 
 
 # ---- recording ----------------------------------------------------------------
