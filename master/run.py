@@ -70,17 +70,9 @@ def run_system(
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
-        Summary keys: ``algorithm``, ``status`` ("completed" | "terminated" | "discarded" |
-        "failed" | "interrupted", see master/README.md), ``error``, ``stopped_by`` (component,
-        time_s, call, status, message of the FMU that ended the run), ``steps`` (completed macro
-        steps), ``steps_planned``, ``start_time``, ``stop_time``, ``step_size`` (macro step, s),
-        ``base_step_size`` (s), ``step_size_source``, ``simulated_time_s``, ``wall_time_s``,
-        ``init_wall_time_s``, ``real_time_factor`` (= simulated / wall),
-        ``fmu_calls`` (per component: doStep/get/set/other counts), ``retried_steps``,
-        ``components``, ``order``, ``delays``, ``algebraic_loops``, ``warnings``, ``real_time``,
-        ``fmu_messages``, ``signals_handled``, ``columns``.  An FMU that ends the simulation
-        itself (status "terminated") is a normal end: the rows up to the last whole macro step
-        are returned.
+        Summary keys: see master/README.md ("summary.json"); ``status`` is one of the run
+        outcomes of its FMI status table.  An FMU that ends the simulation itself (status
+        "terminated") is a normal end: the rows up to the last whole macro step are returned.
 
     Raises:
         SystemCheckError: before time zero, listing all problems (``summary.json``
@@ -101,7 +93,7 @@ def run_system(
         out.mkdir(parents=True, exist_ok=True)
     owns_spec = not isinstance(ssp_path, SystemSpec)
     summary: dict[str, Any] = {"ssp": str(ssp_path) if owns_spec else None, "algorithm": algorithm,
-                               "status": "failed", "error": None}
+                               "status": "failed", "error": None, "stopped_by": None}
     spec, system = _load_checked(ssp_path, out, summary, wall0, dict(
         stop_time=stop_time, step_size=step_size, parameter_overrides=parameter_overrides, record=record))
     # inside the master, so that every front end (python -m master, coopfmu run) agrees

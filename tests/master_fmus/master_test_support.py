@@ -114,16 +114,25 @@ def build_c_fmus(dest: Path) -> dict[str, Path]:
     return _BUILT_C[key]
 
 
-def _strip_initial_unknowns(fmu: Path, target: Path) -> Path:
+def _rewrite_model_description(fmu: Path, target: Path, pattern: bytes, replacement: bytes) -> Path:
     import re
 
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
             blob = src.read(item.filename)
             if item.filename == "modelDescription.xml":
-                blob = re.sub(rb"\s*<InitialUnknowns>.*?</InitialUnknowns>", b"", blob, flags=re.S)
+                blob = re.sub(pattern, replacement, blob, flags=re.S)
             dst.writestr(item, blob)
     return target
+
+
+def _strip_initial_unknowns(fmu: Path, target: Path) -> Path:
+    return _rewrite_model_description(fmu, target, rb"\s*<InitialUnknowns>.*?</InitialUnknowns>", b"")
+
+
+def with_default_step(fmu: Path, step_s: float, target: Path) -> Path:
+    """A copy of ``fmu`` whose DefaultExperiment declares ``stepSize = step_s``."""
+    return _rewrite_model_description(fmu, target, rb'stepSize="[^"]*"', f'stepSize="{step_s!r}"'.encode())
 
 
 def build_all(dest: Path) -> dict[str, Path]:

@@ -1,0 +1,287 @@
+"""Every row of the master's FMI status -> run outcome table (master/README.md), with the fault-injection FMUs
+(tests/master_fmus/coopfmu_test_cfault.c, coopfmu_test_faulty.py); the step rule; ``run MODEL.fmu``; and
+SIGINT/SIGTERM sent to a real ``coopfmu run`` process while an FMU's Python code runs.
+
+Each ending is checked the same way: the documented status in the returned/attached result and in
+summary.json, the FMU and time named, and results.csv holding exactly the whole rows up to the last
+completed macro step (t0 + k*h), each with every column.
+"""
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "master_fmus"))
+import master_test_support as support  # noqa: E402
+
+from master import (  # noqa: E402
+    ComponentSpec, FmuTerminated, MasterError, ParameterValue, StepDiscarded, SystemCheckError, SystemSpec,
+    run_system, write_ssp,
+)
+from master.algorithm import MAX_STEP_HALVINGS  # noqa: E402
+from master.system import STEP_FROM_CALLER, STEP_FROM_FMUS, STEP_FROM_SSP  # noqa: E402
+
+H = 0.1
+MODES = support.C_FAULT_MODES
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory, c_fmus):
+    return {**support.build_all(tmp_path_factory.mktemp("outcome_fmus")), **c_fmus}
+
+
+def system(fmus, fmu, stop=1.0, step=H, **params) -> SystemSpec:
+    """A ramp (a well-behaved neighbour that must be stepped and freed normally) and the faulty FMU 'bad'."""
+    bad = ComponentSpec("bad", str(fmus[fmu]), parameters=[ParameterValue(k, "", v) for k, v in params.items()])
+    ramp = ComponentSpec("src", str(fmus["ramp"]), parameters=[ParameterValue("slope", "", 1.0)])
+    return SystemSpec(components=[ramp, bad], stop_time=stop, step_size=step)
+
+
+def whole_rows(out: Path, steps: int, h: float = H) -> np.ndarray:
+    """results.csv has the header and exactly steps + 1 complete rows at t0 + k h."""
+    lines = (out / "results.csv").read_text(encoding="utf-8").split("\n")
+    assert lines[-1] == "", "the file ends with a complete line"
+    header, rows = lines[0].split(","), [line.split(",") for line in lines[1:-1]]
+    assert len(rows) == steps + 1 and all(len(r) == len(header) for r in rows)
+    data = np.array(rows, dtype=float)
+    np.testing.assert_allclose(data[:, 0], np.arange(steps + 1) * h, rtol=0, atol=1e-12)
+    return data
+
+
+def summary_of(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text(encoding="utf-8"))
+
+
+# ---- fmi2OK / fmi2Warning ------------------------------------------------------------------------------------
+
+def test_warning_continues_and_is_reported(fmus, tmp_path):
+    res = run_system(system(fmus, "cfault", mode=MODES["warning"], fail_at=0.55), tmp_path)
+    s = summary_of(tmp_path)
+    assert s["status"] == res.summary["status"] == "completed" and s["stopped_by"] is None
+    assert any("inaccurate" in m for m in s["fmu_messages"]["bad"])
+    data = whole_rows(tmp_path, 10)
+    np.testing.assert_allclose(data[:, 2], data[:, 0], atol=1e-12)  # y = time reached
+    assert s["teardown"] == {"src": "terminated and freed", "bad": "terminated and freed"}
+
+
+# ---- fmi2Discard ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmu,params,ended_at", [
+    ("cfault", dict(mode=MODES["terminate"], fail_at=0.35), 0.35),  # fmi2LastSuccessfulTime inside the step
+    ("faulty", dict(mode=2, fail_at=0.35), 0.4),  # pythonfmu: do_step False -> discard + terminated
+])
+def test_fmu_requested_termination_ends_the_run_normally(fmus, tmp_path, fmu, params, ended_at):
+    res = run_system(system(fmus, fmu, **params), tmp_path)  # no exception: the model ended
+    s = summary_of(tmp_path)
+    assert s["status"] == res.summary["status"] == "terminated" and s["error"] is None
+    assert s["stopped_by"]["component"] == "bad" and s["stopped_by"]["time_s"] == pytest.approx(ended_at)
+    assert f"ended the simulation at t={ended_at:g} s" in s["stopped_by"]["message"]
+    whole_rows(tmp_path, 4 if fmu == "faulty" else 3)  # the last macro step that every FMU completed
+    assert len(res.time) == s["steps"] + 1
+    assert s["teardown"]["bad"] == "terminated and freed"
+
+
+def test_discard_is_retried_in_halves_where_the_fmu_allows_variable_steps(fmus, tmp_path):
+    """Steps longer than max_step_s = 0.03 s are discarded from t >= 0.35 s: each 0.1 s step then takes two
+    halvings (0.05 s still too long), i.e. 4 pieces of 0.025 s, and still ends on the grid."""
+    res = run_system(system(fmus, "cfault", mode=MODES["discard"], fail_at=0.35, max_step_s=0.03), tmp_path)
+    s = summary_of(tmp_path)
+    assert s["status"] == "completed"
+    data = whole_rows(tmp_path, 10)
+    y, steps = data[:, 2], data[:, 3]
+    np.testing.assert_allclose(y, data[:, 0], atol=1e-12)
+    pieces = 2 ** int(np.ceil(np.log2(H / 0.03)))
+    expected = [k if k <= 4 else 4 + (k - 4) * pieces for k in range(11)]  # steps from t = 0.4 s are split
+    np.testing.assert_array_equal(steps, expected)
+    assert s["retried_steps"] == {"bad": 6 * (1 + 2)}  # per step: the step, then each of its two halves
+    assert res.summary["fmu_calls"]["bad"]["doStep"] == 4 + 6 * (1 + 2 + 4)
+
+
+@pytest.mark.parametrize("fmu,params,why", [
+    ("cfault_fixed", dict(mode=MODES["discard"], fail_at=0.35), "does not declare canHandleVariableCommunicationStepSize"),
+    ("cfault", dict(mode=MODES["discard"], fail_at=0.35), f"still discarding after {MAX_STEP_HALVINGS} halvings"),
+])
+def test_discard_that_cannot_be_retried_ends_discarded(fmus, tmp_path, fmu, params, why):
+    with pytest.raises(StepDiscarded) as info:
+        run_system(system(fmus, fmu, **params), tmp_path)
+    e, s = info.value, summary_of(tmp_path)
+    assert s["status"] == e.result.summary["status"] == "discarded"
+    assert (e.component, e.time) == ("bad", pytest.approx(0.4)) and why in str(e)
+    assert "'bad'" in s["error"] and "t=0.4 s" in s["error"] and s["stopped_by"]["component"] == "bad"
+    whole_rows(tmp_path, 4)
+
+
+# ---- fmi2Error / fmi2Fatal / NaN ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmu,params,status,teardown", [
+    ("cfault", dict(mode=MODES["error"], fail_at=0.35), "fmi2Error", "freed after fmi2Error"),
+    ("cfault", dict(mode=MODES["fatal"], fail_at=0.35), "fmi2Fatal", "left loaded after fmi2Fatal"),
+    ("faulty", dict(mode=4, fail_at=0.35), "fmi2Fatal", "left loaded after fmi2Fatal"),
+])
+def test_error_and_fatal_fail_the_run(fmus, tmp_path, fmu, params, status, teardown):
+    with pytest.raises(MasterError) as info:
+        run_system(system(fmus, fmu, **params), tmp_path)
+    e, s = info.value, summary_of(tmp_path)
+    assert not isinstance(e, (StepDiscarded, FmuTerminated))
+    assert s["status"] == "failed" and (e.component, e.status) == ("bad", status)
+    assert s["stopped_by"]["status"] == status and s["stopped_by"]["time_s"] == pytest.approx(0.4)
+    assert s["teardown"] == {"src": "terminated and freed", "bad": teardown}
+    whole_rows(tmp_path, 4)
+
+
+@pytest.mark.parametrize("fmu,mode", [("cfault", MODES["nan"]), ("faulty", 5)])
+def test_nan_output_fails_the_run(fmus, tmp_path, fmu, mode):
+    with pytest.raises(MasterError, match=r"'y' is nan at t=0.5 s"):
+        run_system(system(fmus, fmu, mode=mode, fail_at=0.35), tmp_path)
+    assert summary_of(tmp_path)["status"] == "failed"
+    whole_rows(tmp_path, 4)
+
+
+@pytest.mark.parametrize("fmu,mode", [("cfault", MODES["sleep"]), ("faulty", 6)])
+def test_sleeping_fmu_overruns_real_time(fmus, tmp_path, fmu, mode):
+    """Steps from t = 0.3 s sleep 0.2 s of wall time for 0.1 s simulated: at real-time speed each of the two
+    ends late, by 0.1 s and 0.2 s (the lag accumulates)."""
+    res = run_system(system(fmus, fmu, stop=0.5, mode=mode, fail_at=0.25, sleep_s=0.2), tmp_path, real_time=True)
+    rt = summary_of(tmp_path)["real_time"]
+    assert res.summary["status"] == "completed" and rt["overruns"] >= 2 and rt["max_lag_s"] >= 0.19
+    whole_rows(tmp_path, 5)
+
+
+# ---- step sizes and one FMU ---------------------------------------------------------------------------------
+
+def test_step_rule(fmus, tmp_path):
+    """--step-size beats the SSP, the SSP beats the FMUs' DefaultExperiment (cfault: 0.1 s), and without any
+    the error names --step-size."""
+    spec = system(fmus, "cfault", stop=1.0, step=0.05)
+    assert run_system(spec, None, step_size=0.25).summary["step_size_source"] == STEP_FROM_CALLER
+    s = run_system(spec, None).summary
+    assert (s["step_size_source"], s["base_step_size"]) == (STEP_FROM_SSP, 0.05)
+    spec.step_size = None
+    s = run_system(spec, None).summary  # the ramp declares no DefaultExperiment step: it steps at the base
+    assert (s["step_size_source"], s["base_step_size"], s["steps"]) == (STEP_FROM_FMUS, 0.1, 10)
+    ramp_only = SystemSpec(components=[spec.components[0]], stop_time=1.0)
+    with pytest.raises(SystemCheckError, match="--step-size"):
+        run_system(ramp_only, None)
+
+
+def test_fmus_default_steps_give_the_components_their_own_steps(fmus, tmp_path):
+    """Two FMUs with DefaultExperiment steps 0.1 s and 0.3 s: base 0.1 s, the second steps every 3 ticks, one
+    row per lcm = 0.3 s; a 0.25 s default is no multiple of 0.1 s and is refused naming --step-size."""
+    slow = support.with_default_step(fmus["cfault"], 0.3, tmp_path / "slow.fmu")
+    odd = support.with_default_step(fmus["cfault"], 0.25, tmp_path / "odd.fmu")
+    spec = SystemSpec(components=[ComponentSpec("fast", str(fmus["cfault"])), ComponentSpec("slow", str(slow))],
+                      stop_time=0.9)
+    res = run_system(spec, tmp_path / "run")
+    s = res.summary
+    assert s["components"]["slow"]["decimation"] == 3 and s["step_size"] == pytest.approx(0.3)
+    np.testing.assert_array_equal(res["slow.steps"], [0, 1, 2, 3]) and np.testing.assert_array_equal(
+        res["fast.steps"], [0, 3, 6, 9])
+    spec.components[1] = ComponentSpec("slow", str(odd))
+    with pytest.raises(SystemCheckError, match=r"not an integer multiple of the base step 0.1 s.*--step-size"):
+        run_system(spec, None)
+
+
+def test_run_one_fmu_from_the_command_line_matches_fmpy(fmus, tmp_path):
+    """``coopfmu run MODEL.fmu`` records every output; against fmpy's simulate_fmu (another engine) on the same
+    grid, with a parameter set, until the FMU ends itself."""
+    import fmpy
+
+    fmu = fmus["cfault"]
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(fmu), "--out", str(tmp_path), "--step-size",
+                           "0.05", "--stop-time", "2", "--param", "mode=1", "--param", "fail_at=1.23"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "ended the simulation at t=1.23 s" in proc.stdout
+    s = summary_of(tmp_path)
+    assert s["status"] == "terminated" and s["columns"] == ["time", "cfault.y", "cfault.steps"]
+    data = whole_rows(tmp_path, 24, 0.05)
+    ref = fmpy.simulate_fmu(str(fmu), stop_time=2.0, output_interval=0.05, start_values={"mode": 1, "fail_at": 1.23})
+    np.testing.assert_allclose(data[:, 1], ref["y"][:25], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(data[:, 2], ref["steps"][:25])
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--real-time", "0"], "--real-time: must be a finite number > 0"),
+    (["--step-size", "-0.1"], "--step-size: must be a finite number > 0"),
+    (["--stop-time", "0"], "--stop-time: must be a finite number > 0"),
+])
+def test_non_positive_times_are_rejected(fmus, tmp_path, argv, message):
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(fmus["cfault"]), "--out", str(tmp_path), *argv],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and message in proc.stderr
+    assert not (tmp_path / "results.csv").exists()
+
+
+# ---- signals -------------------------------------------------------------------------------------------------
+
+def _blocking_run(fmus, tmp_path):
+    """``coopfmu run`` of a system whose FMU blocks inside its Python do_step from t = 0.3 s until released."""
+    marker = tmp_path / "blocked"
+    ssp = write_ssp(tmp_path / "blocking.ssp", system(fmus, "faulty", mode=7, fail_at=0.25, marker=str(marker)))
+    proc = subprocess.Popen([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
+    return proc, marker, lines
+
+
+def _wait_for(predicate, what: str, timeout_s: float = 60.0):
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def _wait_for_line(lines: queue.Queue, text: str) -> None:
+    while True:
+        line = lines.get(timeout=60)
+        if text in line:
+            return
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_while_an_fmu_runs_stops_after_that_step(fmus, tmp_path, signum):
+    proc, marker, lines = _blocking_run(fmus, tmp_path)
+    try:
+        _wait_for(marker.exists, "the FMU to block")  # now inside the FMU's do_step (t = 0.3 s)
+        proc.send_signal(signum)
+        _wait_for_line(lines, "received: stopping after the current step")  # the handler ran, FMU still blocked
+        Path(f"{marker}.release").touch()
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signum
+    out = tmp_path / "out"
+    s = summary_of(out)
+    assert s["status"] == "interrupted" and signal.Signals(signum).name in s["error"]
+    assert s["steps"] == 4 and "bad" not in s.get("fmu_messages", {})  # the step in progress completed cleanly
+    assert s["teardown"] == {"src": "terminated and freed", "bad": "terminated and freed"}
+    whole_rows(out, 4)
+
+
+def test_second_ctrl_c_aborts_inside_the_fmu(fmus, tmp_path):
+    proc, marker, lines = _blocking_run(fmus, tmp_path)
+    try:
+        _wait_for(marker.exists, "the FMU to block")
+        proc.send_signal(signal.SIGINT)
+        _wait_for_line(lines, "received: stopping after the current step")
+        proc.send_signal(signal.SIGINT)  # never released: only the abort can end the step
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130
+    out = tmp_path / "out"
+    s = summary_of(out)
+    assert s["status"] == "interrupted" and "aborted at once by a second SIGINT" in s["error"]
+    assert s["steps"] == 3 and s["teardown"]["src"] == "terminated and freed"
+    whole_rows(out, 3)
