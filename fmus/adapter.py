@@ -352,7 +352,7 @@ class Adapter:
             return fn(*args)
         except Exception as exc:
             when = self.time_s if t is None else t
-            self.slave.log(f"{what} at t = {when:.6f} s: {type(exc).__name__}: {exc}\n"
+            self.slave.log(f"{what} at t = {when:.12g} s: {type(exc).__name__}: {exc}\n"
                            f"{traceback.format_exc(limit=4)}", Fmi2Status.error)
             raise
 

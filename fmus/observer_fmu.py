@@ -69,5 +69,5 @@ class ObserverAdapter(Adapter):
         observer = self.block
         if abs(h - observer.step_size_s) > 1e-12:
             raise ValueError(f"the observer is discretized for the sample time {observer.step_size_s} s "
-                             f"(parameter cell.sample_time_s); the master called doStep with {h} s")
+                             f"(parameter cell.sample_time_s); the master called doStep with {h:.12g} s")
         observer.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))

@@ -17,6 +17,7 @@ from plant.grasp import initial_joint_angles
 from .adapter import Adapter, PortSpec
 
 ROBOT = "A465"  # the robot whose values are the start values
+LABEL = "label"  # String parameter: the robot's name as bound to this instance, for messages
 _U, _FC = sig.joints("u"), sig.axes("Fc")
 _OUTPUT_NAMES = (("q", sig.joints("q")), ("qdot_true", sig.joints("qdot_true")), ("ee", sig.axes("ee")),
                  ("ee_v", [f"ee_v{a}" for a in sig.AXES]), ("current", sig.joints("current")),
@@ -42,8 +43,10 @@ class PlantAdapter(Adapter):
         self._q_start_default = initial_joint_angles(defaults, ROBOT)
 
     def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
-        return [(PortSpec(n, "rad", f"initial joint angle q{j + 1}(0), at rest, currents balancing gravity"),
-                 float(self._q_start_default[j])) for j, n in enumerate(sig.joints("q_start"))]
+        label = (PortSpec(LABEL, "", "name of the robot in this instance's messages (the SSP binds it per instance)",
+                          kind="String"), ROBOT)
+        return [label] + [(PortSpec(n, "rad", f"initial joint angle q{j + 1}(0), at rest, currents balancing gravity"),
+                           float(self._q_start_default[j])) for j, n in enumerate(sig.joints("q_start"))]
 
     def input_ports(self) -> list[PortSpec]:
         return ([PortSpec(n, "V", f"amplifier command of joint {j + 1}, held over the step")
@@ -65,7 +68,7 @@ class PlantAdapter(Adapter):
         return {p.name: [] for p in self.output_ports()}
 
     def make_block(self, params: dict[str, Any]) -> ArmPlant:
-        plant = ArmPlant(params, ROBOT)
+        plant = ArmPlant(params, ROBOT, label=self.parameter_values[LABEL])
         q0 = np.array([self.parameter_values[n] for n in sig.joints("q_start")])
         plant.state = plant.dynamics.gravity_balanced_state(q0)
         return plant

@@ -128,8 +128,11 @@ class ArmDynamics:
 class ArmPlant:
     """One arm as a block: command and contact force held over each step, RK4 inside."""
 
-    def __init__(self, params: Mapping[str, Any], name: str, internal_step_s: float | None = None):
-        self.name = name
+    def __init__(self, params: Mapping[str, Any], name: str, internal_step_s: float | None = None,
+                 label: str | None = None):
+        """``name``: the robot whose parameters (``params["robots"][name]``) the arm takes; ``label``: how
+        messages call it (default ``name``; an FMU instance bound to another robot's values passes its own)."""
+        self.name = label or name
         self.dynamics = ArmDynamics.from_params(params, name)
         self.encoder = Encoder.from_params(params, name)
         self.internal_step_s = float(internal_step_s or params["simulation"]["internal_step_s"])

@@ -285,3 +285,22 @@ def test_second_ctrl_c_aborts_inside_the_fmu(fmus, tmp_path):
     assert s["status"] == "interrupted" and "aborted at once by a second SIGINT" in s["error"]
     assert s["steps"] == 3 and s["teardown"]["src"] == "terminated and freed"
     whole_rows(out, 3)
+
+
+# ---- messages name the component and the block's own label ----------------------------------------------
+
+def test_plant_failure_names_the_component_and_its_robot(built_fmus, tmp_path):
+    """The second robot's plant instance is the A465-default FMU bound to the A255: its own message must say
+    A255 (the label is bound per instance), the master's the SSP component."""
+    spec = SystemSpec(components=[ComponentSpec(
+        "plant_A255", str(built_fmus["CoopfmuPlant"]), use_start_values="all",
+        parameters=[ParameterValue("label", "String", "A255"), ParameterValue("Fc_x", "Real", float("nan"))])],
+        stop_time=0.009, step_size=0.001)
+    ssp = write_ssp(tmp_path / "plant.ssp", spec)
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    s = summary_of(tmp_path / "out")
+    assert s["status"] == "failed" and s["stopped_by"]["component"] == "plant_A255"
+    assert "component 'plant_A255'" in s["error"] and "plant A255: state became non-finite" in s["error"]
+    assert "A465" not in s["error"]
