@@ -13,10 +13,11 @@ Public API::
 * :func:`inspect` -- describe an FMU or SSP system (``master.inspect``)
 * :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
 * :func:`load_system` -- only the checks before time zero (``master.system``)
-* :class:`SystemCheckError` (``.problems``) and :class:`MasterError` (``master.errors``)
+* :class:`SystemCheckError` (``.problems``), :class:`MasterError` and the run outcomes
+  :class:`StepDiscarded`, :class:`FmuTerminated`, :class:`RunInterrupted` (``master.errors``)
 """
 
-from .errors import FmuLogMessage, MasterError, Problem, SystemCheckError
+from .errors import FmuLogMessage, FmuTerminated, MasterError, Problem, RunInterrupted, StepDiscarded, SystemCheckError
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, RunResult, delay_table, run_system
 from .ssp import (
@@ -48,6 +49,9 @@ __all__ = [
     "System",
     "SystemCheckError",
     "MasterError",
+    "StepDiscarded",
+    "FmuTerminated",
+    "RunInterrupted",
     "Problem",
     "FmuLogMessage",
 ]
