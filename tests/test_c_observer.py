@@ -39,7 +39,7 @@ def fmu_dir(tmp_path_factory):
     _require_compiler()
     out = tmp_path_factory.mktemp("fmus_c")
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "build", "--out", str(out), "--with-c-observer"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, encoding="utf-8", timeout=300)
     assert proc.returncode == 0, f"coopfmu build --with-c-observer failed:\n{proc.stdout}\n{proc.stderr}"
     assert (out / C_OBSERVER_FMU).is_file() and (out / PY_OBSERVER_FMU).is_file()
     return out
@@ -145,7 +145,7 @@ def test_circle_with_c_observer_equals_all_python_run(fmu_dir, tmp_path):
     runs = {"python": ssp, "c": swapped}
     procs = {k: subprocess.Popen([sys.executable, "-m", "coopfmu", "run", str(target), "--out", str(tmp_path / k),
                                   "--stop-time", str(STOP_TIME_S)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True) for k, target in runs.items()}
+                                 text=True, encoding="utf-8") for k, target in runs.items()}
     for k, proc in procs.items():  # both at once: two cores
         out, err = proc.communicate(timeout=300)
         assert proc.returncode == 0, f"run with the {k} observer failed:\n{out}\n{err}"

@@ -197,7 +197,7 @@ def test_run_one_fmu_from_the_command_line_matches_fmpy(fmus, tmp_path):
     fmu = fmus["cfault"]
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(fmu), "--out", str(tmp_path), "--step-size",
                            "0.05", "--stop-time", "2", "--param", "mode=1", "--param", "fail_at=1.23"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, encoding="utf-8", timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "ended the simulation at t=1.23 s" in proc.stdout
     s = summary_of(tmp_path)
@@ -215,7 +215,7 @@ def test_run_one_fmu_from_the_command_line_matches_fmpy(fmus, tmp_path):
 ])
 def test_non_positive_times_are_rejected(fmus, tmp_path, argv, message):
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(fmus["cfault"]), "--out", str(tmp_path), *argv],
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, encoding="utf-8", timeout=60)
     assert proc.returncode == 2 and message in proc.stderr
     assert not (tmp_path / "results.csv").exists()
 
@@ -227,7 +227,7 @@ def _blocking_run(fmus, tmp_path):
     marker = tmp_path / "blocked"
     ssp = write_ssp(tmp_path / "blocking.ssp", system(fmus, "faulty", mode=7, fail_at=0.25, marker=str(marker)))
     proc = subprocess.Popen([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8")
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
     return proc, marker, lines
@@ -298,7 +298,7 @@ def test_plant_failure_names_the_component_and_its_robot(built_fmus, tmp_path):
         stop_time=0.009, step_size=0.001)
     ssp = write_ssp(tmp_path / "plant.ssp", spec)
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, encoding="utf-8", timeout=120)
     assert proc.returncode == 1
     s = summary_of(tmp_path / "out")
     assert s["status"] == "failed" and s["stopped_by"]["component"] == "plant_A255"
