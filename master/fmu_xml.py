@@ -127,6 +127,18 @@ def _set_unknowns(
         node.append(u)
 
 
+def _drop_exact_initial_unknowns(root: etree._Element, svs: list[etree._Element]) -> None:
+    node = root.find("ModelStructure/InitialUnknowns")
+    if node is None:
+        return
+    for unknown in node.findall("Unknown"):
+        sv = svs[int(unknown.get("index")) - 1]
+        if sv.get("causality") == "output" and sv.get("initial") == "exact":
+            node.remove(unknown)
+    if not len(node):
+        node.getparent().remove(node)
+
+
 def patch_model_description(
     fmu_path: str | os.PathLike,
     dependencies: Mapping[str, Sequence[str]] | None = None,
@@ -135,6 +147,7 @@ def patch_model_description(
     initial_dependencies: Mapping[str, Sequence[str]] | None = None,
     output_path: str | os.PathLike | None = None,
     base_units: Mapping[str, Mapping[str, float]] | None = None,
+    drop_exact_initial_unknowns: bool = False,
 ) -> Path:
     """Add feedthrough dependencies, units and descriptions to an FMU's XML.
 
@@ -207,6 +220,9 @@ def patch_model_description(
             _set_unknowns(structure, "Outputs", dependencies, svs, index, fmu, create_missing=False)
         if initial_dependencies:
             _set_unknowns(structure, "InitialUnknowns", initial_dependencies, svs, index, fmu, create_missing=True)
+
+    if drop_exact_initial_unknowns:
+        _drop_exact_initial_unknowns(root, svs)
 
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
