@@ -7,6 +7,14 @@ blocks are the same pure models the FMUs wrap (plant.arm, plant.contact, observe
 controller.hybrid); only their coupling differs: here the plant-object exchange is exact at every RK4
 stage, which is what the co-simulation is checked against.
 
+Feedthrough (``cosimulation.feedthrough``): with ``"resolve"`` each sampled block's outputs at t_k use its
+inputs at t_k, as our master computes them. With ``"delay"`` the reference is the system as a master that
+reads outputs only after ``doStep`` computes it (libcosim): each sampled block's direct-feedthrough outputs
+at t_k use the inputs it held during the step before, y_{k-1} (y_0 at k = 0, where initialization resolves
+them); its state update over [t_k, t_k+1] still uses the inputs at t_k. The command therefore acts one sample
+late and the observer velocities reach it two samples late (docs/libcosim.md derives this from the
+adapters). The plant-object coupling stays exact in both.
+
 Signals are logged at every sample under the names the co-simulation records (``foundation.signals.circle``).
 """
 from __future__ import annotations
@@ -88,6 +96,10 @@ class CircleReference:
         self.state = np.concatenate([*arm_states, obj_state])
         self.observers = [VelocityObserver.from_params(params, r, self.encoders[k].read(arm_states[k][0:3]))
                           for k, r in enumerate(self.robots)]
+        self.delay_feedthrough = params["cosimulation"]["feedthrough"] == "delay"
+        # per robot: the inputs each sampled block held during the last step (delayed feedthrough only)
+        self._held_observer_q: list[np.ndarray | None] = [None] * len(self.robots)
+        self._held_controller_inputs: list[tuple | None] = [None] * len(self.robots)
         self._arm_slices = [slice(k * ARM_STATE, (k + 1) * ARM_STATE) for k in range(len(self.robots))]
         self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
 
@@ -142,8 +154,10 @@ class CircleReference:
             xs, xsl = x[sl], xl[sl]
             q_meas = self.encoders[k].read(xs[0:3])
             lam_meas = self.force_sensors[k].read(lam[k])
-            qhat, qhatdot, qodot = self.observers[k].outputs(q_meas)
-            out = self.controllers[k].outputs(t, q_meas, lam_meas, qhat, qhatdot, qodot)
+            qhat, qhatdot, qodot = self.observers[k].outputs(self._feedthrough_input(self._held_observer_q, k, q_meas))
+            controller_inputs = (q_meas, lam_meas, qhat, qhatdot, qodot)
+            out = self.controllers[k].outputs(t, *self._feedthrough_input(self._held_controller_inputs, k,
+                                                                         controller_inputs))
             commands.append(out.u_V)
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
@@ -159,6 +173,15 @@ class CircleReference:
             row += [*F_c[3 * i:3 * i + 3], lam_meas_all[i] if i < len(lam_meas_all) else lam[i], delta[i], slip[i]]
         row += obj[0:6]
         return row, commands, lam_meas_all
+
+    def _feedthrough_input(self, held: list, k: int, current: Any) -> Any:
+        """The input a block's outputs use at this sample: ``current`` (resolved), or under delayed feedthrough
+        the one it held during the previous step (``current`` at the first sample); ``current`` is then held."""
+        if not self.delay_feedthrough:
+            return current
+        used = current if held[k] is None else held[k]
+        held[k] = current
+        return used
 
     def sample_count(self, stop_time_s: float) -> int:
         """Number of samples (steps of h) to ``stop_time_s``; raises ValueError unless it is a whole number."""
@@ -218,6 +241,7 @@ def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_t
     recorder = CsvRecorder(Path(out_dir) / "results.csv", columns) if out_dir is not None else None
     wall0 = time.perf_counter()
     base = {"scenario": "circle", "kind": "monolithic-reference", "controller": params["controller"]["variant"],
+            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"],
             "stop_time_s": stop, "sample_time_s": sim.h, "internal_step_s": sim.internal_step_s}
     try:
         data = sim.run(stop, recorder, progress)

@@ -4,6 +4,12 @@ Every model, FMU start value, SSP binding, document and test reads parameters th
 :func:`load`, so a value lives in exactly one place (``foundation/data/<scenario>.toml``).
 Keys carry their SI unit (``mass_kg``, ``sample_time_s``). Overrides use dotted keys and TOML
 values, e.g. ``robots.A465.gains.K_R_N_m_s_per_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
+
+Named sets (``[presets."<key>".<name>]``): a string parameter ``<key>`` selects one of its named sets,
+whose ``"<dotted key>" = value`` entries replace the file's values when the set is chosen (the set named
+like the file's own default is empty: the values as written). E.g. ``controller.gains = "robust"`` applies
+``[presets."controller.gains".robust]`` (spec §5.6 G-robust). An override of a leaf the set also writes
+wins over the set.
 """
 from __future__ import annotations
 
@@ -52,6 +58,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "controller.tanh_variant": ("add", "replace", "reference"),
     "controller.coriolis_arg": ("qr", "qo"),
     "cosimulation.algorithm": ("gauss-seidel", "jacobi"),
+    "cosimulation.feedthrough": ("resolve", "delay"),
+    "cosimulation.mechanics": ("separate", "container"),
     # uncertain_length scenario
     "sensing.mode": ("oracle", "force"),
     "sensing.force.direction": ("per_robot", "combined"),
@@ -90,10 +98,31 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
         params = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
-    for key, value in _normalize_overrides(overrides).items():
+    explicit = _normalize_overrides(overrides)
+    for key, value in explicit.items():
         set_by_key(params, key, value, source=str(path))
+    _apply_presets(params, set(explicit), str(path))
     validate(params, source=str(path))
     return params
+
+
+PRESETS = "presets"
+
+
+def _apply_presets(params: dict[str, Any], explicit: set[str], source: str) -> None:
+    """Apply the named set each ``presets`` selector chooses (an explicitly overridden leaf keeps its value)
+    and remove the ``presets`` section: what is returned holds the values in force, each key once."""
+    for selector, sets in params.pop(PRESETS, {}).items():
+        for name, entries in sets.items():  # every set must name existing keys with values of their type
+            for key, value in entries.items():
+                _coerce(get_by_key(params, key), value, key, f"{source} [{PRESETS}.\"{selector}\".{name}]")
+        chosen = get_by_key(params, selector)
+        if chosen not in sets:
+            raise ParameterError(f"{source}: {selector} = {chosen!r} is not one of {sorted(sets)} "
+                                 f"(the sets [{PRESETS}.\"{selector}\".<name>])")
+        for key, value in sets[chosen].items():
+            if key not in explicit:
+                set_by_key(params, key, value, source=f"{source} [{PRESETS}.\"{selector}\".{chosen}]")
 
 
 def _normalize_overrides(overrides: Mapping[str, Any] | Iterable[str] | None) -> dict[str, Any]:

@@ -259,3 +259,25 @@ def test_uncertain_length_scenario_loads_and_has_units():
     for key in numeric_leaves(params):
         assert _UNIT_SYNTAX.match(unit_from_key(key)), key
     assert math.isfinite(sum(float(np.sum(v)) for v in numeric_leaves(params).values()))
+
+
+def test_robust_gain_set_is_nominal_with_damping_gain_divided_by_three():
+    """Spec §5.6: G-robust = G-nominal with K_R / 3, every other parameter unchanged."""
+    nominal, robust = load("circle"), load("circle", ["controller.gains=robust"])
+    changed = {k for k, v in flatten(nominal).items() if get_by_key(robust, k) != v}
+    assert changed == {"controller.gains", "robots.A465.gains.K_R_N_m_s_per_rad",
+                       "robots.A255.gains.K_R_N_m_s_per_rad"}
+    for robot in ("A465", "A255"):
+        K_nominal = nominal["robots"][robot]["gains"]["K_R_N_m_s_per_rad"]
+        K_robust = robust["robots"][robot]["gains"]["K_R_N_m_s_per_rad"]
+        assert K_robust == pytest.approx([k / 3 for k in K_nominal], rel=1e-12)
+
+
+def test_gain_set_choice_and_explicit_override():
+    params = load("circle", ["controller.gains=robust", "robots.A465.gains.K_R_N_m_s_per_rad=[1, 2, 3]"])
+    assert params["robots"]["A465"]["gains"]["K_R_N_m_s_per_rad"] == [1.0, 2.0, 3.0]  # the explicit value wins
+    assert params["robots"]["A255"]["gains"]["K_R_N_m_s_per_rad"] == [4.0, 5.0, 3.5]
+    with pytest.raises(ParameterError, match=r"controller.gains = 'fast' is not one of \['nominal', 'robust'\]"):
+        load("circle", ["controller.gains=fast"])
+    with pytest.raises(ParameterError, match=r"cosimulation.feedthrough = 'later' is not one of"):
+        load("circle", ["cosimulation.feedthrough=later"])
