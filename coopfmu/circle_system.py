@@ -80,9 +80,14 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
         for name in ("qhat", "qhatdot", "qodot"):
             for v in sig.joints(name):
                 connect(obs, v, ctrl, v)
-    return SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
+    spec = SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
                       connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
                       step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]))
+    if params["cosimulation"]["mechanics"] == "container":
+        from .circle_mechanics import container_system
+        # fmucontainer's build log holds only its "loop of links" warnings for the plant-contact feedback
+        spec, _build_log = container_system(spec, params, fmu_dir)
+    return spec
 
 
 def export_circle_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path) -> Path:
