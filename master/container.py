@@ -16,8 +16,8 @@ Links
     connections between members become container links. fmucontainer exchanges them after each inner
     step (a member reads the others' outputs of the end of the previous inner step): a direct-feedthrough
     path through a link is delayed by one inner step, while the outer connections are remapped unchanged.
-Dependencies
-    fmucontainer declares none (FMI 2.0: "depends on all inputs"). The container's ``modelDescription``
+Dependencies and units
+    fmucontainer declares no units (they are copied from the members) and no dependencies (FMI 2.0: "depends on all inputs"). The container's ``modelDescription``
     is patched with what holds: a container output depends on the container inputs its member output
     depends on directly; inputs reached through a link do not count (they change only in ``doStep``).
 """
@@ -148,18 +148,39 @@ class _ListHandler(logging.Handler):
         self.lines.append(f"{record.levelname}: {record.getMessage()}")
 
 
-def _declare_dependencies(out_fmu: Path, comps: Sequence[ComponentSpec], models: dict[str, FmuModel],
-                          exposed_inputs: dict[str, tuple[str, str]]) -> None:
+_BASE_UNIT_FIELDS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
+
+
+def _base_units(models: dict[str, FmuModel]) -> dict[str, dict[str, float]]:
+    """``{unit: {"m": 1, ...}}`` from the members' unit definitions (fmucontainer copies no units)."""
+    units: dict[str, dict[str, float]] = {}
+    for model in models.values():
+        for unit in model.model_description.unitDefinitions:
+            if unit.baseUnit is not None:
+                units[unit.name] = {k: getattr(unit.baseUnit, k) for k in _BASE_UNIT_FIELDS
+                                    if getattr(unit.baseUnit, k) not in (0, None) and not (k == "factor" and
+                                                                                         getattr(unit.baseUnit, k) == 1)}
+    return units
+
+
+def _declare_interface(out_fmu: Path, comps: Sequence[ComponentSpec], models: dict[str, FmuModel],
+                       exposed_inputs: dict[str, tuple[str, str]]) -> None:
+    """Write the members' direct dependencies and units onto the container's ports."""
     by_member = {member: exposed for exposed, member in exposed_inputs.items()}
-    deps: dict[str, dict[str, list[str]]] = {"step": {}}
+    dependencies: dict[str, list[str]] = {}
+    units: dict[str, str] = {}
     for comp in comps:
         model = models[comp.name]
         for var in model.outputs:
-            deps["step"][container_port(comp.name, var.name)] = [
+            dependencies[container_port(comp.name, var.name)] = [
                 by_member[(comp.name, i)] for i in model.depends_on(var.name, "step") if (comp.name, i) in by_member]
+        exposed = [v for v in model.outputs] + [model.variables[i] for (c, i) in by_member if c == comp.name]
+        exposed += [model.variables[p.name] for p in comp.parameters if p.name in model.variables]
+        units.update({container_port(comp.name, v.name): v.unit for v in exposed if v.unit and v.type == "Real"})
     # fmucontainer lists every output in InitialUnknowns; its outputs are initial="exact", which FMI 2.0
     # keeps out of that list (fmpy's validation says so), so their initial dependencies are not declared
-    patch_model_description(out_fmu, dependencies=deps["step"], drop_exact_initial_unknowns=True)
+    patch_model_description(out_fmu, dependencies=dependencies, units=units, base_units=_base_units(models),
+                            drop_exact_initial_unknowns=True)
 
 
 def merge_components(spec: SystemSpec, members: Sequence[str], name: str, out_fmu: Path,
@@ -191,7 +212,7 @@ def merge_components(spec: SystemSpec, members: Sequence[str], name: str, out_fm
     inner_step = float(comps[0].step_size)
     out_fmu = Path(out_fmu)
     log_lines, exposed_inputs = _build(comps, models, links, inner_step, out_fmu)
-    _declare_dependencies(out_fmu, comps, models, exposed_inputs)
+    _declare_interface(out_fmu, comps, models, exposed_inputs)
 
     def outer(element: str, connector: str) -> tuple[str, str]:
         return (name, container_port(element, connector)) if element in inside else (element, connector)
