@@ -83,6 +83,11 @@ def _print_summary(sc: Scenario, params: dict[str, Any], summary: dict[str, Any]
         print(line)
 
 
+#: scenario options that are also options of the master (``coopfmu run SYSTEM.ssp --feedthrough delay``); for a
+#: scenario they set its parameter, which its SSP carries to the master (``cf:Feedthrough``)
+MASTER_OPTIONS = ("feedthrough",)
+
+
 def cmd_reference(args: argparse.Namespace) -> int:
     sc = get_scenario(args.scenario)
     params = _scenario_params(sc, args)
@@ -106,7 +111,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                            progress=progress, real_time=real_time)
         _print_summary(sc, params, result.summary)
         return 0
-    if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options()):
+    if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options() if o not in MASTER_OPTIONS):
         raise SystemExit("coopfmu run SYSTEM.ssp: --set and the scenario options apply to our scenarios "
                          f"({', '.join(scenario_names())}); use --param COMPONENT.VAR=VALUE")
     from master import run_system
@@ -115,8 +120,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         key, _, text = item.partition("=")
         overrides[key] = P.parse_value(text, key)
     result = run_system(args.target, Path(args.out), stop_time=args.stop_time, algorithm=args.algorithm,
-                        progress=progress, real_time=real_time, parameter_overrides=overrides)
-    print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "status", "steps",
+                        progress=progress, real_time=real_time, parameter_overrides=overrides,
+                        **{o: getattr(args, _dest(o)) for o in MASTER_OPTIONS})
+    print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "feedthrough", "status", "steps",
                                                         "simulated_time_s", "wall_time_s", "real_time_factor")}))
     return 0
 

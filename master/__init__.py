@@ -20,7 +20,7 @@ Public API::
 from .errors import FmuLogMessage, MasterError, Problem, SystemCheckError
 from .fmu_xml import patch_model_description
 from .inspect import format_inspect, inspect
-from .run import ALGORITHMS, RunResult, delay_table, run_system
+from .run import ALGORITHMS, FEEDTHROUGH, RunResult, delay_table, run_system
 from .ssp import (
     ComponentSpec,
     ConnectionSpec,
@@ -36,6 +36,7 @@ __all__ = [
     "run_system",
     "RunResult",
     "ALGORITHMS",
+    "FEEDTHROUGH",
     "delay_table",
     "inspect",
     "format_inspect",

@@ -1,7 +1,8 @@
 """Command line for the master (for testing; the project CLI is ``coopfmu``).
 
     python -m master run SYSTEM.ssp --out DIR [--stop-time S] [--step-size H]
-                         [--algorithm gauss-seidel|jacobi] [--record comp.var ...]
+                         [--algorithm gauss-seidel|jacobi] [--feedthrough resolve|delay]
+                         [--record comp.var ...]
                          [--param COMP.VAR=VALUE ...] [--real-time [FACTOR]] [--no-progress]
     python -m master inspect SYSTEM.ssp|MODEL.fmu [--json]
 
@@ -19,7 +20,7 @@ from foundation.values import ValueTypeError, parse_literal
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
-from .run import ALGORITHMS, run_system
+from .run import ALGORITHMS, FEEDTHROUGH, run_system
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--step-size", type=float, help="base step in s (default: osp:FixedStepAlgorithm baseStepSize)")
     r.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                    help="master algorithm (default: the SSP's cf:Algorithm, else gauss-seidel)")
+    r.add_argument("--feedthrough", choices=FEEDTHROUGH, default=None,
+                   help="resolve: direct feedthrough re-evaluated at every communication point; delay: outputs "
+                        "read only after doStep, as libcosim (default: the SSP's cf:Feedthrough, else resolve)")
     r.add_argument("--record", nargs="+", help="variables to record (comp.var or glob); default all outputs")
     r.add_argument("--param", action="append", default=[], metavar="COMPONENT.VAR=VALUE",
                    help="override an FMU parameter after the SSP bindings (repeatable; VALUE in TOML syntax)")
@@ -68,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
             stop_time=args.stop_time,
             step_size=args.step_size,
             algorithm=args.algorithm,
+            feedthrough=args.feedthrough,
             record=args.record,
             progress=False if args.no_progress else None,
             real_time=args.real_time or False,

@@ -69,6 +69,18 @@ need.  (If ``j``'s output depends directly on an input fed by a later
 component, ``i`` sees it computed with that input still at ``t_k``.)  The order
 used is ``summary["order"]``; ``summary["delays"]`` lists every link's delay.
 
+Feedthrough: ``resolve`` (default) or ``delay``
+-----------------------------------------------
+``resolve`` is the exchange above.  ``delay`` is libcosim's semantics (and most FMI
+masters'): while stepping, outputs are read only after ``fmi2DoStep``; a declared
+direct dependency is ignored, so a direct-feedthrough output at ``t_{k+1}`` is the
+value computed from the inputs the FMU held during its step from ``t_k`` (the
+inputs set at ``t_{k+1}`` reach it only through its next step).  Initialization
+is still resolved (libcosim iterates its initial exchange), so the values at
+``t0`` are the same under both.  Each row of ``summary["delays"]`` says whether
+its source output is delayed this way (``feedthrough_delayed``).  Measured on the
+circle system: libcosim and ``jacobi`` + ``delay`` agree to 5e-12 (tests/test_libcosim.py).
+
 Multi-rate: connections between components with different steps are
 exchanged only at their common communication points, multiples of
 ``lcm(d_i, d_j)*h``: a fast component (e.g. plant and contact model at 1 ms)
@@ -89,13 +101,14 @@ from .fmu import FmuInstance, VariableInfo
 from .graph import condensation_levels, gauss_seidel_order
 from .system import Component, Connection, System
 
-__all__ = ["FixedStepAlgorithm", "Runtime", "delay_table", "ALGORITHMS", "MODES",
+__all__ = ["FixedStepAlgorithm", "Runtime", "delay_table", "ALGORITHMS", "FEEDTHROUGH", "MODES",
            "LOOP_RTOL", "LOOP_ATOL", "LOOP_MAX_ITER"]
 
 LOOP_RTOL = 1e-9
 LOOP_ATOL = 1e-12
 LOOP_MAX_ITER = 100
 ALGORITHMS = ("gauss-seidel", "jacobi")
+FEEDTHROUGH = ("resolve", "delay")  # direct feedthrough re-evaluated at communication points, or read after doStep
 MODES = ("init", "step")  # Initialization Mode (InitialUnknowns) and stepping (ModelStructure/Outputs)
 
 
@@ -223,9 +236,10 @@ class FixedStepAlgorithm:
     (``t_m = system.time_at(m)``), so an error names the time of the values concerned.
     """
 
-    def __init__(self, system: System, algorithm: str):
+    def __init__(self, system: System, algorithm: str, feedthrough: str = "resolve"):
         self.system = system
         self.algorithm = algorithm
+        self.feedthrough = feedthrough
         self.h = system.base_step
         self.D = system.macro_decimation
         self.rts: dict[str, Runtime] = {}
@@ -274,11 +288,13 @@ class FixedStepAlgorithm:
                 self._out_node(self.rts[cname], var).recorded = True
 
     def _link_feedthrough(self) -> None:
-        """Input -> output edges inside each FMU where ModelStructure declares a direct dependency."""
+        """Input -> output edges inside each FMU where ModelStructure declares a direct dependency
+        (while stepping only with ``resolve``: ``delay`` reads outputs after doStep alone)."""
+        modes = MODES if self.feedthrough == "resolve" else ("init",)
         for rt in self.rts.values():
             model = rt.comp.model
             for o in rt.outs.values():
-                for mode in MODES:
+                for mode in modes:
                     for dep in model.depends_on(o.var.name, mode):
                         i = rt.ins.get(dep)
                         if i is not None:
@@ -464,8 +480,21 @@ class FixedStepAlgorithm:
             o.stale = True
 
 
-def delay_table(system: System, algorithm: str, order: Sequence[str]) -> list[dict[str, Any]]:
-    """Per connection: how many receiver steps the value lags during a step (see module docstring)."""
+def delay_table(system: System, algorithm: str, order: Sequence[str],
+                feedthrough: str = "resolve") -> list[dict[str, Any]]:
+    """Per connection: how many receiver steps the value lags during a step, and whether its source output,
+    having direct feedthrough, is read after doStep only (``feedthrough="delay"``; see module docstring)."""
+    rows = _step_delays(system, algorithm, order)
+    for c, row in zip(system.connections, rows):
+        delayed = feedthrough == "delay" and bool(system.components[c.src].model.depends_on(c.src_var.name, "step"))
+        row["feedthrough_delayed"] = delayed
+        if delayed:
+            row["why"] += (f"; feedthrough delay: {c.src}.{c.src_var.name} depends directly on inputs and is read "
+                           "after doStep only, computed from the inputs of the step before")
+    return rows
+
+
+def _step_delays(system: System, algorithm: str, order: Sequence[str]) -> list[dict[str, Any]]:
     pos = {n: k for k, n in enumerate(order)}
     h = system.base_step
     out = []

@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .algorithm import ALGORITHMS, MODES, FixedStepAlgorithm, delay_table
+from .algorithm import ALGORITHMS, FEEDTHROUGH, MODES, FixedStepAlgorithm, delay_table
 from .errors import MasterError, SystemCheckError
 from .fmu import FmuInstance
 from .observers import Recorder, make_progress
@@ -27,7 +27,7 @@ from .results import RunResult, write_json_atomic
 from .ssp import SystemSpec, read_ssp
 from .system import System, load_system
 
-__all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "delay_table"]
+__all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "FEEDTHROUGH", "delay_table"]
 
 
 def run_system(
@@ -40,6 +40,7 @@ def run_system(
     progress: bool | Callable[[int, int, float], None] | None = None,
     real_time: bool | float = False,
     parameter_overrides: Mapping[str, Any] | None = None,
+    feedthrough: str | None = None,
 ) -> RunResult:
     """Co-simulate an SSP system and record the results.
 
@@ -63,10 +64,14 @@ def run_system(
             overruns in the summary.
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
+        feedthrough: ``"resolve"`` (direct feedthrough re-evaluated at every communication
+            point) or ``"delay"`` (outputs read only after ``fmi2DoStep``, as libcosim does);
+            ``None`` = the system's ``cf:Feedthrough`` annotation, else ``"resolve"``
+            (:mod:`master.algorithm`).
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
-        Summary keys: ``algorithm``, ``status`` ("completed" | "failed" |
+        Summary keys: ``algorithm``, ``feedthrough``, ``status`` ("completed" | "failed" |
         "interrupted"), ``error``, ``steps`` (completed macro steps), ``steps_planned``,
         ``start_time``, ``stop_time``, ``step_size`` (macro step, s),
         ``base_step_size`` (s), ``simulated_time_s``, ``wall_time_s``,
@@ -86,6 +91,8 @@ def run_system(
     """
     if algorithm is not None and algorithm not in ALGORITHMS:
         raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    if feedthrough is not None and feedthrough not in FEEDTHROUGH:
+        raise ValueError(f"feedthrough must be one of {FEEDTHROUGH}, got {feedthrough!r}")
     wall0 = _time.perf_counter()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -97,10 +104,11 @@ def run_system(
         stop_time=stop_time, step_size=step_size, parameter_overrides=parameter_overrides, record=record))
     # inside the master, so that every front end (python -m master, coopfmu run) agrees
     summary["algorithm"] = algorithm = algorithm or spec.algorithm or "gauss-seidel"
+    summary["feedthrough"] = feedthrough = feedthrough or spec.feedthrough or "resolve"
     for w in system.warnings:
         warnings.warn(w, stacklevel=2)
     summary.update(_system_summary(spec, system))
-    run = _Execution(system, algorithm, out, summary, wall0)
+    run = _Execution(system, FixedStepAlgorithm(system, algorithm, feedthrough), out, summary, wall0)
     try:
         pending = run.execute(progress, RealTimePacer(real_time), spec.name)
     finally:  # also for what execute lets through (SystemExit): instances freed, summary written
@@ -194,12 +202,13 @@ def _outcome(exc: BaseException) -> tuple[str, str]:
 class _Execution:
     """One run of a checked system: instances, algorithm, observers; ``summary`` says how it went."""
 
-    def __init__(self, system: System, algorithm: str, out: Path | None, summary: dict[str, Any], wall0: float):
+    def __init__(self, system: System, algorithm: FixedStepAlgorithm, out: Path | None, summary: dict[str, Any],
+                 wall0: float):
         self.system = system
         self.out = out
         self.summary = summary
         self.wall0 = wall0
-        self.algorithm = FixedStepAlgorithm(system, algorithm)
+        self.algorithm = algorithm
         self.instances: dict[str, FmuInstance] = {}
         self.recorder: Recorder | None = None
         self.steps_done = 0
@@ -260,7 +269,7 @@ class _Execution:
             warnings.warn(text, stacklevel=4)  # the caller of run_system
         alg = self.algorithm
         self.summary["order"] = [rt.name for rt in alg.order] if alg.algorithm == "gauss-seidel" else list(alg.rts)
-        self.summary["delays"] = delay_table(self.system, alg.algorithm, [rt.name for rt in alg.order])
+        self.summary["delays"] = delay_table(self.system, alg.algorithm, [rt.name for rt in alg.order], alg.feedthrough)
 
     def initialize(self) -> None:
         """Initialization Mode with a consistent exchange at t0, then again after leaving it; first row."""

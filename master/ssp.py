@@ -61,10 +61,10 @@ keep their FMU start value::
       <cf:UseStartValues inputs="u1 u2"/>   <!-- no 'inputs' attribute: all inputs -->
     </ssc:Annotation>
 
-and, in ``ssd:DefaultExperiment``, the algorithm the system is meant for (used when the caller names
-none)::
+and, in ``ssd:DefaultExperiment``, the algorithm and the feedthrough semantics the system is meant for
+(used when the caller names none)::
 
-    <ssc:Annotation type="org.coopfmu.master"><cf:Algorithm name="jacobi"/></ssc:Annotation>
+    <ssc:Annotation type="org.coopfmu.master"><cf:Algorithm name="jacobi"/><cf:Feedthrough mode="delay"/></ssc:Annotation>
 
 with ``xmlns:cf="urn:coopfmu:master:ssp-annotations:1"``.
 """
@@ -199,6 +199,8 @@ class SystemSpec:
     step_size: float | None = None
     #: the master algorithm the system is meant for (``cf:Algorithm``), ``None`` = the master's default
     algorithm: str | None = None
+    #: the feedthrough semantics the system is meant for (``cf:Feedthrough``), ``None`` = the master's default
+    feedthrough: str | None = None
     system_parameters: list[ParameterValue] = field(default_factory=list)
     ssd_path: Path | None = None
     base_dir: Path | None = None
@@ -422,7 +424,7 @@ def read_ssp(path: str | os.PathLike) -> SystemSpec:
 
 
 def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, report: CheckReport) -> None:
-    """Start/stop time, ``osp:FixedStepAlgorithm`` base step and ``cf:Algorithm``."""
+    """Start/stop time, ``osp:FixedStepAlgorithm`` base step, ``cf:Algorithm`` and ``cf:Feedthrough``."""
     start = _float_attr(de, "startTime", label, report)
     spec.start_time = 0.0 if start is None else start
     spec.stop_time = _float_attr(de, "stopTime", label, report)
@@ -436,12 +438,19 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                 else:
                     report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
     for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
-        if el.tag == _q("cf", "Algorithm"):
-            name = el.get("name")
-            if name not in ("gauss-seidel", "jacobi"):
-                report.add(f"cf:Algorithm name={name!r}: expected 'gauss-seidel' or 'jacobi'", _where(label, el))
-            else:
-                spec.algorithm = name
+        for tag, (attribute, field_name, allowed) in _EXPERIMENT_CHOICES.items():
+            if el.tag == _q("cf", tag):
+                value = el.get(attribute)
+                if value not in allowed:
+                    report.add(f"cf:{tag} {attribute}={value!r}: expected {' or '.join(map(repr, allowed))}",
+                               _where(label, el))
+                else:
+                    setattr(spec, field_name, value)
+
+
+#: ``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values)
+_EXPERIMENT_CHOICES = {"Algorithm": ("name", "algorithm", ("gauss-seidel", "jacobi")),
+                       "Feedthrough": ("mode", "feedthrough", ("resolve", "delay"))}
 
 
 def _read_system(root: etree._Element, spec: SystemSpec, where: str, label: Path, report: CheckReport) -> None:
@@ -701,19 +710,22 @@ def _write_connections(sysel: etree._Element, connections: Iterable[ConnectionSp
 
 
 def _write_default_experiment(root: etree._Element, system: SystemSpec) -> None:
-    """Start/stop time, ``osp:FixedStepAlgorithm`` base step and ``cf:Algorithm``."""
+    """Start/stop time, ``osp:FixedStepAlgorithm`` base step, ``cf:Algorithm`` and ``cf:Feedthrough``."""
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(system.start_time))
     if system.stop_time is not None:
         de.set("stopTime", _fmt(system.stop_time))
-    if system.step_size is not None or system.algorithm is not None:
+    if system.step_size is not None or system.algorithm is not None or system.feedthrough is not None:
         anns = etree.SubElement(de, _q("ssd", "Annotations"))
         if system.step_size is not None:
             a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION_TYPE)
             alg = etree.SubElement(a, _q("osp", "Algorithm"))
             etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(system.step_size))
-        if system.algorithm is not None:
+        if system.algorithm is not None or system.feedthrough is not None:
             a = etree.SubElement(anns, _q("ssc", "Annotation"), type=COOPFMU_ANNOTATION_TYPE)
-            etree.SubElement(a, _q("cf", "Algorithm"), name=system.algorithm)
+            if system.algorithm is not None:
+                etree.SubElement(a, _q("cf", "Algorithm"), name=system.algorithm)
+            if system.feedthrough is not None:
+                etree.SubElement(a, _q("cf", "Feedthrough"), mode=system.feedthrough)
 
 
 def _param_list(values: Iterable[ParameterValue] | Mapping[str, Any]) -> list[ParameterValue]:

@@ -82,7 +82,8 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
                 connect(obs, v, ctrl, v)
     spec = SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
                       connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
-                      step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]))
+                      step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]),
+                      feedthrough=str(params["cosimulation"]["feedthrough"]))
     if params["cosimulation"]["mechanics"] == "container":
         from .mechanics import container_system
         # fmucontainer's build log holds only its "loop of links" warnings for the plant-contact feedback

@@ -38,7 +38,8 @@ COMPARISON = ScenarioComparison(
 class UncertainLengthScenario(Scenario):
     name = "uncertain-length"
     parameter_file = "uncertain_length"
-    options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode"}
+    options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode",
+               "feedthrough": "cosimulation.feedthrough"}
     fmu_models = ("EH_Plant", "EH_Object", "EH_Ctrl")
     ssp_file = "uncertain_length.ssp"
     comparison = COMPARISON

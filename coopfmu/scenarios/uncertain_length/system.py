@@ -81,7 +81,8 @@ def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
     stop = float(stop_time_s if stop_time_s is not None else sim["stop_time_s"])
     return SystemSpec(name=f"uncertain_length_{params['sensing']['mode']}", components=components,
                       connections=connections, start_time=float(sim["start_time_s"]), stop_time=stop, step_size=h,
-                      algorithm=str(params["cosimulation"]["algorithm"]))
+                      algorithm=str(params["cosimulation"]["algorithm"]),
+                      feedthrough=str(params["cosimulation"]["feedthrough"]))
 
 
 def export_uncertain_length_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path,
