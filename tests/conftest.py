@@ -38,3 +38,20 @@ def built_fmus(tmp_path_factory):
     missing = [name for name, path in paths.items() if not path.is_file()]
     assert not missing, f"coopfmu build did not write {missing}:\n{proc.stdout}"
     return paths
+
+
+@pytest.fixture(scope="session")
+def circle_reference():
+    """``circle_reference(overrides, stop_time_s)``: the monolithic circle reference for those parameter
+    overrides, computed once per session and shared by the test modules (a full run costs ~10 s)."""
+    from coopfmu.scenarios.circle.reference import run_reference
+
+    cache = {}
+
+    def run(overrides=(), stop_time_s=None):
+        key = (tuple(sorted(overrides)), stop_time_s)
+        if key not in cache:
+            cache[key] = run_reference(load("circle", list(overrides)), None, stop_time_s)
+        return cache[key]
+
+    return run

@@ -34,14 +34,15 @@ def fmu_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def runs(fmu_dir, tmp_path_factory):
-    """Full 13.005 s co-simulation and reference of both controllers, once per module."""
+def runs(fmu_dir, tmp_path_factory, circle_reference):
+    """Full 13.005 s co-simulation and reference of both controllers, once per module (the references
+    once per session: tests/test_libcosim.py compares with them too)."""
     result = {}
     for controller in ("baseline", "proposed"):
         params = P.load(overrides={"controller.variant": controller})
         out = tmp_path_factory.mktemp(f"cosim_{controller}")
         cosim = run_cosim(get_scenario("circle"), params, out, fmu_dir, progress=False, plots=False)
-        reference = run_reference(params)
+        reference = circle_reference([f"controller.variant={controller}"])
         result[controller] = (cosim, reference, out)
     return result
 
