@@ -11,6 +11,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from foundation import params as P
+
 from ...compare import Index, ScenarioComparison
 from ..base import Scenario, numeric_items
 from .metrics import FIGURE_KEYS
@@ -73,6 +75,11 @@ class UncertainLengthScenario(Scenario):
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):
         from .reference import run
+        if params["cosimulation"]["feedthrough"] != "resolve":
+            # its reference is the resolved system only; a delayed one would be a different model
+            raise P.ParameterError(f"cosimulation.feedthrough = {params['cosimulation']['feedthrough']!r}: the "
+                                   "uncertain-length reference computes the resolved system only (co-simulate "
+                                   "the delayed one with coopfmu run uncertain-length --feedthrough delay)")
         return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress)
 
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
