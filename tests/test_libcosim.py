@@ -36,7 +36,7 @@ from coopfmu.scenarios.circle.mechanics import MECHANICS_COMPONENT, member_colum
 from foundation.params import load
 from foundation.signals import circle as sig
 from master import run_system, write_ssp
-from master.container import fmucontainer_missing_reason
+from coopfmu.container import fmucontainer_missing_reason
 
 _MISSING = libcosim_missing_reason() or fmucontainer_missing_reason()
 if _MISSING:

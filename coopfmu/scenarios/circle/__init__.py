@@ -65,7 +65,7 @@ class CircleScenario(Scenario):
         stop = self.stop_time_s(params, stop_time_s)
         CircleTask(params).check_reachable([k * h for k in range(round(stop / h) + 1)])
         if params["cosimulation"]["mechanics"] == "container":
-            from master.container import fmucontainer_missing_reason
+            from ...container import fmucontainer_missing_reason
             reason = fmucontainer_missing_reason()
             if reason is not None:
                 raise P.ParameterError(f"cosimulation.mechanics = 'container' needs fmucontainer: {reason}")

@@ -19,7 +19,7 @@ import numpy as np
 
 from foundation.params import robot_names
 from foundation.signals import circle as sig
-from master.container import SEPARATOR, merge_components, split_container_port
+from ...container import SEPARATOR, merge_components, split_container_port
 from master.ssp import SystemSpec
 
 MECHANICS_COMPONENT = "mechanics"

@@ -30,10 +30,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-from .errors import CheckReport, Problem, SystemCheckError
-from .fmu import FmuModel, load_fmu_model
-from .fmu_xml import patch_model_description
-from .ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec
+from fmus.model_description import patch_model_description
+from master.errors import CheckReport, Problem, SystemCheckError
+from master.fmu import FmuModel, load_fmu_model
+from master.ssp import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec
 
 __all__ = ["merge_components", "container_port", "split_container_port", "fmucontainer_missing_reason",
            "SEPARATOR"]
