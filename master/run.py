@@ -52,8 +52,7 @@ def run_system(
         stop_time: stop time in s (default: SSP ``DefaultExperiment/@stopTime``).
         step_size: base step in s (default: ``osp:FixedStepAlgorithm/@baseStepSize``).
         algorithm: ``"gauss-seidel"`` or ``"jacobi"``; ``None`` = the system's ``cf:Algorithm``
-            annotation, else ``"gauss-seidel"``; see the delay table
-            in this module's docstring.
+            annotation, else ``"gauss-seidel"`` (delay table: :mod:`master.algorithm`).
         record: ``"component.variable"`` names or glob patterns; default all outputs.
         progress: ``None`` = tqdm bar with ETA on a terminal (``sys.stderr.isatty()``),
             quiet otherwise; ``True``/``False`` force it; a callable is called as
@@ -64,10 +63,8 @@ def run_system(
             overruns in the summary.
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
-        feedthrough: ``"resolve"`` (direct feedthrough re-evaluated at every communication
-            point) or ``"delay"`` (outputs read only after ``fmi2DoStep``, as libcosim does);
-            ``None`` = the system's ``cf:Feedthrough`` annotation, else ``"resolve"``
-            (:mod:`master.algorithm`).
+        feedthrough: ``"resolve"`` or ``"delay"`` (outputs read only after doStep, as libcosim;
+            :mod:`master.algorithm`); ``None`` = the SSP's ``cf:Feedthrough``, else ``"resolve"``.
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
@@ -89,14 +86,10 @@ def run_system(
         KeyboardInterrupt: re-raised after writing the files (status "interrupted"),
             with ``.result`` attached.
     """
-    if algorithm is not None and algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
-    if feedthrough is not None and feedthrough not in FEEDTHROUGH:
-        raise ValueError(f"feedthrough must be one of {FEEDTHROUGH}, got {feedthrough!r}")
+    _check_choice("algorithm", algorithm, ALGORITHMS)
+    _check_choice("feedthrough", feedthrough, FEEDTHROUGH)
     wall0 = _time.perf_counter()
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(out_dir)
     owns_spec = not isinstance(ssp_path, SystemSpec)
     summary: dict[str, Any] = {"ssp": str(ssp_path) if owns_spec else None, "algorithm": algorithm,
                                "status": "failed", "error": None}
@@ -117,6 +110,18 @@ def run_system(
         _attach_result(pending, result)
         raise pending
     return result
+
+
+def _output_folder(out_dir: str | os.PathLike | None) -> Path | None:
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _check_choice(what: str, value: str | None, allowed: Sequence[str]) -> None:
+    if value is not None and value not in allowed:
+        raise ValueError(f"{what} must be one of {tuple(allowed)}, got {value!r}")
 
 
 def _attach_result(exc: BaseException, result: RunResult) -> None:
