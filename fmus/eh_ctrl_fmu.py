@@ -40,7 +40,7 @@ from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthE
 from foundation.params import active_squeeze_force_N
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 FORCE_INPUTS = [f(i, a) for i in ROBOTS for a in AXES]
 SENSING_INPUTS = ["eh_phio"] + FORCE_INPUTS
@@ -68,6 +68,8 @@ class EhCtrlAdapter(Adapter):
     description = ("EH_Ctrl: Erhart-Hirche force/velocity laws of both robots with the central adaptive "
                    "estimation of delta = 1/d (merged: psi needs both angular errors)")
     scenario = "uncertain_length"
+    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
+                                             "simulation.start_time_s")
     parameter_keys = ("controller.gains", "task", "sensing")
 
     def configure(self, defaults: dict[str, Any]) -> None:

@@ -33,13 +33,15 @@ from foundation.params import active_squeeze_force_N
 from foundation.signals.uncertain_length import AXES, ROBOTS, position as x, velocity as v, force as f
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
 
-from .adapter import Adapter, PortSpec
+from .adapter import Adapter, ExperimentKeys, PortSpec
 
 
 class EhObjectAdapter(Adapter):
     description = ("EH_Object: planar rigid object held at two grasp points by isotropic spring-dampers "
                    "(RK4 sub-steps), Erhart-Hirche scenario")
     scenario = "uncertain_length"
+    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
+                                             "simulation.start_time_s")
     parameter_keys = ("object",)
 
     def configure(self, defaults: dict[str, Any]) -> None:
