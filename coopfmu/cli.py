@@ -87,6 +87,11 @@ def _print_summary(sc: Scenario, params: dict[str, Any], summary: dict[str, Any]
         print(line)
 
 
+#: scenario options that are also options of the master (``coopfmu run SYSTEM.ssp --feedthrough delay``); for a
+#: scenario they set its parameter, which its SSP carries to the master (``cf:Feedthrough``)
+MASTER_OPTIONS = ("feedthrough",)
+
+
 def cmd_reference(args: argparse.Namespace) -> int:
     sc = get_scenario(args.scenario)
     params = _scenario_params(sc, args)
@@ -110,14 +115,15 @@ def cmd_run(args: argparse.Namespace) -> int:
                            progress=progress, real_time=real_time)
         _print_summary(sc, params, result.summary)
         return 0
-    if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options()):
+    if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options() if o not in MASTER_OPTIONS):
         raise SystemExit("coopfmu run SYSTEM.ssp|MODEL.fmu: --set and the scenario options apply to our scenarios "
                          f"({', '.join(scenario_names())}); use --param COMPONENT.VAR=VALUE (VAR=VALUE for an .fmu)")
     from master import run_system
     result = run_system(args.target, Path(args.out), stop_time=args.stop_time, step_size=args.step_size,
                         algorithm=args.algorithm, progress=progress, real_time=real_time,
-                        parameter_overrides=_fmu_parameter_overrides(args.target, args.param))
-    print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "status", "steps",
+                        parameter_overrides=_fmu_parameter_overrides(args.target, args.param),
+                        **{o: getattr(args, _dest(o)) for o in MASTER_OPTIONS})
+    print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "feedthrough", "status", "steps",
                                                         "simulated_time_s", "wall_time_s", "real_time_factor")}))
     if result.summary.get("stopped_by"):
         print(result.summary["stopped_by"]["message"])

@@ -19,7 +19,7 @@ Public API::
 
 from .errors import FmuLogMessage, FmuTerminated, MasterError, Problem, RunInterrupted, StepDiscarded, SystemCheckError
 from .inspect import format_inspect, inspect
-from .run import ALGORITHMS, RunResult, delay_table, run_system
+from .run import ALGORITHMS, FEEDTHROUGH, RunResult, delay_table, run_system
 from .ssp import (
     ComponentSpec,
     ConnectionSpec,
@@ -35,6 +35,7 @@ __all__ = [
     "run_system",
     "RunResult",
     "ALGORITHMS",
+    "FEEDTHROUGH",
     "delay_table",
     "inspect",
     "format_inspect",

@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .algorithm import ALGORITHMS, MODES, FixedStepAlgorithm, delay_table
+from .algorithm import ALGORITHMS, FEEDTHROUGH, MODES, FixedStepAlgorithm, delay_table
 from .errors import FmuTerminated, MasterError, RunInterrupted, StepDiscarded, SystemCheckError
 from .fmu import FmuInstance
 from .fmu_cache import current_cache
@@ -33,7 +33,7 @@ from .results import RunResult, write_json_atomic
 from .ssp import SystemSpec, read_ssp, single_fmu_system
 from .system import System, load_system
 
-__all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "delay_table"]
+__all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "FEEDTHROUGH", "delay_table"]
 
 
 def run_system(
@@ -46,6 +46,7 @@ def run_system(
     progress: bool | Callable[[int, int, float], None] | None = None,
     real_time: bool | float = False,
     parameter_overrides: Mapping[str, Any] | None = None,
+    feedthrough: str | None = None,
 ) -> RunResult:
     """Co-simulate an SSP system and record the results.
 
@@ -59,8 +60,7 @@ def run_system(
         step_size: base step in s, overriding the SSP; default: ``osp:FixedStepAlgorithm/@baseStepSize``,
             else the FMUs' ``DefaultExperiment/@stepSize`` (the step rule in :mod:`master.system`).
         algorithm: ``"gauss-seidel"`` or ``"jacobi"``; ``None`` = the system's ``cf:Algorithm``
-            annotation, else ``"gauss-seidel"``; see the delay table
-            in this module's docstring.
+            annotation, else ``"gauss-seidel"`` (delay table: :mod:`master.algorithm`).
         record: ``"component.variable"`` names or glob patterns; default all outputs.
         progress: ``None`` = tqdm bar with ETA on a terminal (``sys.stderr.isatty()``),
             quiet otherwise; ``True``/``False`` force it; a callable is called as
@@ -71,6 +71,8 @@ def run_system(
             overruns in the summary.
         parameter_overrides: ``{"component.variable": value}``, applied after the SSP
             parameter bindings.
+        feedthrough: ``"resolve"`` or ``"delay"`` (outputs read only after doStep, as libcosim;
+            :mod:`master.algorithm`); ``None`` = the SSP's ``cf:Feedthrough``, else ``"resolve"``.
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
@@ -89,12 +91,10 @@ def run_system(
             steps) or a KeyboardInterrupt from a callback, re-raised after writing the files
             (status "interrupted"), with ``.result`` attached.
     """
-    if algorithm is not None and algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+    _check_choice("algorithm", algorithm, ALGORITHMS)
+    _check_choice("feedthrough", feedthrough, FEEDTHROUGH)
     wall0 = _time.perf_counter()
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(out_dir)
     owns_spec = not isinstance(ssp_path, SystemSpec)
     summary: dict[str, Any] = {"ssp": str(ssp_path) if owns_spec else None, "algorithm": algorithm,
                                "status": "failed", "error": None, "stopped_by": None}
@@ -102,10 +102,11 @@ def run_system(
         stop_time=stop_time, step_size=step_size, parameter_overrides=parameter_overrides, record=record))
     # inside the master, so that every front end (python -m master, coopfmu run) agrees
     summary["algorithm"] = algorithm = algorithm or spec.algorithm or "gauss-seidel"
+    summary["feedthrough"] = feedthrough = feedthrough or spec.feedthrough or "resolve"
     for w in system.warnings:
         warnings.warn(w, stacklevel=2)
     summary.update(_system_summary(spec, system))
-    run = _Execution(system, algorithm, out, summary, wall0)
+    run = _Execution(system, FixedStepAlgorithm(system, algorithm, feedthrough), out, summary, wall0)
     try:
         pending = run.execute(progress, RealTimePacer(real_time), spec.name)
     finally:  # also for what execute lets through (SystemExit): instances freed, summary written
@@ -114,6 +115,18 @@ def run_system(
         _attach_result(pending, result)
         raise pending
     return result
+
+
+def _output_folder(out_dir: str | os.PathLike | None) -> Path | None:
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _check_choice(what: str, value: str | None, allowed: Sequence[str]) -> None:
+    if value is not None and value not in allowed:
+        raise ValueError(f"{what} must be one of {tuple(allowed)}, got {value!r}")
 
 
 def _attach_result(exc: BaseException, result: RunResult) -> None:
@@ -273,12 +286,13 @@ class InterruptGuard:
 class _Execution:
     """One run of a checked system: instances, algorithm, observers; ``summary`` says how it went."""
 
-    def __init__(self, system: System, algorithm: str, out: Path | None, summary: dict[str, Any], wall0: float):
+    def __init__(self, system: System, algorithm: FixedStepAlgorithm, out: Path | None, summary: dict[str, Any],
+                 wall0: float):
         self.system = system
         self.out = out
         self.summary = summary
         self.wall0 = wall0
-        self.algorithm = FixedStepAlgorithm(system, algorithm)
+        self.algorithm = algorithm
         self.instances: dict[str, FmuInstance] = {}
         self.recorder: Recorder | None = None
         self.steps_done = 0
@@ -347,7 +361,7 @@ class _Execution:
             warnings.warn(text, stacklevel=4)  # the caller of run_system
         alg = self.algorithm
         self.summary["order"] = [rt.name for rt in alg.order] if alg.algorithm == "gauss-seidel" else list(alg.rts)
-        self.summary["delays"] = delay_table(self.system, alg.algorithm, [rt.name for rt in alg.order])
+        self.summary["delays"] = delay_table(self.system, alg.algorithm, [rt.name for rt in alg.order], alg.feedthrough)
 
     def initialize(self) -> None:
         """Initialization Mode with a consistent exchange at t0, then again after leaving it; first row."""

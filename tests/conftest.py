@@ -59,3 +59,20 @@ def c_fmus(tmp_path_factory):
         return master_test_support.build_c_fmus(tmp_path_factory.mktemp("c_fmus"))
     except CompilerMissing as exc:
         pytest.skip(f"C test FMUs not built: {exc}")
+
+
+@pytest.fixture(scope="session")
+def circle_reference():
+    """``circle_reference(overrides, stop_time_s)``: the monolithic circle reference for those parameter
+    overrides, computed once per session and shared by the test modules (a full run costs ~10 s)."""
+    from coopfmu.scenarios.circle.reference import run_reference
+
+    cache = {}
+
+    def run(overrides=(), stop_time_s=None):
+        key = (tuple(sorted(overrides)), stop_time_s)
+        if key not in cache:
+            cache[key] = run_reference(load("circle", list(overrides)), None, stop_time_s)
+        return cache[key]
+
+    return run

@@ -20,6 +20,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from foundation import params as P
+
 from ...compare import COMPARISON_PNG, Index, ScenarioComparison
 from ..base import Scenario, numeric_items
 
@@ -47,7 +49,8 @@ COMPARISON = ScenarioComparison(
 class CircleScenario(Scenario):
     name = "circle"
     parameter_file = "circle"
-    options = {"controller": "controller.variant"}
+    options = {"controller": "controller.variant", "gains": "controller.gains",
+               "feedthrough": "cosimulation.feedthrough", "mechanics": "cosimulation.mechanics"}
     fmu_models = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver", "CoopfmuHybridController")
     ssp_file = "circle.ssp"
     comparison = COMPARISON
@@ -61,6 +64,11 @@ class CircleScenario(Scenario):
         h = float(params["cell"]["sample_time_s"])
         stop = self.stop_time_s(params, stop_time_s)
         CircleTask(params).check_reachable([k * h for k in range(round(stop / h) + 1)])
+        if params["cosimulation"]["mechanics"] == "container":
+            from ...container import fmucontainer_missing_reason
+            reason = fmucontainer_missing_reason()
+            if reason is not None:
+                raise P.ParameterError(f"cosimulation.mechanics = 'container' needs fmucontainer: {reason}")
 
     def system(self, params: Mapping[str, Any], fmu_dir: Path, stop_time_s: float | None = None):
         # the SSP carries the file's stop time; the run's own stop time is given to the master
@@ -68,14 +76,17 @@ class CircleScenario(Scenario):
         return circle_system(params, fmu_dir)
 
     def run_keys(self, params: Mapping[str, Any], kind: str) -> dict[str, Any]:
-        keys = {"scenario": self.name, "kind": kind, "controller": params["controller"]["variant"]}
+        keys = {"scenario": self.name, "kind": kind, "controller": params["controller"]["variant"],
+                "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"]}
         if kind == "co-simulation":
             keys["plant_contact_step_s"] = float(params["cosimulation"]["plant_contact_step_s"])
+            keys["mechanics"] = params["cosimulation"]["mechanics"]
         return keys
 
     def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
+        from .mechanics import member_columns
         from .metrics import circle_summary
-        return circle_summary(params, columns)
+        return circle_summary(params, member_columns(columns))
 
     def figures(self, summary: Mapping[str, Any]) -> dict[str, float | int]:
         """``{"A465.position_index_m": ..., "A465.slip_samples": ..., "A255.force_index_n": ...}``."""

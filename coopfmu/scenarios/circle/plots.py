@@ -290,6 +290,8 @@ def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None) -> l
         series = read_csv(csv_path)
     except (ValueError, StopIteration) as exc:
         raise PlotError(f"{csv_path}: not a readable results CSV: {exc}") from exc
+    from .mechanics import member_columns  # a container run records mechanics.<component>__<variable>
+    series = member_columns(series)
     params = load("circle") if params is None else params
     try:
         return plot_circle_series(series, params, run_dir, _run_title(run_dir))
