@@ -79,7 +79,7 @@ def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_t
         command += ["--stop-time", repr(float(stop_time_s))]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
                PYTHONUTF8="1")
-    proc = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s, env=env,
+    proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
                           cwd=str(_PACKAGE_ROOT))
     summary_path = out / "summary.json"
     if not summary_path.is_file():

@@ -259,7 +259,8 @@ def test_libcosim_runs_the_uncertain_length_export(libcosim_runs):
 # ---------------------------------------------------------------------------------------------------------------
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "coopfmu", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "coopfmu", *args], capture_output=True, text=True,
+                          encoding="utf-8", timeout=120)
 
 
 @pytest.mark.parametrize("args, message", [
