@@ -98,8 +98,8 @@ class CircleScenario(Scenario):
     def figure_names(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> list[str]:
         from foundation.params import robot_names
 
-        from .metrics import ROBOT_FIGURE_KEYS
-        return [f"{robot}.{key}" for robot in robot_names(params) for key in ROBOT_FIGURE_KEYS]
+        from .metrics import ROBOT_FIGURES
+        return [f"{robot}.{name}" for robot in robot_names(params) for name in ROBOT_FIGURES]
 
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):

@@ -5,7 +5,8 @@ same ``component.variable`` names (``foundation.signals.circle``).
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -13,13 +14,6 @@ from controller import performance as perf
 
 from foundation.params import robot_names
 from foundation.signals import circle as sig
-
-
-#: the per-robot figures of :func:`circle_summary` (campaign columns ``<robot>.<key>``)
-ROBOT_FIGURE_KEYS = ("position_index_m", "force_index_n", "position_index_motion_m", "force_index_motion_n",
-                     "max_position_error_m", "max_force_error_n", "min_normal_force_n", "slip_samples",
-                     "saturated_samples", "rms_command_v", "max_command_v", "observer_rms_velocity_error_rad_s",
-                     "observer_max_velocity_error_rad_s")
 
 
 def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):
@@ -33,36 +27,66 @@ def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], ro
     return ee - xd, lam - lam_d
 
 
+@dataclass(frozen=True)
+class RobotSeries:
+    """What one robot's figures are computed from, one row per recorded sample (SI units, world frame)."""
+
+    e_pos: np.ndarray    # (N, 3) tool-tip position error x - x_d [m]
+    e_force: np.ndarray  # (N,) normal-force error lambda - lambda_d [N]
+    window: np.ndarray   # (N,) bool: inside the motion window [t_i, t_f]
+    qdot: np.ndarray     # (N, 3) true joint velocity [rad/s]
+    qhatdot: np.ndarray  # (N, 3) observed joint velocity [rad/s]
+    u: np.ndarray        # (N, 3) motor command [V]
+    usat: np.ndarray     # (N, 3) command saturated (> 0.5) per joint
+    lam: np.ndarray      # (N,) normal force [N]
+    slip: np.ndarray     # (N,) contact sliding (> 0.5)
+
+
+def _in_window(index: Callable[[np.ndarray], float], values: np.ndarray, window: np.ndarray) -> float | None:
+    # the motion window is empty for runs that stop before t_i
+    return index(values[window]) if window.any() else None
+
+
+#: the per-robot figures of :func:`circle_summary`, by name (campaign columns ``<robot>.<name>``)
+ROBOT_FIGURES: dict[str, Callable[[RobotSeries], float | int | None]] = {
+    "position_index_m": lambda s: perf.l2_index(s.e_pos),
+    "force_index_n": lambda s: perf.l2_index(s.e_force),
+    "position_index_motion_m": lambda s: _in_window(perf.l2_index, s.e_pos, s.window),
+    "force_index_motion_n": lambda s: _in_window(perf.l2_index, s.e_force, s.window),
+    "max_position_error_m": lambda s: float(np.max(np.linalg.norm(s.e_pos, axis=1))),
+    "max_force_error_n": lambda s: float(np.max(np.abs(s.e_force))),
+    "min_normal_force_n": lambda s: float(np.min(s.lam)),
+    "slip_samples": lambda s: int(np.count_nonzero(s.slip > 0.5)),
+    "saturated_samples": lambda s: int(np.count_nonzero(np.any(s.usat > 0.5, axis=1))),
+    "rms_command_v": lambda s: float(np.max(perf.rms_per_channel(s.u))),  # largest per-joint RMS
+    "max_command_v": lambda s: float(np.max(np.abs(s.u))),
+    "observer_rms_velocity_error_rad_s": lambda s: perf.l2_index(s.qdot - s.qhatdot),
+    "observer_max_velocity_error_rad_s": lambda s: float(np.max(np.abs(s.qdot - s.qhatdot))),
+}
+
+
+def robot_series(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str) -> RobotSeries:
+    """The recorded columns of ``robot`` that its figures use."""
+    t = series["time"]
+    index = params["robots"][robot]["index"]
+    e_pos, e_force = robot_errors(params, series, robot)
+    p, o, c = sig.plant_component(robot), sig.observer_component(robot), sig.controller_component(robot)
+
+    def joints(component: str, name: str) -> np.ndarray:
+        return np.column_stack([series[sig.column(component, v)] for v in sig.joints(name)])
+
+    return RobotSeries(
+        e_pos=e_pos, e_force=e_force,
+        window=(t >= params["task"]["start_time_s"]) & (t <= params["task"]["end_time_s"]),
+        qdot=joints(p, "qdot_true"), qhatdot=joints(o, "qhatdot"), u=joints(c, "u"), usat=joints(c, "usat"),
+        lam=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "lambda"))],
+        slip=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "slip"))])
+
+
 def circle_summary(params: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot."""
-    t = series["time"]
-    t_i, t_f = params["task"]["start_time_s"], params["task"]["end_time_s"]
     robots: dict[str, Any] = {}
     for r in robot_names(params):
-        index = params["robots"][r]["index"]
-        e_pos, e_force = robot_errors(params, series, r)
-        p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
-        qdot = np.column_stack([series[sig.column(p, v)] for v in sig.joints("qdot_true")])
-        qhatdot = np.column_stack([series[sig.column(o, v)] for v in sig.joints("qhatdot")])
-        u = np.column_stack([series[sig.column(c, v)] for v in sig.joints("u")])
-        usat = np.column_stack([series[sig.column(c, v)] for v in sig.joints("usat")])
-        lam = series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "lambda"))]
-        slip = series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "slip"))]
-        window = (t >= t_i) & (t <= t_f)
-        robots[r] = {
-            "position_index_m": perf.l2_index(e_pos),
-            "force_index_n": perf.l2_index(e_force),
-            # the motion window [t_i, t_f] is empty for runs that stop before t_i
-            "position_index_motion_m": perf.l2_index(e_pos[window]) if window.any() else None,
-            "force_index_motion_n": perf.l2_index(e_force[window]) if window.any() else None,
-            "max_position_error_m": float(np.max(np.linalg.norm(e_pos, axis=1))),
-            "max_force_error_n": float(np.max(np.abs(e_force))),
-            "min_normal_force_n": float(np.min(lam)),
-            "slip_samples": int(np.count_nonzero(slip > 0.5)),
-            "saturated_samples": int(np.count_nonzero(np.any(usat > 0.5, axis=1))),
-            "rms_command_v": float(np.max(perf.rms_per_channel(u))),  # largest per-joint RMS
-            "max_command_v": float(np.max(np.abs(u))),
-            "observer_rms_velocity_error_rad_s": perf.l2_index(qdot - qhatdot),
-            "observer_max_velocity_error_rad_s": float(np.max(np.abs(qdot - qhatdot))),
-        }
+        s = robot_series(params, series, r)
+        robots[r] = {name: figure(s) for name, figure in ROBOT_FIGURES.items()}
     return {"robots": robots}
