@@ -81,6 +81,16 @@ def _min_span(ax, half_span: float, centre: float = 0.0) -> None:
     ax.ticklabel_format(axis="y", useOffset=False)
 
 
+def _error_axes(ax, params: Mapping[str, Any], t: np.ndarray, min_half_span: float) -> None:
+    """The frame of an error-against-time axes: zero line, at least +- ``min_half_span``, the motion band,
+    time label and grid."""
+    ax.axhline(0.0, color="k", lw=0.8)
+    _min_span(ax, min_half_span)
+    _shade_motion(ax, params, t)
+    ax.set_xlabel("time [s]")
+    ax.grid(True, alpha=0.3)
+
+
 def _title(run_title: str | None, what: str) -> str:
     return f"{what} — {run_title}" if run_title else what
 
@@ -126,14 +136,10 @@ def plot_paths_yz(series: Mapping[str, np.ndarray], params: Mapping[str, Any], o
         ee = _vec(series, sig.plant_component(r), sig.axes("ee"))
         ax_r.plot(t, _radial_deviation(ee, task) * mm, color=_colour(r, k), lw=1.2, label=f"{r} tool tip")
     ax_r.plot(t, _radial_deviation(obj, task) * mm, color="tab:green", lw=1.0, ls=":", label="object centre")
-    ax_r.axhline(0.0, color="k", lw=0.8)
-    _min_span(ax_r, 0.01)
-    _shade_motion(ax_r, params, t)
-    ax_r.set_xlabel("time [s]")
+    _error_axes(ax_r, params, t, 0.01)
     ax_r.set_ylabel("distance from the circle centre − r [mm]")
     ax_r.set_title("radial deviation from the desired circle (y–z plane; + = outside)\n"
                    + _motion_note(params), fontsize=10)
-    ax_r.grid(True, alpha=0.3)
     ax_r.legend(fontsize=8)
     fig.suptitle(_title(run_title, "Circle task: object and tool-tip paths"))
     fig.tight_layout()
@@ -165,15 +171,12 @@ def plot_normal_force(series: Mapping[str, np.ndarray], params: Mapping[str, Any
         top.set_title(f"{r} (robot {index})", fontsize=11)
         top.legend(fontsize=8, loc="lower right")
         bottom.plot(t, err, color=_colour(r, k), lw=1.2)
-        bottom.axhline(0.0, color="k", lw=0.8)
-        _min_span(bottom, 0.01)
+        _error_axes(bottom, params, t, 0.01)
         bottom.set_ylabel(r"force error $\lambda - \lambda_d$ [N]")
-        bottom.set_xlabel("time [s]")
         bottom.set_title(f"force index (RMS error) {perf.l2_index(err):.3f} N, max |error| {np.max(np.abs(err)):.3f} N",
                          fontsize=9)
-        for ax in (top, bottom):
-            _shade_motion(ax, params, t)
-            ax.grid(True, alpha=0.3)
+        _shade_motion(top, params, t)
+        top.grid(True, alpha=0.3)
     fig.suptitle(_title(run_title, "Normal force at the grasp faces") + "\n" + _motion_note(params),
                  fontsize=11)
     fig.tight_layout()
@@ -194,14 +197,10 @@ def plot_position_error(series: Mapping[str, np.ndarray], params: Mapping[str, A
         for j, a in enumerate(sig.AXES):
             note = " (grasp normal)" if a == "x" else ""
             ax.plot(t, e_mm[:, j], color=AXIS_COLOURS[a], lw=1.2, label=rf"${a} - {a}_d${note}")
-        ax.axhline(0.0, color="k", lw=0.8)
-        _min_span(ax, 0.01)
-        _shade_motion(ax, params, t)
-        ax.set_xlabel("time [s]")
+        _error_axes(ax, params, t, 0.01)
         if k == 0:
             ax.set_ylabel("tool-tip position error [mm]")
         ax.set_title(rf"{r}: RMS $\|x - x_d\|$ = {perf.l2_index(e_mm):.3f} mm", fontsize=10)
-        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle(_title(run_title, r"Tool-tip position error $x - x_d$ (world frame)") + "\n"
                  + _motion_note(params), fontsize=11)
