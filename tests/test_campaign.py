@@ -301,3 +301,21 @@ def _die_on_second_run(scenario_name, overrides, run_dir, fmu_dir, stop_time_s):
     if overrides.get("controller.variant") == "baseline" and overrides.get(STIFFNESS) == 2e4:
         os._exit(70)
     return run_in_worker(scenario_name, overrides, run_dir, fmu_dir, stop_time_s)
+
+
+def test_compare_reads_a_campaign_folder(local_grid, tmp_path):
+    """``coopfmu compare CAMPAIGN`` compares exactly the ok runs, labelled by their parameters, with the
+    figures runs.csv holds for them, and names the failed ones."""
+    from coopfmu.campaign.cli import compare_campaign, format_runs_table
+
+    result, rows = local_grid
+    comparison = compare_campaign(result.folder, tmp_path, print_table=False)
+    ok = [r for r in rows if r["status"] == "ok"]
+    labels = [f"controller={r['controller']}, {STIFFNESS}={r[STIFFNESS]}" for r in ok]
+    assert [run["label"] for run in comparison["runs"]] == labels
+    for label, row in zip(labels, ok):
+        for robot in ("A465", "A255"):
+            for key in ("position_index_m", "force_index_n"):
+                assert comparison["indices"][robot][key][label] == float(row[f"{robot}.{key}"]), (label, key)
+    table = format_runs_table(result.plan, rows)
+    assert all(f"failed {r['run_id']}: " in table for r in rows if r["status"] == "failed")
