@@ -15,10 +15,11 @@ Example::
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
+
+from foundation.values import is_finite_number as _is_number
 
 from .results import write_json_atomic
 
@@ -110,10 +111,6 @@ def _check(summary: Mapping[str, Any], spec: ScenarioComparison, path: Path) -> 
             if index.required and not _is_number(value):
                 raise ComparisonError(f"{path}: malformed summary, robots.{robot}.{index.key} is "
                                       f"{'missing' if value is None else repr(value)}, expected a number")
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _labels(dirs: Sequence[Path], summaries: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -11,6 +11,7 @@ tables (start values), the SSP reader/writer (``ssv:Real`` ...) and the master (
   in TOML syntax; a bare word is a string.
 * :func:`coerce` -- value -> checked value of a declared type (``1`` for a Real -> ``1.0``).
 * :func:`format_value` -- value -> text that :func:`parse_typed` reads back exactly.
+* :func:`is_finite_number` -- whether a value is a finite Real or Integer (not a bool): a figure.
 
 Errors are :class:`ValueTypeError` (a ``TypeError`` and a ``ValueError``) whose message starts with ``where``.
 This module imports nothing of the project, so FMUs can ship it.
@@ -18,6 +19,7 @@ This module imports nothing of the project, so FMUs can ship it.
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from typing import Any
@@ -65,6 +67,11 @@ def infer_type(value: Any, where: str = "value") -> str:
         return "String"
     raise ValueTypeError(f"cannot map {value!r} ({type(value).__name__}) to an FMI type "
                          f"({', '.join(FMI_TYPES)})", where, None, value)
+
+
+def is_finite_number(value: Any) -> bool:
+    """Whether ``value`` is a finite int or float and not a bool (a summary figure that can be drawn or compared)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _parse_bool(text: str) -> bool:

@@ -12,11 +12,9 @@ import re
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
+from foundation.values import is_finite_number as _is_number
+
 from .plan import CampaignPlan
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _float(text: str) -> float | None:

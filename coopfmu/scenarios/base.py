@@ -8,6 +8,7 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 
 from foundation import params as P
+from foundation.values import is_finite_number
 
 
 class Scenario:
@@ -99,5 +100,4 @@ class Scenario:
 
 def numeric_items(values: Mapping[str, Any], prefix: str = "") -> dict[str, float | int]:
     """``{prefix + key: value}`` for the finite numbers (not bools) in ``values``."""
-    return {f"{prefix}{k}": v for k, v in values.items()
-            if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)}
+    return {f"{prefix}{k}": v for k, v in values.items() if is_finite_number(v)}
