@@ -372,7 +372,7 @@ class FixedStepAlgorithm:
                 call="check",
                 time=t,
                 variable=o.var.name,
-                fmu_messages=list(o.rt.inst.messages)[-20:],
+                fmu_messages=o.rt.inst.recent_messages(),
             )
 
     def _read(self, g: _Group, positions: list[int] | None, m: int) -> None:
@@ -492,7 +492,7 @@ class FixedStepAlgorithm:
         :data:`MAX_STEP_HALVINGS` times deep; else :class:`StepDiscarded`."""
         inst = rt.inst
         where = f"component {rt.name!r} ({rt.comp.model.path.name})"
-        messages = list(inst.messages)[-20:]
+        messages = inst.recent_messages()
         if inst.terminated():
             t_stop = inst.last_successful_time()
             t_stop = t if t_stop is None else t_stop

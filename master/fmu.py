@@ -55,6 +55,8 @@ __all__ = ["VariableInfo", "FmuModel", "FmuInstance", "load_fmu_model", "STATUS_
 STATUS_LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 _DISCARD = STATUS_LABELS.index("DISCARD")
 _CTYPE = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean, "String": fmi2String}
+#: how many of an FMU's last log messages an error and the summary quote
+RECENT_MESSAGES = 20
 
 
 @dataclass
@@ -332,6 +334,10 @@ class FmuInstance:
 
     # -- error handling -------------------------------------------------------
 
+    def recent_messages(self, n: int = RECENT_MESSAGES) -> list[FmuLogMessage]:
+        """The FMU's last ``n`` log messages, oldest first: what an error or the summary quotes."""
+        return list(self.messages)[-n:]
+
     def _fail(self, call: str, exc: BaseException) -> MasterError:
         status = None
         if isinstance(exc, FMICallException):
@@ -348,7 +354,7 @@ class FmuInstance:
             call=call,
             time=self.time,
             status=status,
-            fmu_messages=list(self.messages)[-20:],
+            fmu_messages=self.recent_messages(),
         )
 
     def _call(self, call: str, kind: str, fn: Callable, *args: Any) -> Any:
@@ -397,7 +403,7 @@ class FmuInstance:
                 f"component {self.name!r} ({self.model.path.name}): fmi2Instantiate failed: {e}",
                 component=self.name,
                 call="fmi2Instantiate",
-                fmu_messages=list(self.messages)[-20:],
+                fmu_messages=self.recent_messages(),
             ) from e
         self._instantiated = True
 

@@ -442,7 +442,7 @@ class _Execution:
             ],
             real_time=self.pacer.info,
             fmu_messages={
-                n: [str(m) for m in list(i.messages)[-20:] if m.status != "OK"]
+                n: [str(m) for m in i.recent_messages() if m.status != "OK"]
                 for n, i in instances.items()
                 if any(m.status != "OK" for m in i.messages)
             },
