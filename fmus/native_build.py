@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
+from .c_build import CBuildError, fmi2_include_dir
+
 LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "coopfmu_loader.c"
 CONFIG_NAME = "coopfmu_python.cfg"
 INNER_SUFFIX = "_pythonfmu.so"
@@ -89,11 +91,11 @@ def toolchain() -> Toolchain:
     python_include = include if (include / "Python.h").is_file() else None
     if python_include is None:
         problems.append(f"no Python.h in {include}; install the Python headers (e.g. apt-get install python3-dev)")
-    import fmpy
-    fmi = Path(fmpy.__file__).resolve().parent / "c-code"
-    fmi_include = fmi if (fmi / "fmi2Functions.h").is_file() else None
-    if fmi_include is None:
-        problems.append(f"no FMI 2.0 headers (fmi2Functions.h) in {fmi}; reinstall fmpy")
+    try:
+        fmi_include: Path | None = fmi2_include_dir()
+    except CBuildError as exc:
+        fmi_include = None
+        problems.append(f"{exc}; reinstall fmpy")
     libpython = find_libpython()
     if libpython is None:
         problems.append(f"{sys.executable} has no shared libpython (it is linked statically); build with a "
