@@ -109,7 +109,7 @@ class CircleScenario(Scenario):
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
                  columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
         from .plots import plot_circle_run
-        return plot_circle_run(run_dir, params)
+        return plot_circle_run(run_dir, params, columns)
 
     def describe(self, summary: Mapping[str, Any]) -> list[str]:
         return [f"  {name}: position index {r['position_index_m'] * 1e3:.3f} mm, force index "

@@ -265,15 +265,18 @@ def plot_circle_series(series: Mapping[str, np.ndarray], params: Mapping[str, An
     return [f(series, params, out_dir / name, run_title) for f, name in zip(figures, CIRCLE_FIGURES)]
 
 
-def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None) -> list[Path]:
+def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None,
+                    columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
     """Write ``paths_yz.png``, ``normal_force.png``, ``position_error.png`` and ``joint_velocity.png``
-    into ``run_dir`` from its ``results.csv``.
+    into ``run_dir`` from ``columns`` or its ``results.csv``.
 
     Args:
         run_dir: a run folder holding ``results.csv`` (and optionally ``summary.json``, whose
             controller names the figures).
         params: the run's parameters; the default circle parameters when omitted (a run's
             ``--set`` overrides are not stored with it yet).
+        columns: the run's recorded columns (a run just made has them in memory); read from
+            ``results.csv`` when None.
 
     Returns:
         The written PNG paths.
@@ -283,12 +286,7 @@ def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None) -> l
     """
     run_dir = Path(run_dir)
     csv_path = run_dir / "results.csv"
-    if not csv_path.is_file():
-        raise PlotError(f"{csv_path}: no such file (a run folder holds results.csv)")
-    try:
-        series = read_csv(csv_path)
-    except (ValueError, StopIteration) as exc:
-        raise PlotError(f"{csv_path}: not a readable results CSV: {exc}") from exc
+    series = _read_results(csv_path) if columns is None else columns
     from .mechanics import member_columns  # a container run records mechanics.<component>__<variable>
     series = member_columns(series)
     params = load("circle") if params is None else params
@@ -347,3 +345,12 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Any]], out_path: Path) 
     fig.suptitle(f"Performance indices over the whole run (lower is better; % vs {labels[0]})", fontsize=11)
     fig.tight_layout()
     return _save(fig, out_path)
+
+
+def _read_results(csv_path: Path) -> dict[str, np.ndarray]:
+    if not csv_path.is_file():
+        raise PlotError(f"{csv_path}: no such file (a run folder holds results.csv)")
+    try:
+        return read_csv(csv_path)
+    except (ValueError, StopIteration) as exc:
+        raise PlotError(f"{csv_path}: not a readable results CSV: {exc}") from exc
