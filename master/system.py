@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from foundation.values import ValueTypeError, coerce
+from foundation.values import FMI_TYPES, ValueTypeError, coerce
 
 from .errors import CheckReport
 from .fmu import FmuModel, VariableInfo, load_fmu_model
@@ -72,7 +72,7 @@ from .ssp import ComponentSpec, ConnectionSpec, SystemSpec
 __all__ = ["Component", "Connection", "System", "load_system", "split_name", "GRID_RTOL"]
 
 GRID_RTOL = 1e-9  # relative tolerance for "integer number of steps"
-SUPPORTED_TYPES = ("Real", "Integer", "Boolean", "String")
+SUPPORTED_TYPES = FMI_TYPES  # Enumeration is not supported
 
 
 @dataclass
@@ -339,7 +339,7 @@ def _connection_problem(cs: ConnectionSpec, a: Component, av: VariableInfo, b: C
     """What is wrong with an output -> input link (types, transformation, units), or ``None``."""
     if av.type not in SUPPORTED_TYPES or bv.type not in SUPPORTED_TYPES:
         return (f"connection {cs.label}: type {av.type if av.type not in SUPPORTED_TYPES else bv.type} "
-                f"is not supported (Real, Integer, Boolean, String)")
+                f"is not supported ({', '.join(SUPPORTED_TYPES)})")
     if av.type != bv.type:
         return (f"connection {cs.label}: type mismatch: {a.name}.{av.name} is {av.type}, "
                 f"{b.name}.{bv.name} is {bv.type} (types must be equal)")
