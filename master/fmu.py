@@ -106,7 +106,8 @@ class FmuModel:
         return list(deps)
 
 
-def _unit_of(v: Any) -> str | None:
+def unit_of(v: Any) -> str | None:
+    """The unit of an fmpy ``ScalarVariable``: its own, else its declared type's (``None``: none)."""
     if v.unit:
         return v.unit
     dt = getattr(v, "declaredType", None)
@@ -177,7 +178,7 @@ def _variables(md: Any) -> dict[str, VariableInfo]:
             variability=v.variability,
             initial=v.initial,
             start=v.start,
-            unit=_unit_of(v) if v.type == "Real" else None,
+            unit=unit_of(v) if v.type == "Real" else None,
             description=v.description,
             index=i + 1,
         )

@@ -583,12 +583,10 @@ def _fmu_variables(fmu_path: Path) -> dict[str, tuple[str, str, str | None]]:
     """name -> (causality, type, unit) from an FMU's modelDescription."""
     from fmpy import read_model_description
 
+    from .fmu import unit_of
+
     md = read_model_description(str(fmu_path), validate=False)
-    out: dict[str, tuple[str, str, str | None]] = {}
-    for v in md.modelVariables:
-        unit = v.unit or (v.declaredType.unit if v.declaredType is not None and hasattr(v.declaredType, "unit") else None)
-        out[v.name] = (v.causality, v.type, unit)
-    return out
+    return {v.name: (v.causality, v.type, unit_of(v)) for v in md.modelVariables}
 
 
 def write_ssp(
@@ -626,8 +624,9 @@ def write_ssp(
     if system.system_parameters:
         _write_bindings(sysel, _param_list(system.system_parameters), {})
     elements = etree.SubElement(sysel, _q("ssd", "Elements"))
+    variables = {src: _fmu_variables(src) for src in copies}  # components sharing an FMU read it once
     for comp in system.components:
-        _write_component(elements, comp, copies, connectors)
+        _write_component(elements, comp, copies, variables, connectors)
     if system.connections:
         _write_connections(sysel, system.connections)
     _write_default_experiment(root, system)
@@ -690,10 +689,11 @@ def _write_connectors(cel: etree._Element, conns: list[ConnectorSpec], variables
                 te.set("unit", unit)
 
 
-def _write_component(elements: etree._Element, comp: ComponentSpec, copies: dict[Path, str], connectors: str) -> None:
+def _write_component(elements: etree._Element, comp: ComponentSpec, copies: dict[Path, str],
+                     fmu_variables: Mapping[Path, dict[str, tuple[str, str, str | None]]], connectors: str) -> None:
     """One ``ssd:Component``: connectors, bindings, ``osp:StepSizeHint``, ``cf:UseStartValues``."""
     src = Path(comp.fmu_path or comp.source).resolve()
-    variables = _fmu_variables(src)
+    variables = fmu_variables[src]
     cel = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=copies[src])
     cel.set("type", "application/x-fmu-sharedlibrary")
     conns = _auto_connectors(comp, variables) if connectors == "auto" else list(comp.connectors)
