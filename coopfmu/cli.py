@@ -13,6 +13,7 @@ from typing import Any, Sequence
 from foundation import params as P
 from foundation.values import positive_seconds
 
+from master import ALGORITHMS
 from master.errors import RunInterrupted
 
 from .campaign.plan import CampaignError
@@ -259,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--step-size", type=positive_seconds, default=None,
                      help="SSP systems and FMUs: base step [s], overriding the SSP's osp:FixedStepAlgorithm "
                           "(default: that, else the FMUs' DefaultExperiment stepSize; see master/README.md)")
-    run.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default=None,
+    run.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                      help="master algorithm (default: the scenario's or the SSP's cf:Algorithm, else gauss-seidel)")
     run.add_argument("--real-time", nargs="?", type=positive_seconds, const=1.0, default=None, metavar="FACTOR",
                      help="pace the run to the wall clock (optionally FACTOR times faster); overruns are reported")

@@ -463,7 +463,7 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                 else:
                     report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
     for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
-        for tag, (attribute, field_name, allowed) in _EXPERIMENT_CHOICES.items():
+        for tag, (attribute, field_name, allowed) in _experiment_choices().items():
             if el.tag == _q("cf", tag):
                 value = el.get(attribute)
                 if value not in allowed:
@@ -473,9 +473,12 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                     setattr(spec, field_name, value)
 
 
-#: ``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values)
-_EXPERIMENT_CHOICES = {"Algorithm": ("name", "algorithm", ("gauss-seidel", "jacobi")),
-                       "Feedthrough": ("mode", "feedthrough", ("resolve", "delay"))}
+def _experiment_choices() -> dict[str, tuple[str, str, tuple[str, ...]]]:
+    """``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values),
+    the values being those :mod:`master.algorithm` runs (imported here: it imports this module)."""
+    from .algorithm import ALGORITHMS, FEEDTHROUGH
+
+    return {"Algorithm": ("name", "algorithm", ALGORITHMS), "Feedthrough": ("mode", "feedthrough", FEEDTHROUGH)}
 
 
 def _read_system(root: etree._Element, spec: SystemSpec, where: str, label: Path, report: CheckReport) -> None:
