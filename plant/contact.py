@@ -186,12 +186,11 @@ class ContactModel:
         return dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2), (stick1, stick2)
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
-        """1 where the stick force exceeds ``slip_ratio`` of the Coulomb limit mu lambda (or no contact)."""
-        limit = self.p.slip_ratio * self.p.friction_coefficient * lam
-        return ((stick_force > limit) | (lam <= 0.0)).astype(float)
+        """:meth:`slip_flag` of each contact: lambda [N] and stick force [N] of shape (2,) -> flags (2,)."""
+        return np.array([self.slip_flag(float(l_i), float(s_i)) for l_i, s_i in zip(lam, stick_force)])
 
     def slip_flag(self, lam: float, stick_force: float) -> float:
-        """:meth:`slip_flags` for one contact, on Python floats."""
+        """1 where the stick force [N] exceeds ``slip_ratio`` of the Coulomb limit mu lambda (or no contact)."""
         return 1.0 if (stick_force > self.p.slip_ratio * self.p.friction_coefficient * lam or lam <= 0.0) else 0.0
 
     def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
