@@ -43,9 +43,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from foundation.params import SENSING_MODES, active_squeeze_force_N
-
-FORCE_DIRECTIONS = ("per_robot", "combined")
+from foundation.params import FORCE_DIRECTIONS, SENSING_MODES, active_squeeze_force_N
 
 #: Below this force magnitude (N) the force direction, hence eps in force mode, is undefined.
 MIN_FORCE_FOR_DIRECTION_N = 1e-9

@@ -54,6 +54,11 @@ _RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
     (re.compile(r"excitation_period_s$"), lambda v: v > 0, "> 0 s"),
 ]
 
+#: ``sensing.mode`` of the uncertain-length scenario (seed 002, spec §7.2)
+SENSING_MODES = ("oracle", "force")
+#: ``sensing.force.direction`` of the uncertain-length scenario: the force direction per robot or combined
+FORCE_DIRECTIONS = ("per_robot", "combined")
+
 _CHOICES: dict[str, tuple[str, ...]] = {
     "simulation.amp_mode": ("C", "V"),
     "controller.variant": ("baseline", "proposed"),
@@ -63,8 +68,8 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "cosimulation.feedthrough": ("resolve", "delay"),
     "cosimulation.mechanics": ("separate", "container"),
     # uncertain_length scenario
-    "sensing.mode": ("oracle", "force"),
-    "sensing.force.direction": ("per_robot", "combined"),
+    "sensing.mode": SENSING_MODES,
+    "sensing.force.direction": FORCE_DIRECTIONS,
     "object.inertia_rule": ("slender_rod", "explicit"),
 }
 
@@ -239,9 +244,6 @@ def robot_names(params: Mapping[str, Any]) -> list[str]:
     """Robot names ordered by their ``index`` (A465 = 1, A255 = 2)."""
     return sorted(params["robots"], key=lambda name: params["robots"][name]["index"])
 
-
-#: ``sensing.mode`` of the uncertain-length scenario (seed 002, spec §7.2)
-SENSING_MODES = ("oracle", "force")
 
 
 def active_squeeze_force_N(params: Mapping[str, Any]) -> float:
