@@ -46,8 +46,6 @@ from ...bindings import adapter_bindings
 from .reference import check_parameters, initial_effector_positions_m, step_count
 
 PLANT_FMU, OBJECT_FMU, CTRL_FMU = "EH_Plant.fmu", "EH_Object.fmu", "EH_Ctrl.fmu"
-EH_MODELS = ("EH_Plant", "EH_Object", "EH_Ctrl")
-SSP_NAME = "uncertain_length.ssp"
 
 
 def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
