@@ -62,7 +62,7 @@ def compare_campaign(folder: Path, out: Path | None = None, print_table: bool = 
     in ``out``, default the campaign folder), each run labelled by its parameter values."""
     from coopfmu.compare import compare_runs
 
-    from .store import read_plan, RUNS_FILE
+    from .store import RUNS_FILE, ok_rows, read_plan
 
     folder = Path(folder)
     plan = read_plan(folder)
@@ -70,7 +70,7 @@ def compare_campaign(folder: Path, out: Path | None = None, print_table: bool = 
         rows = list(csv.DictReader(f))
     if print_table:
         print(format_runs_table(plan, rows))
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = ok_rows(rows)
     if not ok:
         raise CampaignError(f"{folder / RUNS_FILE}: no run finished ok, nothing to compare")
     labels = [", ".join(f"{c}={r[c]}" for c in plan.parameter_columns) for r in ok]
