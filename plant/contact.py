@@ -32,7 +32,6 @@ from .sensors import ForceSensor
 
 SIGMA = np.array([-1.0, 1.0])          # contact side: A465 (robot index 1) then A255 (index 2)
 E_X = np.array([1.0, 0.0, 0.0])
-TANGENT = np.array([0.0, 1.0, 1.0])     # diagonal of P_t = I - n n^T for n = +-e_x
 STATE_SIZE = 15
 
 
