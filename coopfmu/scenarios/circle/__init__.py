@@ -24,6 +24,7 @@ from foundation import params as P
 
 from ...compare import COMPARISON_PNG, Index, ScenarioComparison
 from ..base import Scenario, numeric_items
+from .metrics import NAME, scenario_keys
 
 
 def _comparison_figures(summaries, dirs, out: Path) -> list[Path]:
@@ -47,7 +48,7 @@ COMPARISON = ScenarioComparison(
 
 
 class CircleScenario(Scenario):
-    name = "circle"
+    name = NAME
     parameter_file = "circle"
     options = {"controller": "controller.variant", "gains": "controller.gains",
                "feedthrough": "cosimulation.feedthrough", "mechanics": "cosimulation.mechanics"}
@@ -76,12 +77,7 @@ class CircleScenario(Scenario):
         return circle_system(params, fmu_dir)
 
     def run_keys(self, params: Mapping[str, Any], kind: str) -> dict[str, Any]:
-        keys = {"scenario": self.name, "kind": kind, "controller": params["controller"]["variant"],
-                "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"]}
-        if kind == "co-simulation":
-            keys["plant_contact_step_s"] = float(params["cosimulation"]["plant_contact_step_s"])
-            keys["mechanics"] = params["cosimulation"]["mechanics"]
-        return keys
+        return scenario_keys(params, kind)
 
     def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
         from .mechanics import member_columns

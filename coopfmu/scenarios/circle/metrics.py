@@ -15,6 +15,20 @@ from controller import performance as perf
 from foundation.params import robot_names
 from foundation.signals import circle as sig
 
+#: the scenario's one spelling (CLI word, ``summary["scenario"]``)
+NAME = "circle"
+
+
+def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
+    """What every summary of a run carries, also a failed one's: the scenario, the kind of run and its
+    variant (controller, gains, feedthrough; a co-simulation also its plant-contact step and mechanics)."""
+    keys = {"scenario": NAME, "kind": kind, "controller": params["controller"]["variant"],
+            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"]}
+    if kind == "co-simulation":
+        keys["plant_contact_step_s"] = float(params["cosimulation"]["plant_contact_step_s"])
+        keys["mechanics"] = params["cosimulation"]["mechanics"]
+    return keys
+
 
 def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):
     """(position error (N, 3) [m] world frame, force error (N,) [N]) of ``robot`` at every sample."""

@@ -38,7 +38,7 @@ from foundation.params import robot_names
 from foundation.signals import circle as sig
 
 from ...results import CsvRecorder, recorded_run, write_json_atomic
-from .metrics import circle_summary
+from .metrics import circle_summary, scenario_keys
 
 
 class SimulationError(RuntimeError):
@@ -232,8 +232,7 @@ def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_t
     sim = CircleReference(params)
     sim.task.check_reachable(np.arange(sim.sample_count(stop) + 1) * sim.h)
     columns = _columns(sim.robots)
-    base = {"scenario": "circle", "kind": "monolithic-reference", "controller": params["controller"]["variant"],
-            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"],
+    base = {**scenario_keys(params, "monolithic-reference"),
             "stop_time_s": stop, "sample_time_s": sim.h, "internal_step_s": sim.internal_step_s}
     data, wall = recorded_run(out_dir, columns, base, lambda recorder: sim.run(stop, recorder, progress))
     result = ReferenceResult(summary={}, columns=columns, data=data)

@@ -15,7 +15,7 @@ from foundation import params as P
 
 from ...compare import Index, ScenarioComparison
 from ..base import Scenario, numeric_items
-from .metrics import FIGURE_KEYS
+from .metrics import FIGURE_KEYS, NAME
 
 
 def _comparison_figures(summaries, dirs, out: Path) -> list[Path]:
@@ -38,7 +38,7 @@ COMPARISON = ScenarioComparison(
 
 
 class UncertainLengthScenario(Scenario):
-    name = "uncertain-length"
+    name = NAME
     parameter_file = "uncertain_length"
     options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode",
                "feedthrough": "cosimulation.feedthrough"}

@@ -13,6 +13,8 @@ from foundation.params import active_squeeze_force_N
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 
+#: the scenario's one spelling (CLI word, ``summary["scenario"]``)
+NAME = "uncertain-length"
 #: Times (s) at which the summary reports d_hat (nearest grid sample).
 SUMMARY_TIMES_S = (10.0, 20.0, 40.0, 60.0)
 #: the scalar figures of :func:`scenario_summary` (``length_estimate_at_s`` is reported per time)
@@ -28,7 +30,7 @@ def compressed_grasp_length_m(params: Mapping[str, Any]) -> float:
 def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """What every summary of a run carries, also of a failed one: the scenario, the kind of run and its
     inputs."""
-    return {"scenario": "uncertain-length", "kind": kind, "sensing": params["sensing"]["mode"],
+    return {"scenario": NAME, "kind": kind, "sensing": params["sensing"]["mode"],
             "true_length_m": float(params["object"]["true_length_m"]),
             "initial_length_m": float(params["task"]["initial_length_m"]),
             "squeeze_force_n": active_squeeze_force_N(params),

@@ -13,7 +13,7 @@ from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 
 from ...plotting import plt, save_figure as _save
 from ...results import read_csv
-from .metrics import compressed_grasp_length_m
+from .metrics import NAME, compressed_grasp_length_m
 
 #: PNG files written by :func:`plot_uncertain_length_run`, in order
 FIGURES = ("length_estimate.png", "angle_errors.png", "internal_force.png")
@@ -90,7 +90,7 @@ def plot_length_overlay(run_dirs: Sequence[Path], out_path: Path) -> Path:
             if not (summary_path.is_file() and csv_path.is_file()):
                 raise ValueError(f"{run_dir}: a run folder needs summary.json and results.csv")
             summary = json.loads(summary_path.read_text(encoding="utf-8"))
-            if summary.get("scenario") != "uncertain-length":
+            if summary.get("scenario") != NAME:
                 raise ValueError(f"{run_dir}: not an uncertain-length run (scenario {summary.get('scenario')!r})")
             cols = read_csv(csv_path)
             name = column(CTRL, "eh_dhat")
