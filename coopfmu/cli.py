@@ -182,10 +182,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_build(args: argparse.Namespace) -> int:
     from fmus.build import build_all
-    from fmus.native_build import toolchain
-    for problem in toolchain().problems:  # the FMUs then keep pythonfmu's binary (fmus/native_build.py)
-        print(f"coopfmu build: warning: the FMUs will run only inside a Python process: {problem}",
-              file=sys.stderr)
     for name, (path, rebuilt) in build_all(Path(args.out), force=args.force).items():
         print(f"{'built  ' if rebuilt else 'current'} {path}")
     if args.with_c_observer:

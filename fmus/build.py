@@ -19,12 +19,18 @@ import re
 import shutil
 import sys
 import tempfile
+import warnings
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
 from . import native_build
+
+
+class NativeLoaderUnavailable(UserWarning):
+    """The FMUs are built with pythonfmu's binary: this machine cannot compile the native loader."""
+
 
 #: The packages every FMU ships whole: the foundations and everything the adapters import (all below the app).
 REPO_PACKAGES = ("foundation", "plant", "controller", "observer", "fmus")
@@ -313,6 +319,11 @@ def build_all(out_dir: Path | str = "build/fmus", force: bool = False,
         with tempfile.TemporaryDirectory(prefix="coopfmu_native_") as native_dir:
             native = native_build.prepare(Path(native_dir), _ROOT, [b.adapter_module for b in BLOCKS],
                                           REPO_PACKAGES)
+            if native is None:  # said by every builder (coopfmu build, run, sweep), not only the CLI
+                warnings.warn(NativeLoaderUnavailable(
+                    f"{', '.join(b.model_name for b in stale)} keep pythonfmu's linux64 binary and will run only "
+                    f"inside a Python process: {'; '.join(native_build.toolchain().problems)} "
+                    "(see coopfmu doctor, docs/importing.md)"), stacklevel=2)
             for block in stale:
                 result[block.model_name] = (build_block(block, out_dir, digest, native), True)
     return result

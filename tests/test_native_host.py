@@ -236,3 +236,29 @@ def _strip_loader(src: Path, dst: Path, model: str) -> None:
             data = zin.read(item.filename)
             zout.writestr(f"binaries/linux64/{model}.so" if item.filename == inner else item.filename, data)
     assert not native_build.has_loader(dst)
+
+
+_BUILD_WITHOUT_LOADER = """
+import sys, warnings, zipfile
+from pathlib import Path
+from fmus import build, native_build
+native_build.prepare = lambda *args, **kwargs: None   # as on a machine without a C compiler
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    built = build.build_all(Path(sys.argv[1]), force=True,
+                            blocks=[b for b in build.BLOCKS if b.model_name == "CoopfmuVelocityObserver"])
+names = zipfile.ZipFile(built["CoopfmuVelocityObserver"][0]).namelist()
+print("loader layout (pythonfmu binary renamed beside it):", any(n.endswith("_pythonfmu.so") for n in names))
+for w in caught:
+    print(f"{w.category.__name__}: {w.message}")
+"""
+
+
+def test_a_build_without_the_native_loader_says_so(tmp_path):
+    """No silent fallback: every builder (coopfmu build, run, sweep) warns when the FMUs keep pythonfmu's binary."""
+    proc = subprocess.run([sys.executable, "-c", _BUILD_WITHOUT_LOADER, str(tmp_path)], cwd=str(REPO),
+                          capture_output=True, text=True, encoding="utf-8", timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "loader layout (pythonfmu binary renamed beside it): False" in proc.stdout, proc.stdout
+    assert "NativeLoaderUnavailable: CoopfmuVelocityObserver keep pythonfmu's linux64 binary" in proc.stdout, \
+        proc.stdout

@@ -281,3 +281,12 @@ def test_gain_set_choice_and_explicit_override():
         load("circle", ["controller.gains=fast"])
     with pytest.raises(ParameterError, match=r"cosimulation.feedthrough = 'later' is not one of"):
         load("circle", ["cosimulation.feedthrough=later"])
+
+
+def test_the_parameter_choices_of_the_master_are_the_masters():
+    """foundation/ cannot import the master, so it lists the master's algorithm and feedthrough names itself."""
+    from foundation import params as P
+    from master.algorithm import ALGORITHMS, FEEDTHROUGH
+
+    assert P._CHOICES["cosimulation.algorithm"] == ALGORITHMS
+    assert P._CHOICES["cosimulation.feedthrough"] == FEEDTHROUGH
