@@ -132,16 +132,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _fmu_parameter_overrides(target: str, items: Sequence[str]) -> dict[str, Any]:
-    """``--param`` values by ``component.variable``; for a single ``MODEL.fmu`` the items name its variables
-    (the one component is named after the file, :func:`master.ssp.single_fmu_system`)."""
-    prefix = f"{Path(target).stem}." if target.lower().endswith(".fmu") else ""
-    overrides = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise P.ParameterError(f"--param {item!r}: expected {'VAR' if prefix else 'COMPONENT.VAR'}=VALUE")
-        overrides[prefix + key] = P.parse_value(text, key)
-    return overrides
+    """``--param`` values by ``component.variable`` (:func:`master.ssp.parameter_overrides`)."""
+    from foundation.values import ValueTypeError
+    from master.ssp import parameter_overrides
+    try:
+        return parameter_overrides(target, items)
+    except ValueTypeError as exc:
+        raise P.ParameterError(str(exc)) from None
 
 
 def cmd_export_ssp(args: argparse.Namespace) -> int:

@@ -16,11 +16,12 @@ import argparse
 import json
 import sys
 
-from foundation.values import ValueTypeError, parse_literal, positive_seconds
+from foundation.values import ValueTypeError, positive_seconds
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, FEEDTHROUGH, run_system
+from .ssp import parameter_overrides
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,15 +58,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(info, indent=2, default=str) if args.json else format_inspect(info))
         return 0
 
-    overrides = {}
-    for item in args.param:
-        key, eq, text = item.partition("=")
-        if not eq:
-            ap.error(f"--param expects COMPONENT.VAR=VALUE, got {item!r}")
-        try:
-            overrides[key] = parse_literal(text, where=f"--param {key}")
-        except ValueTypeError as e:
-            ap.error(str(e))
+    try:
+        overrides = parameter_overrides(args.system, args.param)
+    except ValueTypeError as e:
+        ap.error(str(e))
     try:
         res = run_system(
             args.system,

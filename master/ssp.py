@@ -82,7 +82,7 @@ from typing import Any, Iterable, Mapping
 
 from lxml import etree
 
-from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_typed
+from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_literal, parse_typed
 
 from .errors import CheckReport
 
@@ -396,6 +396,25 @@ def single_fmu_system(fmu_path: str | os.PathLike) -> SystemSpec:
     name = path.stem
     component = ComponentSpec(name, str(path), use_start_values="all", fmu_path=path)
     return SystemSpec(name=name, components=[component], start_time=start, stop_time=stop, label=str(path))
+
+
+def parameter_overrides(target: str | os.PathLike, items: Iterable[str]) -> dict[str, Any]:
+    """``--param`` items (``COMPONENT.VAR=VALUE``, the value in TOML syntax) as ``{"component.var": value}``,
+    the meaning both command lines give them; for a single ``MODEL.fmu`` an item names one of its variables
+    (``VAR=VALUE``: its one component is named after the file, :func:`single_fmu_system`).
+
+    Raises:
+        ValueTypeError: an item that is not ``NAME=VALUE`` or whose value cannot be parsed, naming it.
+    """
+    prefix = f"{Path(target).stem}." if str(target).lower().endswith(".fmu") else ""
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueTypeError(f"expected {'VAR' if prefix else 'COMPONENT.VAR'}=VALUE", f"--param {item!r}",
+                                 None, item)
+        overrides[prefix + key] = parse_literal(text, where=f"--param {key}")
+    return overrides
 
 
 def read_ssp(path: str | os.PathLike) -> SystemSpec:

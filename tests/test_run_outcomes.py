@@ -208,6 +208,18 @@ def test_run_one_fmu_from_the_command_line_matches_fmpy(fmus, tmp_path):
     np.testing.assert_array_equal(data[:, 2], ref["steps"][:25])
 
 
+def test_both_command_lines_mean_the_same_for_one_fmu(fmus, tmp_path):
+    """``--param VAR=VALUE`` names a variable of a single FMU in ``python -m master run`` as in ``coopfmu run``."""
+    fmu = fmus["cfault"]
+    args = [str(fmu), "--step-size", "0.05", "--stop-time", "2", "--param", "mode=1", "--param", "fail_at=1.23"]
+    for out, command in (("c", ["coopfmu", "run"]), ("m", ["master", "run"])):
+        proc = subprocess.run([sys.executable, "-m", *command, *args, "--out", str(tmp_path / out)],
+                              capture_output=True, text=True, encoding="utf-8", timeout=120)
+        assert proc.returncode == 0, proc.stderr
+    assert summary_of(tmp_path / "m")["status"] == "terminated"  # fail_at reached the FMU: it ended at 1.23 s
+    assert (tmp_path / "m" / "results.csv").read_bytes() == (tmp_path / "c" / "results.csv").read_bytes()
+
+
 @pytest.mark.parametrize("argv,message", [
     (["--real-time", "0"], "--real-time: must be a finite number > 0"),
     (["--step-size", "-0.1"], "--step-size: must be a finite number > 0"),
