@@ -6,6 +6,7 @@ A missing compiler and a failed compilation are different errors: only the first
 """
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import tempfile
@@ -22,7 +23,7 @@ CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", 
 
 
 class CompilerMissing(RuntimeError):
-    """No C compiler on this machine (``gcc``/``cc`` not on PATH)."""
+    """No C compiler on this machine (see :func:`find_c_compiler`)."""
 
 
 class CBuildError(RuntimeError):
@@ -30,12 +31,13 @@ class CBuildError(RuntimeError):
 
 
 def find_c_compiler() -> str:
-    """Path of the C compiler (``$CC`` is not consulted: gcc or cc on PATH)."""
-    for name in ("gcc", "cc"):
+    """Path of the C compiler: ``$CC`` if set (as make and setuptools do), else cc, gcc or clang on PATH."""
+    names = [n for n in (os.environ.get("CC"), "cc", "gcc", "clang") if n]
+    for name in names:
         path = shutil.which(name)
         if path:
             return path
-    raise CompilerMissing("no C compiler: neither gcc nor cc is on PATH")
+    raise CompilerMissing(f"no C compiler: none of {', '.join(names)} is on PATH")
 
 
 def fmi2_include_dir() -> Path:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
-from .c_build import CBuildError, fmi2_include_dir
+from .c_build import CBuildError, CompilerMissing, find_c_compiler, fmi2_include_dir
 
 LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "coopfmu_loader.c"
 CONFIG_NAME = "coopfmu_python.cfg"
@@ -55,11 +55,10 @@ class Toolchain:
 
 
 def _find_compiler() -> str | None:
-    for name in filter(None, (os.environ.get("CC"), "cc", "gcc", "clang")):
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
+    try:
+        return find_c_compiler()
+    except CompilerMissing:
+        return None
 
 
 def find_libpython() -> Path | None:
