@@ -39,6 +39,7 @@ from typing import Any
 from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters
 from foundation.params import active_squeeze_force_N
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
+from plant.planar_object import squeeze_equilibrium_forces_N
 
 from .adapter import Adapter, ExperimentKeys, PortSpec
 
@@ -74,11 +75,10 @@ class EhCtrlAdapter(Adapter):
 
     def configure(self, defaults: dict[str, Any]) -> None:
         # input start values: the squeeze equilibrium at phi_o(0), so outputs before the first exchange are valid
-        squeeze, phi = active_squeeze_force_N(defaults), float(defaults["object"]["angle_initial_rad"])
-        c = (math.cos(phi), math.sin(phi))
+        phi = float(defaults["object"]["angle_initial_rad"])
+        forces = squeeze_equilibrium_forces_N(active_squeeze_force_N(defaults), phi)
         self._input_start = {"eh_phio": phi}
-        self._input_start.update({f(1, a): -squeeze * c[k] for k, a in enumerate(AXES)})
-        self._input_start.update({f(2, a): squeeze * c[k] for k, a in enumerate(AXES)})
+        self._input_start.update({f(i, a): forces[i - 1][k] for i in ROBOTS for k, a in enumerate(AXES)})
 
     def input_ports(self) -> list[PortSpec]:
         return ([PortSpec(f(i, a), "N", f"measured force on end effector {i} from the object, world {a}")

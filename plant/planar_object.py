@@ -131,6 +131,14 @@ def initial_effector_positions_m(params: Mapping[str, Any], squeeze_force_N: flo
     return (p1x + preload_m * c, p1y + preload_m * s), (p2x - preload_m * c, p2y - preload_m * s)
 
 
+def squeeze_equilibrium_forces_N(squeeze_force_N: float, angle_rad: float
+                                 ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Forces on end effectors 1 and 2 from the object (N, W) in the static squeeze equilibrium of
+    :func:`initial_effector_positions_m`: ``f_1 = -F_sq c(phi_o)``, ``f_2 = +F_sq c(phi_o)``."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return (-squeeze_force_N * c, -squeeze_force_N * s), (squeeze_force_N * c, squeeze_force_N * s)
+
+
 class ObjectOutputs(NamedTuple):
     """Outputs at the current state and inputs (the EH_Object FMU outputs)."""
 

@@ -24,7 +24,8 @@ from foundation import params as params_mod
 from coopfmu.scenarios.uncertain_length import reference as scenario
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT
-from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
+from plant.planar_object import (PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m,
+                                 squeeze_equilibrium_forces_N)
 from plant.velocity_effector import VelocityEffectors
 
 TOL_M = 0.002          # spec §9.2: within +-2 mm after 60 s
@@ -384,3 +385,23 @@ def test_runtime_failures_raise_naming_the_time():
     with pytest.raises(FloatingPointError, match=r"t = \d+\.\d+ s"):
         for k in range(200):
             obj.step(k * 0.009, 0.009)
+
+
+def test_initial_effector_positions_hold_the_squeeze_equilibrium():
+    """The EH blocks start in the static squeeze equilibrium: the object's grasp springs, with the effectors at
+    initial_effector_positions_m and everything at rest, exert exactly the forces EH_Ctrl takes as its
+    inputs' start values (squeeze_equilibrium_forces_N), at an oblique object angle."""
+    squeeze_N, phi = 5.0, 0.3
+    params = params_mod.load("uncertain_length", {"object.angle_initial_rad": phi})
+    p1, p2 = initial_effector_positions_m(params, squeeze_N)
+    obj = PlanarGraspedObject(PlanarObjectParameters.from_scenario(params),
+                              centre_m=params["object"]["centre_initial_m"], angle_rad=phi)
+    obj.set_effectors(p1, (0.0, 0.0), p2, (0.0, 0.0))
+    out = obj.outputs()
+    (f1, f2) = squeeze_equilibrium_forces_N(squeeze_N, phi)
+    # each force is k_g times a difference of coordinates of size |p|: a few roundings of k_g |p| eps
+    k_g = params["object"]["grasp_stiffness_N_per_m"]
+    tol = 8 * np.finfo(float).eps * k_g * max(abs(v) for v in (*p1, *p2, 1.0))
+    np.testing.assert_allclose(out.force1_N, f1, rtol=0, atol=tol)
+    np.testing.assert_allclose(out.force2_N, f2, rtol=0, atol=tol)
+    assert out.internal_force_N == pytest.approx(squeeze_N, abs=tol)  # compressed by F_sq, no net force
