@@ -140,10 +140,6 @@ class ArmPlant:
         self.command_V = np.zeros(3)
         self.contact_force_N = np.zeros(3)
 
-    def initialize_at_tip(self, tip_position_m: np.ndarray) -> None:
-        """Start at rest with the tool tip at ``tip_position_m`` and gravity-balancing currents."""
-        self.state = self.dynamics.gravity_balanced_state(self.dynamics.robot.ik(tip_position_m))
-
     def step(self, dt: float) -> None:
         n = substep_count(dt, self.internal_step_s, f"plant {self.name}")
         h = dt / n

@@ -124,10 +124,22 @@ def test_plot_circle_run_errors_name_the_file(tmp_path, params):
         plots.plot_circle_run(run, params)
 
 
-def test_plot_comparison_writes_png(tmp_path):
+def test_plot_comparison_draws_the_indices_and_their_changes(tmp_path, monkeypatch):
+    """The bars are the summaries' indices (position in mm, force in N), labelled with the change from the
+    first run; read back from the figure before it is saved."""
+    drawn = {}
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, path: (drawn.setdefault("fig", fig), save(fig, path))[1])
     out = plots.plot_comparison({"baseline": circle_summary("baseline", 0.003, 0.4),
                                  "proposed": circle_summary("proposed", 0.002, 0.2)}, tmp_path / "c.png")
     assert_png(out)
+    position_ax, force_ax = drawn["fig"].axes
+    for ax, (base, prop) in ((position_ax, (3.0, 2.0)), (force_ax, (0.4, 0.2))):
+        heights = [bar.get_height() for bar in ax.patches]
+        assert heights == pytest.approx([base, base, prop, prop], rel=1e-12)   # two robots per run
+        labels = [t.get_text() for t in ax.texts]
+        change = f"({100.0 * (prop - base) / base:+.0f} %)"
+        assert labels.count(f"{prop:.3g}\n{change}") == 2 and labels.count(f"{base:.3g}") == 2, labels
 
 
 # --- comparison ---------------------------------------------------------------------------------------
