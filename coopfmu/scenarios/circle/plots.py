@@ -91,6 +91,13 @@ def _error_axes(ax, params: Mapping[str, Any], t: np.ndarray, min_half_span: flo
     ax.grid(True, alpha=0.3)
 
 
+def _save_time_figure(fig, out_path: Path, run_title: str | None, what: str, params: Mapping[str, Any]) -> Path:
+    """Title a figure drawn against time (with the motion band's note), lay it out and save it."""
+    fig.suptitle(_title(run_title, what) + "\n" + _motion_note(params), fontsize=11)
+    fig.tight_layout()
+    return _save(fig, out_path)
+
+
 def _title(run_title: str | None, what: str) -> str:
     return f"{what} — {run_title}" if run_title else what
 
@@ -177,10 +184,7 @@ def plot_normal_force(series: Mapping[str, np.ndarray], params: Mapping[str, Any
                          fontsize=9)
         _shade_motion(top, params, t)
         top.grid(True, alpha=0.3)
-    fig.suptitle(_title(run_title, "Normal force at the grasp faces") + "\n" + _motion_note(params),
-                 fontsize=11)
-    fig.tight_layout()
-    return _save(fig, out_path)
+    return _save_time_figure(fig, out_path, run_title, "Normal force at the grasp faces", params)
 
 
 def plot_position_error(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
@@ -202,10 +206,7 @@ def plot_position_error(series: Mapping[str, np.ndarray], params: Mapping[str, A
             ax.set_ylabel("tool-tip position error [mm]")
         ax.set_title(rf"{r}: RMS $\|x - x_d\|$ = {perf.l2_index(e_mm):.3f} mm", fontsize=10)
         ax.legend(fontsize=8)
-    fig.suptitle(_title(run_title, r"Tool-tip position error $x - x_d$ (world frame)") + "\n"
-                 + _motion_note(params), fontsize=11)
-    fig.tight_layout()
-    return _save(fig, out_path)
+    return _save_time_figure(fig, out_path, run_title, r"Tool-tip position error $x - x_d$ (world frame)", params)
 
 
 def plot_joint_velocity(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
@@ -237,10 +238,7 @@ def plot_joint_velocity(series: Mapping[str, np.ndarray], params: Mapping[str, A
         for j in range(4):
             _shade_motion(axes[j, k], params, t)
             axes[j, k].grid(True, alpha=0.3)
-    fig.suptitle(_title(run_title, "Joint velocity: true vs observer estimate") + "\n"
-                 + _motion_note(params), fontsize=11)
-    fig.tight_layout()
-    return _save(fig, out_path)
+    return _save_time_figure(fig, out_path, run_title, "Joint velocity: true vs observer estimate", params)
 
 
 def _clip_initial_transient(ax, t: np.ndarray, values: np.ndarray, unit: str, settle_s: float = 0.5) -> None:
