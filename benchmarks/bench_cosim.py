@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 from foundation.signals import circle as sig
-from foundation import params as P
 from coopfmu.cosim import run_cosim
 from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.circle.reference import run_reference
@@ -42,14 +41,14 @@ def main() -> None:
         if args.stiffness is not None:
             base.update({"object.normal_stiffness_N_per_m": args.stiffness,
                          "object.tangential_stiffness_N_per_m": args.stiffness})
-        params = P.load(overrides=base)
+        params = get_scenario("circle").load_params(base)
         t0 = time.perf_counter()
         reference = run_reference(params, stop_time_s=args.stop_time)
         ref_wall = time.perf_counter() - t0
         print(f"circle, {args.controller}, {args.stop_time} s simulated")
         print(f"reference:      wall {ref_wall:7.2f} s   real-time factor {args.stop_time / ref_wall:6.2f}")
         for exchange, algorithm in [(e, a) for e in args.exchange for a in args.algorithm]:
-            p = P.load(overrides={**base, "cosimulation.plant_contact_step_s": exchange})
+            p = get_scenario("circle").load_params({**base, "cosimulation.plant_contact_step_s": exchange})
             t0 = time.perf_counter()
             cosim = run_cosim(get_scenario("circle"), p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
                                      algorithm=algorithm, progress=False, plots=False)
@@ -58,8 +57,8 @@ def main() -> None:
             print(f"co-simulation ({cosim.summary['algorithm']}, exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "
                   f"{args.stop_time / wall:6.2f}   ratio to reference {wall / ref_wall:5.2f}   "
                   f"FMU calls {calls} ({calls / max(cosim.summary['steps'], 1):.0f} per 9 ms step)")
-            for robot in P.robot_names(p):
-                i = p["robots"][robot]["index"]
+            for robot in p.robot_names:
+                i = p.robot(robot).index
                 lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
                 tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
                 d_lam = cosim.columns[lam] - reference.series[lam]

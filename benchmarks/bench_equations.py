@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from foundation.params import load  # noqa: E402
+from coopfmu.scenarios import get_scenario  # noqa: E402
 
 FILES = {"contact": ("plant/contact.py", "plant"), "hybrid": ("controller/hybrid.py", "controller")}
 
@@ -55,7 +55,7 @@ def load_at_revision(rev: str, key: str, folder: Path):
 
 def contact_cases(contact_module, params):
     """(model, [(state, tips_x, tips_v)]) visiting stick, Coulomb-limited slide and separation."""
-    model = contact_module.ContactModel(contact_module.ContactParams.from_params(params))
+    model = contact_module.ContactModel(params.contact.object)
     state0, tips0 = model.initial_state()
     rng = np.random.default_rng(8)
     cases = []
@@ -79,7 +79,7 @@ def controller_cases(hybrid_module, params_by_variant):
     rng = np.random.default_rng(9)
     for variant, params in params_by_variant.items():
         for name in ("A465", "A255"):
-            ctrl = hybrid_module.HybridController(params, name)
+            ctrl = hybrid_module.HybridController(params.robot(name).controller)
             ctrl.dF_N_s = 0.05 * rng.normal()
             ctrls.append(ctrl)
             for t in (0.3, 2.0, 5.5, 9.1):
@@ -129,15 +129,15 @@ def controller_results(ctrls, cases) -> np.ndarray:
 
 def whole_run_times(versions: dict, params_by_variant: dict, runs: int) -> dict:
     """{label: {variant: (median CPU s, median wall s)}} of alternating reference runs with each version's
-    ContactModel, ContactParams and HybridController in ``coopfmu.scenarios.circle.reference``."""
+    ContactModel and HybridController in ``coopfmu.scenarios.circle.reference``."""
     import coopfmu.scenarios.circle.reference as reference
-    names = ("ContactModel", "ContactParams", "HybridController")
+    names = ("ContactModel", "HybridController")
     saved = tuple(getattr(reference, n) for n in names)
     samples = {label: {v: [] for v in params_by_variant} for label in versions}
     try:
         for _ in range(runs):
             for label, (contact, hybrid) in versions.items():
-                for name, cls in zip(names, (contact.ContactModel, contact.ContactParams, hybrid.HybridController)):
+                for name, cls in zip(names, (contact.ContactModel, hybrid.HybridController)):
                     setattr(reference, name, cls)
                 for variant, params in params_by_variant.items():
                     cpu0, wall0 = time.thread_time(), time.perf_counter()
@@ -168,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     import controller.hybrid as hybrid_now
     import plant.contact as contact_now
 
-    params_by_variant = {v: load("circle", {"controller.variant": v}) for v in ("baseline", "proposed")}
+    params_by_variant = {v: get_scenario("circle").load_params({"controller.variant": v})
+                         for v in ("baseline", "proposed")}
     versions = {"this tree": (contact_now, hybrid_now)}
     with tempfile.TemporaryDirectory() as folder:
         if args.against:

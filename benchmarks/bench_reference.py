@@ -35,7 +35,7 @@ import pinocchio as pin  # noqa: E402
 import coopfmu.scenarios.circle.reference as reference  # noqa: E402
 from controller.hybrid import HybridController  # noqa: E402
 from controller.trajectory import CircleTask  # noqa: E402
-from foundation.params import load  # noqa: E402
+from coopfmu.scenarios import get_scenario  # noqa: E402
 from observer.velocity import VelocityObserver  # noqa: E402
 from plant.arm import ArmDynamics  # noqa: E402
 from plant.contact import ContactModel  # noqa: E402
@@ -225,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     cost = wrapper_cost_s() if not args.no_breakdown else {}
     for controller in ("baseline", "proposed"):
-        params = load("circle", {"controller.variant": controller})
+        params = get_scenario("circle").load_params({"controller.variant": controller})
         stop = float(args.stop_time if args.stop_time is not None else params["cell"]["stop_time_s"])
         h = params["cell"]["sample_time_s"]
         n_sub = max(1, math.ceil(h / params["simulation"]["internal_step_s"] * (1.0 - 1e-9)))

@@ -38,12 +38,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from foundation.params import FORCE_DIRECTIONS, SENSING_MODES, active_squeeze_force_N
+from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Typed, param
+
+#: how the robots sense the object angle (spec §7.5): the simulated phi_o, or the direction of the forces
+SENSING_MODES = ("oracle", "force")
+#: force sensing: the direction of c_o from each robot's own force, or from the difference f_2 - f_1
+FORCE_DIRECTIONS = ("per_robot", "combined")
 
 #: Below this force magnitude (N) the force direction, hence eps in force mode, is undefined.
 MIN_FORCE_FOR_DIRECTION_N = 1e-9
@@ -164,86 +169,32 @@ def sensed_object_angles_rad(mode: str, object_angle_rad: float | None, force1_N
 
 
 @dataclass(frozen=True)
-class AdaptiveLengthParameters:
-    """Parameters of both robots' laws and the central adaptation (spec §7.2–§7.5).
+class AdaptiveLengthParameters(Typed):
+    """Parameters of both robots' laws and the central adaptation (spec §7.2–§7.5); defaults: the seed-002
+    scenario (``foundation/data/uncertain_length.toml``). Pairs are (robot 1, robot 2)."""
 
-    Attributes:
-        k_p_m_per_N_s: ``(k_p,1, k_p,2)`` force-feedback gains, m/(N s).
-        k_eps_per_s: ``(k_eps,1, k_eps,2)`` angular-error gains, 1/s.
-        gamma_per_rad_m2: adaptation gain ``gamma = k_delta``, 1/(rad m^2).
-        excitation_amplitude_rad_per_s: amplitude of ``dphi_o^d/dt`` (rad/s).
-        excitation_period_s: its period (s).
-        translation_speed_m_per_s: ``v_o^d`` along ``n(c_o)`` (m/s).
-        initial_length_m: ``d_hat(0)`` (m), > 0.
-        initial_angle_estimates_rad: ``(phi_hat_1(0), phi_hat_2(0))``.
-        sensing_mode: ``"oracle"`` or ``"force"``.
-        squeeze_force_N: ``F_sq >= 0``; ``f^d = -F_sq``. Must be > 0 in force mode.
-        force_direction: ``"per_robot"`` or ``"combined"`` (force mode only).
-    """
+    k_p_m_per_N_s: tuple[float, float] = param((0.002, 0.002), "force-feedback gain k_p,i per robot", POSITIVE)
+    k_eps_per_s: tuple[float, float] = param((1.0, 1.0), "angular-error gain k_eps,i per robot", POSITIVE)
+    gamma_per_rad_m2: float = param(200.0, "adaptation gain gamma = k_delta of delta_hat", POSITIVE)
+    excitation_amplitude_rad_per_s: float = param(0.061086523819801536, "amplitude A of the excitation "
+                                                  "dphi_o^d/dt = A sin(2 pi t / T)")
+    excitation_period_s: float = param(20.0, "period T of the excitation", POSITIVE)
+    initial_length_m: float = param(0.7, "d_hat(0), the initial length estimate (delta_hat = 1 / d_hat)", POSITIVE)
+    translation_speed_m_per_s: float = param(0.0, "desired object speed v_o^d along n(c_o)")
+    initial_angle_estimates_rad: tuple[float, float] = param((0.0, 0.0), "phi_hat_1(0), phi_hat_2(0): initial "
+                                                             "object-angle estimates")
+    sensing_mode: str = param("oracle", "oracle: eps_i from the simulated phi_o; force: from the force "
+                                        "direction", choices=SENSING_MODES)
+    squeeze_force_N: float = param(0.0, "F_sq, the desired internal force (f^d = -F_sq); > 0 with force sensing",
+                                   NON_NEGATIVE)
+    force_direction: str = param("per_robot", "force sensing: c_o from each robot's force or from f_2 - f_1",
+                                 choices=FORCE_DIRECTIONS)
 
-    k_p_m_per_N_s: tuple[float, float]
-    k_eps_per_s: tuple[float, float]
-    gamma_per_rad_m2: float
-    excitation_amplitude_rad_per_s: float
-    excitation_period_s: float
-    initial_length_m: float
-    translation_speed_m_per_s: float = 0.0
-    initial_angle_estimates_rad: tuple[float, float] = (0.0, 0.0)
-    sensing_mode: str = "oracle"
-    squeeze_force_N: float = 0.0
-    force_direction: str = "per_robot"
-
-    def __post_init__(self) -> None:
-        def finite(name: str, value: float) -> None:
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise ValueError(f"{name} must be a finite number, got {value!r}")
-
-        for name in ("k_p_m_per_N_s", "k_eps_per_s", "initial_angle_estimates_rad"):
-            pair = getattr(self, name)
-            if len(pair) != 2:
-                raise ValueError(f"{name} needs one value per robot (2), got {pair!r}")
-            object.__setattr__(self, name, (float(pair[0]), float(pair[1])))
-            for i, v in enumerate(getattr(self, name)):
-                finite(f"{name}[{i}]", v)
-        for name in ("gamma_per_rad_m2", "excitation_amplitude_rad_per_s", "excitation_period_s",
-                     "translation_speed_m_per_s", "initial_length_m", "squeeze_force_N"):
-            finite(name, getattr(self, name))
-        for name in ("k_p_m_per_N_s", "k_eps_per_s"):
-            if min(getattr(self, name)) <= 0.0:
-                raise ValueError(f"{name} must be > 0 for both robots, got {getattr(self, name)!r}")
-        if self.gamma_per_rad_m2 <= 0.0:
-            raise ValueError(f"gamma_per_rad_m2 must be > 0, got {self.gamma_per_rad_m2!r}")
-        if self.excitation_period_s <= 0.0:
-            raise ValueError(f"excitation_period_s must be > 0 s, got {self.excitation_period_s!r}")
-        if self.initial_length_m <= 0.0:
-            raise ValueError(f"initial_length_m must be > 0 m (d_hat = 1/delta_hat), got {self.initial_length_m!r}")
-        if self.squeeze_force_N < 0.0:
-            raise ValueError(f"squeeze_force_N must be >= 0 N (f^d = -squeeze_force_N), got {self.squeeze_force_N!r}")
-        if self.sensing_mode not in SENSING_MODES:
-            raise ValueError(f"sensing_mode must be one of {SENSING_MODES}, got {self.sensing_mode!r}")
-        if self.force_direction not in FORCE_DIRECTIONS:
-            raise ValueError(f"force_direction must be one of {FORCE_DIRECTIONS}, got {self.force_direction!r}")
+    def check_consistency(self) -> None:
         if self.sensing_mode == "force" and self.squeeze_force_N == 0.0:
-            raise ValueError("squeeze_force_N must be > 0 N with sensing_mode 'force': at zero internal force "
-                             "the force direction, hence the angular error, is undefined")
-
-    @classmethod
-    def from_scenario(cls, params: Mapping[str, Any]) -> "AdaptiveLengthParameters":
-        """From the scenario parameters (``controller.gains``, ``task``, ``sensing``).
-
-        Raises:
-            ValueError: naming the field (e.g. ``squeeze_force_N`` with force sensing at zero squeeze).
-        """
-        gains, task, sensing = params["controller"]["gains"], params["task"], params["sensing"]
-        return cls(
-            k_p_m_per_N_s=tuple(gains["k_p_m_per_N_s"]), k_eps_per_s=tuple(gains["k_eps_per_s"]),
-            gamma_per_rad_m2=gains["gamma_per_rad_m2"],
-            excitation_amplitude_rad_per_s=task["excitation_amplitude_rad_per_s"],
-            excitation_period_s=task["excitation_period_s"], initial_length_m=task["initial_length_m"],
-            translation_speed_m_per_s=task["translation_speed_m_per_s"],
-            initial_angle_estimates_rad=tuple(task["initial_angle_estimates_rad"]),
-            sensing_mode=sensing["mode"], squeeze_force_N=active_squeeze_force_N(params),
-            force_direction=sensing["force"]["direction"])
+            raise FieldError("squeeze_force_N", self.squeeze_force_N, "must be > 0 N with sensing_mode 'force' (force "
+                             "sensing needs a squeeze > 0: at zero internal force the force direction, hence the "
+                             "angular error, is undefined)")
 
     @property
     def desired_force_N(self) -> float:
@@ -267,6 +218,15 @@ class ControllerOutputs(NamedTuple):
     psi_m_s: float                                 #: closed-form psi
     interaction_force_N: float                     #: closed-form f (> 0 compressed)
     rotation_rate_rad_s: float                     #: dphi_o^d/dt
+
+    def signals(self) -> dict[str, object]:
+        """The outputs EH_Ctrl and the reference record, keyed as
+        :data:`foundation.signals.uncertain_length.CTRL_OUTPUTS`."""
+        return {"vr1": self.reference_velocity1_m_s, "vr2": self.reference_velocity2_m_s,
+                "eh_phihat1": self.angle_estimates_rad[0], "eh_phihat2": self.angle_estimates_rad[1],
+                "eh_eps1": self.angle_errors_rad[0], "eh_eps2": self.angle_errors_rad[1],
+                "eh_delta_hat": self.delta_hat_per_m, "eh_dhat": self.length_estimate_m, "eh_psi": self.psi_m_s,
+                "eh_fint_model": self.interaction_force_N, "eh_rate_d": self.rotation_rate_rad_s}
 
 
 class AdaptiveLengthController:

@@ -30,14 +30,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from controller.trajectory import CircleTask
-from plant.motor import MotorParams, Motors
-from plant.robot import RobotModel, RobotParams
+from controller.trajectory import CircleTask, CircleTaskParams
+from foundation.typed import NON_NEGATIVE, POSITIVE, Typed, group, param
+from plant.motor import MotorParams, Motors, amp_mode_param
+from plant.robot import RigidBodyParams, RobotModel, RobotParams, gravity_param, robot_model
 
 N_JOINTS = 3
 VARIANTS = ("baseline", "proposed")
@@ -46,23 +46,48 @@ CORIOLIS_ARGS = ("qr", "qo")
 
 
 @dataclass(frozen=True)
-class HybridGains:
-    """Controller gains of one robot (spec §5.6)."""
+class HybridGains(Typed):
+    """Controller gains of one robot (spec §5.6); defaults: the A465's G-nominal."""
 
-    Lambda_per_s: float           # lambda_q of Lambda = lambda_q I
-    K_R_N_m_s_per_rad: np.ndarray   # diagonal of K_R, (3,)
-    xi_m_per_N_s2: float
-    beta_per_s: float
-    k_F_per_s: float
-    K_T_N: float                # proposed controller only
-    mu_T_per_N_s: float
+    Lambda_per_s: float = param(20.0, "tangential position gain lambda_q of Lambda = lambda_q I", POSITIVE)
+    K_R_N_m_s_per_rad: tuple[float, float, float] = param((36.0, 45.0, 30.0), "diagonal of the damping gain K_R "
+                                                          "on s_o", POSITIVE)
+    xi_m_per_N_s2: float = param(0.004, "force-integral gain xi in the nominal reference", POSITIVE)
+    beta_per_s: float = param(10.0, "constraint-position gain beta", POSITIVE)
+    k_F_per_s: float = param(3.0, "force-integral gain k_F in the torque", POSITIVE)
+    K_T_N: float = param(5.0, "tanh force gain K_T (proposed controller only)", NON_NEGATIVE)
+    mu_T_per_N_s: float = param(2.0, "tanh slope mu_T (proposed controller only)", POSITIVE)
 
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str) -> "HybridGains":
-        g = params["robots"][name]["gains"]
-        return cls(Lambda_per_s=float(g["Lambda_per_s"]), K_R_N_m_s_per_rad=np.array(g["K_R_N_m_s_per_rad"], float),
-                   xi_m_per_N_s2=float(g["xi_m_per_N_s2"]), beta_per_s=float(g["beta_per_s"]), k_F_per_s=float(g["k_F_per_s"]),
-                   K_T_N=float(g["K_T_N"]), mu_T_per_N_s=float(g["mu_T_per_N_s"]))
+
+@dataclass(frozen=True)
+class HybridLaw(Typed):
+    """Which control law and nominal model (spec §5.4-§5.7)."""
+
+    variant: str = param("proposed", "baseline (eq. 5.6) or proposed (eq. 5.7, with the tanh force term)",
+                         choices=VARIANTS)
+    tanh_variant: str = param("add", "how the tanh term enters the proposed law (spec §5.5)", choices=TANH_VARIANTS)
+    coriolis_arg: str = param("qr", "velocity in C(q, v_c) q_r_dot: q_r_dot or q_o_dot (spec §5.4)",
+                              choices=CORIOLIS_ARGS)
+    model_scale: float = param(1.0, "mass, inertia and friction factor of the nominal model (robustness tests)",
+                               POSITIVE)
+
+
+@dataclass(frozen=True)
+class HybridControllerParams(Typed):
+    """Everything the controller of one robot is built from (defaults: the A465 in the seed-000 task)."""
+
+    robot: RobotParams = group(RobotParams(), "nominal geometry, masses and friction of the arm")
+    motor: MotorParams = group(MotorParams(), "nominal motor constants (the drive inversion)")
+    gains: HybridGains = group(HybridGains(), "controller gains")
+    law: HybridLaw = group(HybridLaw(), "control law")
+    task: CircleTaskParams = group(CircleTaskParams(), "the task: object, circle, squeeze")
+    gravity_m_per_s2: float = gravity_param("gravity acceleration g0 of the nominal model")
+    amp_mode: str = amp_mode_param()
+    label: str = param("A465", "name of the robot (its references and messages)")
+
+    def kinematic_model(self) -> RobotModel:
+        """The arm's model for the task's references (unscaled: only its kinematics are used)."""
+        return robot_model(self.label, self.robot, self.motor, self.gravity_m_per_s2)
 
 
 class ScalarConstraint:
@@ -142,44 +167,37 @@ class ControllerOutput:
     delta_p_m: float              # phi(x) - p_d
     normal_force_cmd_N: float     # f_n: the normal force the feed-forward presses with
 
+    def signals(self) -> dict[str, object]:
+        """The outputs the controller's FMU and the reference record, keyed as
+        :data:`foundation.signals.circle.CONTROLLER_OUTPUTS`."""
+        return {"u": self.u_V, "qrdd": self.qrdd_rad_s2, "xd": self.x_d_m, "lambda_d": self.lambda_d_N,
+                "dF": self.dF_N_s, "tau_cmd": self.tau_cmd_N_m, "usat": self.usat}
+
 
 class HybridController:
-    """Hybrid force/position controller of robot ``name`` (``"A465"`` or ``"A255"``).
-
-    Reads from ``params``: the robot's gains, ``controller.variant``, ``controller.tanh_variant``,
-    ``controller.coriolis_arg``, ``controller.model_scale`` (mass, inertia and friction factor of the
-    nominal model), ``simulation.amp_mode`` and the task (§4).
+    """Hybrid force/position controller of the robot ``params.label`` (``"A465"`` or ``"A255"``).
 
     State layout (``get_state``): ``[dF (N s)]``, initially 0.
 
     Args:
-        params: nested parameters from :func:`foundation.params.load`.
-        name: robot name.
-        task: the shared task description; built from ``params`` when omitted (pass one built from the
-            same ``params`` to share it between the two controllers).
+        params: gains, law, nominal model (scaled by ``params.law.model_scale``), drive and task.
+        task: the task shared with the other robots' controllers (it holds the robot ``params.label``);
+            built for this robot alone when omitted.
     """
 
-    def __init__(self, params: Mapping[str, Any], name: str, task: CircleTask | None = None):
-        if name not in params["robots"]:
-            raise KeyError(f"unknown robot {name!r} (known: {sorted(params['robots'])})")
-        ctrl = params["controller"]
+    def __init__(self, params: HybridControllerParams, task: CircleTask | None = None):
+        name = params.label
+        law = params.law
         self.name = name
-        self.variant = str(ctrl["variant"])
-        self.tanh_variant = str(ctrl["tanh_variant"])
-        self.coriolis_arg = str(ctrl["coriolis_arg"])
-        self.model_scale = float(ctrl["model_scale"])
-        for label, value, choices in (("variant", self.variant, VARIANTS),
-                                      ("tanh_variant", self.tanh_variant, TANH_VARIANTS),
-                                      ("coriolis_arg", self.coriolis_arg, CORIOLIS_ARGS)):
-            if value not in choices:
-                raise ValueError(f"controller.{label} = {value!r} is not one of {choices}")
-        if not self.model_scale > 0.0:
-            raise ValueError(f"controller.model_scale must be > 0, got {self.model_scale!r}")
-
-        self.gains = HybridGains.from_params(params, name)
-        self.model = RobotModel(RobotParams.from_params(params, name).scaled(self.model_scale))
-        self.motors = Motors(MotorParams.from_params(params, name), mode=str(params["simulation"]["amp_mode"]))
-        self.task = task if task is not None else CircleTask(params)
+        self.variant = law.variant
+        self.tanh_variant = law.tanh_variant
+        self.coriolis_arg = law.coriolis_arg
+        self.model_scale = law.model_scale
+        self.gains = params.gains
+        self.model = RobotModel(RigidBodyParams.of(name, params.robot, params.motor, params.gravity_m_per_s2)
+                                .scaled(self.model_scale))
+        self.motors = Motors(params.motor, mode=params.amp_mode)
+        self.task = task if task is not None else CircleTask(params.task, {name: params.kinematic_model()})
         self.face_point_m, self.face_normal = self.task.face(name)
         self.lambda_d_N = self.task.squeeze_force_N
         self.p_d_m = self.task.constraint_desired_m

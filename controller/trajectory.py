@@ -15,20 +15,20 @@ All positions are in the world frame W [m]; joint references in rad, rad/s, rad/
 
 Example::
 
-    params = foundation.params.load("circle")
-    task = CircleTask(params)
-    task.check_reachable()                     # raises InverseKinematicsError before a run
+    task = CircleTask(CircleTaskParams(), {"A465": model})   # model: a plant.robot.RobotModel
+    task.check_reachable([0.0, 0.009, 0.018])  # raises InverseKinematicsError before a run
     ref = task.robot_reference("A465", 2.5)    # ref.q_d, ref.qd_dot, ...
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, NamedTuple
+from dataclasses import dataclass
+from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from foundation.params import robot_names
-from plant.robot import InverseKinematicsError, RobotModel, robot_models
+from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Typed, param
+from plant.robot import InverseKinematicsError, RobotModel
 
 FULL_TURN_RAD = 2.0 * math.pi
 _E_X = np.array([1.0, 0.0, 0.0])
@@ -78,43 +78,54 @@ def quintic_path_angle(t_s: float, start_time_s: float, end_time_s: float,
     return PathAngle(omega, omega_dot, omega_ddot)
 
 
+@dataclass(frozen=True)
+class CircleTaskParams(Typed):
+    """The circle task of spec §4 as the controllers know it (defaults: the seed-000 task)."""
+
+    squeeze_force_N: float = param(10.0, "lambda_d, the desired squeeze of each robot", NON_NEGATIVE)
+    start_time_s: float = param(1.0, "t_i, start of the circle motion")
+    end_time_s: float = param(11.0, "t_f, end of the circle motion")
+    circle_radius_m: float = param(0.05, "r_c, radius of the circle in the y-z plane", POSITIVE)
+    controller_stiffness_estimate_N_per_m: float = param(2.0e4, "k_n hat, the contact stiffness the controllers "
+                                                         "assume (p_d = -lambda_d / k_n hat)", POSITIVE)
+    grasp_length_m: float = param(0.311, "L_g, distance between the two grasped faces", POSITIVE)
+    centre_initial_m: tuple[float, float, float] = param((0.6555, 0.0, 0.400), "object centre x_o0 at t = 0, "
+                                                         "world frame")
+
+    def check_consistency(self) -> None:
+        if not self.start_time_s < self.end_time_s:
+            raise FieldError("start_time_s", self.start_time_s, "must be <", ("end_time_s",))
+
+
 class CircleTask:
-    """The circle task of spec §4 for all robots of a parameter set.
+    """The circle task of spec §4 for the robots of ``models``.
 
     Args:
-        params: nested parameters from :func:`foundation.params.load`.
-        models: kinematic models keyed by robot name; built from ``params`` when omitted. Only their
-            kinematics are used, so a mass-scaled nominal model gives the same references.
+        params: the task.
+        models: kinematic models keyed by robot name (the order of the robots). Only their kinematics are
+            used, so a mass-scaled nominal model gives the same references. Robot ``name`` grasps the face
+            on the side of its base.
     """
 
-    def __init__(self, params: Mapping[str, Any], models: Mapping[str, RobotModel] | None = None):
-        task = params["task"]
-        obj = params["object"]
-        self.start_time_s = float(task["start_time_s"])
-        self.end_time_s = float(task["end_time_s"])
-        self.circle_radius_m = float(task["circle_radius_m"])
-        self.squeeze_force_N = float(task["squeeze_force_N"])
-        self.stiffness_estimate_N_per_m = float(task["controller_stiffness_estimate_N_per_m"])
-        if not self.stiffness_estimate_N_per_m > 0.0:
-            raise ValueError("task.controller_stiffness_estimate_N_per_m must be > 0 (p_d = -lambda_d / k_n_hat)")
-        self.grasp_length_m = float(obj["grasp_length_m"])
-        self.object_centre_initial_m = np.array(obj["centre_initial_m"], float)
+    def __init__(self, params: CircleTaskParams, models: Mapping[str, RobotModel]):
+        self.start_time_s = params.start_time_s
+        self.end_time_s = params.end_time_s
+        self.circle_radius_m = params.circle_radius_m
+        self.squeeze_force_N = params.squeeze_force_N
+        self.stiffness_estimate_N_per_m = params.controller_stiffness_estimate_N_per_m
+        self.grasp_length_m = params.grasp_length_m
+        self.object_centre_initial_m = np.array(params.centre_initial_m, float)
         self.circle_centre_m = self.object_centre_initial_m - self.circle_radius_m * np.array([0.0, 1.0, 0.0])
         # Static penetration of the compliant contact at lambda_d; the constraint reference p_d = -delta_d.
         self.penetration_desired_m = self.squeeze_force_N / self.stiffness_estimate_N_per_m
         self.constraint_desired_m = -self.penetration_desired_m
-        self.sample_time_s = float(params["cell"]["sample_time_s"])
-        self.stop_time_s = float(params["cell"]["stop_time_s"])
 
-        self.robot_names = robot_names(params)
-        self.models = dict(models) if models is not None else robot_models(params)
-        missing = [n for n in self.robot_names if n not in self.models]
-        if missing:
-            raise ValueError(f"no kinematic model given for robot(s) {missing}")
+        self.models = dict(models)
+        self.robot_names = list(self.models)
         self._sign: dict[str, float] = {}
         for name in self.robot_names:
             # The grasp axis is world x; the face robot i holds is the one on the side of its base.
-            side_m = float(params["robots"][name]["base_position_m"][0]) - self.object_centre_initial_m[0]
+            side_m = float(self.models[name].params.base_position_m[0]) - self.object_centre_initial_m[0]
             if side_m == 0.0:
                 raise ValueError(f"robot {name}: its base is level with the object centre along x, "
                                  "so the face it grasps is undefined")
@@ -215,19 +226,16 @@ class CircleTask:
         return RobotReference(np.array(x_d), np.array(xd_dot), np.array(xd_ddot), q_d, np.array(qd_dot),
                               np.array(qd_ddot))
 
-    def check_reachable(self, times_s: np.ndarray | None = None, max_condition_number: float = 1.0e3) -> None:
+    def check_reachable(self, times_s: np.ndarray, max_condition_number: float = 1.0e3) -> None:
         """Reject a task before a run: every robot's path must be reachable and away from singularities.
 
         Args:
-            times_s: times to check; default every sample from 0 to ``cell.stop_time_s``.
+            times_s: times to check (a run checks every sample).
             max_condition_number: largest accepted condition number of J(q_d) (J^-1 is used for the rates).
 
         Raises:
             InverseKinematicsError: naming the first robot and time that fail.
         """
-        if times_s is None:
-            n_samples = int(round(self.stop_time_s / self.sample_time_s)) + 1
-            times_s = np.arange(n_samples) * self.sample_time_s
         times = [float(t) for t in np.asarray(times_s, float).ravel()]
         self._ik_memo = {}
         memo: dict[tuple[str, float], list[float]] = {}

@@ -1,32 +1,17 @@
-"""SSP parameter bindings of our FMUs, taken from the parameter source."""
+"""SSP parameter bindings of our FMUs, generated from a block's typed parameters.
+
+A block's FMU exposes exactly the leaves of its typed parameters (:func:`fmus.ports.parameter_scalars`); a
+scenario builds each component's typed values once from its parameter file and binds every one of them, so
+an SSP run never depends on an FMU's own defaults.
+"""
 from __future__ import annotations
 
-from typing import Any, Mapping
-
-from master.ssp import ParameterValue, infer_type
-
-from foundation import params as P
+from foundation.typed import Typed
+from fmus.ports import parameter_scalars
+from master.ssp import ParameterValue
 
 
-def adapter_bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | None = None) -> list[ParameterValue]:
-    """A value for every parameter-file-backed parameter of an adapter's FMU, taken from ``params``.
-
-    With ``robot``, the adapter's renamed section (``robot.*``, start values from the A465) is re-pointed to
-    ``robots.<robot>``, so the same FMU is bound to either robot. Parameters not in the file (initial
-    states) are the caller's to add.
-    """
-    from fmus.adapter import MetadataProbe
-
-    adapter = adapter_cls(MetadataProbe())
-    values: list[ParameterValue] = []
-    for spec in adapter.parameter_specs:
-        key = spec.key
-        if robot is not None:
-            for prefix in adapter.parameter_rename:
-                if key == prefix or key.startswith(prefix + "."):
-                    key = f"robots.{robot}" + key[len(prefix):]
-        value = P.get_by_key(params, key)
-        if spec.element is not None:
-            value = value[spec.element]
-        values.append(ParameterValue(spec.name, infer_type(value), value, origin=f"parameter {key}"))
-    return values
+def parameter_values(values: Typed, origin: str) -> list[ParameterValue]:
+    """A binding for every parameter of the FMU whose typed parameters are ``values``; ``origin`` says where
+    they came from (the parameter file) in messages."""
+    return [ParameterValue(s.name, s.kind, s.start, origin=f"{origin} ({s.path})") for s in parameter_scalars(values)]

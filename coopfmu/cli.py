@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from foundation import params as P
-from foundation.values import positive_seconds
 
 from master import ALGORITHMS
+from master.__main__ import positive_seconds
 from master.errors import RunInterrupted
 
 from .campaign.plan import CampaignError
@@ -74,7 +74,8 @@ def _add_scenario_options(parser: argparse.ArgumentParser) -> None:
         for option in get_scenario(name).options:
             owners.setdefault(option, []).append(name)
     for option, key in _all_options().items():
-        parser.add_argument(f"--{option}", dest=_dest(option), default=None, choices=P.choices(key),
+        choices = get_scenario(owners[option][0]).choices(key)  # an option two scenarios share is one key
+        parser.add_argument(f"--{option}", dest=_dest(option), default=None, choices=choices,
                             help=f"{', '.join(owners[option])} only: sets {key} (default: the parameter file's)")
 
 

@@ -3,8 +3,9 @@
 An adapter is composed into a pythonfmu slave (the generated FMU script holds a class deriving directly
 from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call here). It
 
-* exposes parameters taken from the parameter source as FMI parameters (names, SI units, descriptions
-  and start values from ``foundation/data/*.toml``), validated with the same rules as the loader;
+* exposes the block's typed parameters (:attr:`Adapter.parameters`, :mod:`foundation.typed`) as FMI
+  parameters: names, SI units, descriptions and ranges from their declarations, start values the block's
+  own defaults; a scenario binds its values (SSP). No parameter file is read: the FMU belongs to no scenario;
 * keeps inputs as plain floats and computes outputs lazily from the block's state and the current
   inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
 * saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
@@ -18,15 +19,16 @@ import copy
 import pickle
 import traceback
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-from foundation import params as P
+from foundation.params import ParameterError
+from foundation.signals import named
+from foundation.typed import FieldError, Typed
 
-from .ports import ScalarSpec, parameter_scalars, toml_comments
+from .ports import ScalarSpec, parameter_scalars, typed_from_scalars
 
 
 @dataclass(frozen=True)
@@ -40,13 +42,33 @@ class PortSpec:
 
 
 @dataclass(frozen=True)
-class ExperimentKeys:
-    """Dotted parameter keys of an FMU's DefaultExperiment: the step size the block is meant for and its
-    scenario's start and stop time [s] (None: not written)."""
+class DefaultExperiment:
+    """A block's own DefaultExperiment [s]: the step it is meant to be exchanged at and a run of its own."""
 
-    step_size: str
-    stop_time: str
-    start_time: str | None = None
+    step_size_s: float
+    stop_time_s: float
+    start_time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class BlockInterface:
+    """What an FMU declares beside pythonfmu's variables: every variable's SI unit (Real) and description, and
+    the inputs each output depends on directly (FMI ModelStructure; empty list = state only)."""
+
+    units: dict[str, str]
+    descriptions: dict[str, str]
+    dependencies: dict[str, list[str]]
+
+
+def output_ports(table: Any) -> list[PortSpec]:
+    """The output ports of a block's output table (:class:`foundation.signals.Output`), in order."""
+    return [PortSpec(name, output.unit, text) for output in table
+            for name, text in zip(output.names, output.descriptions)]
+
+
+def output_values(table: Any, values: Mapping[str, Any]) -> dict[str, float]:
+    """``{port: value}`` of a block's output table from the block's values keyed by output key."""
+    return named(table, values)
 
 
 class ValueReferenceError(LookupError):
@@ -54,15 +76,12 @@ class ValueReferenceError(LookupError):
 
 
 class Adapter:
-    """Base of the block adapters. Subclasses define the ports and the calls into their block."""
+    """Base of the block adapters. Subclasses define the parameters, the ports and the calls into their block."""
 
-    #: scenario parameter file the adapter's parameters come from
-    scenario = "circle"
-    #: dotted keys exposed as FMI parameters, and their renaming to FMI names
-    parameter_keys: tuple[str, ...] = ()
-    parameter_rename: Mapping[str, str] = {}
-    #: the FMU's DefaultExperiment, read from the parameter source at build time
-    default_experiment_keys: ExperimentKeys | None = None
+    #: the block's typed parameters with its own defaults (the FMU's start values)
+    parameters: Typed
+    #: the FMU's DefaultExperiment, the block's own
+    default_experiment: DefaultExperiment
 
     def __init__(self, slave: Any):
         self.slave = slave
@@ -74,74 +93,51 @@ class Adapter:
         self._outputs: dict[str, float] | None = None
         #: an input was set since the block last took the inputs (see :meth:`take_inputs`)
         self._inputs_changed = True
-        parameter_file = self.parameter_file(getattr(slave, "resources", None))
-        self._defaults = P.load(self.scenario, path=parameter_file)
-        self.configure(self._defaults)
-        comments = toml_comments(parameter_file)
-        self.parameter_specs: list[ScalarSpec] = parameter_scalars(
-            self._defaults, self.parameter_keys, comments, self.parameter_rename)
+        self.parameter_specs: list[ScalarSpec] = parameter_scalars(self.parameters)
         self.parameter_values: dict[str, Any] = {s.name: s.start for s in self.parameter_specs}
+        interface = self.interface()
         #: SI unit and description of every variable, for the modelDescription post-processing
-        self.units: dict[str, str] = {s.name: s.unit for s in self.parameter_specs if s.kind == "Real"}
-        self.descriptions: dict[str, str] = {s.name: s.description for s in self.parameter_specs}
+        self.units, self.descriptions = interface.units, interface.descriptions
         self.inputs: dict[str, Any] = {}
         for spec in self.parameter_specs:
             self._register_parameter(spec)
-        for port, start in self.extra_parameters():
-            self.parameter_values[port.name] = start
-            self._register_parameter(ScalarSpec(port.name, "", None, port.kind, start, port.unit,
-                                                port.description))
-            self.descriptions[port.name] = port.description
-            if port.kind == "Real":
-                self.units[port.name] = port.unit
         for port in self.input_ports():
             self.inputs[port.name] = self.input_start(port.name)
             self._register_input(port)
-            self.units[port.name], self.descriptions[port.name] = port.unit, port.description
         for port in self.output_ports():
             self._register_output(port)
-            self.units[port.name], self.descriptions[port.name] = port.unit, port.description
 
     @classmethod
-    def parameter_file(cls, resources: str | None) -> Path:
-        """The parameter file (``foundation/data/<scenario>.toml``) shipped in *this* FMU's resources.
+    def interface(cls) -> BlockInterface:
+        """Units, descriptions and dependencies of the FMU's variables, from the class alone (the build's
+        modelDescription patch): the parameters' from :attr:`parameters`, the ports' from the port lists."""
+        scalars = parameter_scalars(cls.parameters)
+        units = {s.name: s.unit for s in scalars if s.kind == "Real"}
+        descriptions = {s.name: s.description for s in scalars}
+        for port in cls.input_ports() + cls.output_ports():
+            units[port.name], descriptions[port.name] = port.unit, port.description
+        return BlockInterface(units, descriptions, cls.dependencies())
 
-        Inside an FMU our packages are relocated to ``coopfmu_<hash>``; modules of that name are shared by
-        every FMU of the process built from the same sources, and their ``__file__`` may point into
-        another instance's (possibly already deleted) extraction folder. Each instance therefore reads
-        the file from the resources folder the importer gave it.
-        """
-        package = __name__.split(".")[0]
-        if resources and package.startswith("coopfmu_"):
-            path = Path(resources) / package / "foundation" / "data" / f"{cls.scenario}.toml"
-            if path.is_file():
-                return path
-            raise FileNotFoundError(f"FMU resources {resources} hold no parameter file {path}")
-        return P.scenario_file(cls.scenario)
-
-    # --- to be provided by the block adapters -------------------------------------------------
-    def configure(self, defaults: dict[str, Any]) -> None:
-        """Set instance-level choices (e.g. ``parameter_keys``) from the default parameters."""
-
-    def dependencies(self) -> dict[str, list[str]]:
+    # --- to be provided by the block adapters (classmethods: the build reads them without an FMU) ---
+    @classmethod
+    def dependencies(cls) -> dict[str, list[str]]:
         """Inputs each output depends on directly (FMI ModelStructure); empty list = state only."""
         raise NotImplementedError
 
-    def input_ports(self) -> list[PortSpec]:
+    @classmethod
+    def input_ports(cls) -> list[PortSpec]:
         return []
 
-    def output_ports(self) -> list[PortSpec]:
+    @classmethod
+    def output_ports(cls) -> list[PortSpec]:
         return []
 
     def input_start(self, name: str) -> float:
         """Start value of an input (the value used until the importer sets one)."""
         return 0.0
 
-    def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
-        """Parameters not taken from the parameter file (e.g. initial joint angles)."""
-        return []
-
-    def make_block(self, params: dict[str, Any]) -> Any:
+    def make_block(self, params: Any) -> Any:
+        """The block built from its typed parameters (an instance of the type of :attr:`parameters`)."""
         raise NotImplementedError
 
     def compute_outputs(self) -> dict[str, float]:
@@ -197,31 +193,17 @@ class Adapter:
         self.slave.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
                                           description=port.description, getter=get))
 
-    # --- parameters -> model parameters ---------------------------------------------------------
-    def model_parameters(self) -> dict[str, Any]:
-        """The parameter dict of the scenario with this FMU's parameter values applied and validated."""
-        params = copy.deepcopy(self._defaults)
-        for spec in self.parameter_specs:
-            if not spec.key:
-                continue
-            value = self.parameter_values[spec.name]
-            if spec.element is None:
-                P.set_by_key(params, spec.key, value, source=f"FMU parameter {spec.name}")
-            else:
-                current = list(P.get_by_key(params, spec.key))
-                current[spec.element] = value
-                P.set_by_key(params, spec.key, current, source=f"FMU parameter {spec.name}")
-        try:
-            P.validate(params, source="FMU parameters")
-        except P.ParameterError as exc:
-            raise P.ParameterError(self._fmi_names_in(str(exc))) from None
-        return params
+    # --- parameters -> the block's typed parameters ----------------------------------------------------
+    def model_parameters(self) -> Any:
+        """The block's typed parameters with this FMU's parameter values (checked: ranges, choices, rules).
 
-    def _fmi_names_in(self, message: str) -> str:
-        """Rewrite dotted parameter keys in a message to this FMU's variable names."""
-        for prefix, new in self.parameter_rename.items():
-            message = message.replace(prefix + ".", new + ".")
-        return message
+        Raises:
+            foundation.params.ParameterError: naming the FMI variable and what it must be.
+        """
+        try:
+            return typed_from_scalars(self.parameters, self.parameter_specs, self.parameter_values)
+        except FieldError as exc:
+            raise ParameterError(f"FMU parameter {exc}") from None
 
     # --- lifecycle ------------------------------------------------------------------------------
     def ensure_block(self) -> Any:
@@ -390,17 +372,6 @@ class Adapter:
         self._grid_step_s = state["grid_step_s"]
         self._inputs_changed = state.get("inputs_changed", True)
         self._outputs = None
-
-
-class MetadataProbe:
-    """Stands in for the pythonfmu slave when an adapter is instantiated only to read its variables'
-    metadata (the build's modelDescription patch, the SSP parameter bindings)."""
-
-    def register_variable(self, var: Any, nested: bool = True) -> None:
-        pass
-
-    def log(self, *args: Any, **kwargs: Any) -> None:
-        pass
 
 
 def state_to_bytes(state: Any) -> bytes:

@@ -252,7 +252,6 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
 
     from fmus.model_description import patch_model_description
 
-    from .adapter import MetadataProbe
     from .ports import base_unit
 
     vendor = f"coopfmu_{digest}"
@@ -282,11 +281,11 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
             for name in set(sys.modules) - modules_before:
                 if name.startswith((vendor, script.stem)):
                     del sys.modules[name]
-        # The adapter declares the XML facts pythonfmu cannot write: units, descriptions, feedthrough.
-        adapter = adapter_cls(MetadataProbe())
-        patch_model_description(built, dependencies=adapter.dependencies(), units=adapter.units,
-                                base_units={u: base_unit(u) for u in set(adapter.units.values())},
-                                descriptions={k: v for k, v in adapter.descriptions.items() if v})
+        # The adapter class declares the XML facts pythonfmu cannot write: units, descriptions, feedthrough.
+        facts = adapter_cls.interface()
+        patch_model_description(built, dependencies=facts.dependencies, units=facts.units,
+                                base_units={u: base_unit(u) for u in set(facts.units.values())},
+                                descriptions={k: v for k, v in facts.descriptions.items() if v})
         if native is not None:  # our loader as the linux64 binary (fmus/native_build.py)
             native.install(built, block.model_name)
         tmp_target = target.with_suffix(".fmu.tmp")
@@ -330,16 +329,11 @@ def build_all(out_dir: Path | str = "build/fmus", force: bool = False,
 
 
 def default_experiment_arguments(adapter_cls: type) -> str:
-    """``start_time=..., stop_time=..., step_size=...`` of a block's DefaultExperiment, read from its
-    scenario's parameter source through the keys the adapter names (the step size it is meant for)."""
-    keys = adapter_cls.default_experiment_keys
-    if keys is None:
-        raise BuildError(f"{adapter_cls.__module__}.{adapter_cls.__name__} declares no default_experiment_keys")
-    from foundation import params as P
-    params = P.load(adapter_cls.scenario)
-    values = {name: float(P.get_by_key(params, key)) for name, key in
-              (("start_time", keys.start_time), ("stop_time", keys.stop_time), ("step_size", keys.step_size)) if key}
-    return ", ".join(f"{name}={value!r}" for name, value in values.items())
+    """``start_time=..., stop_time=..., step_size=...`` of a block's own DefaultExperiment (the adapter's)."""
+    de = getattr(adapter_cls, "default_experiment", None)
+    if de is None:
+        raise BuildError(f"{adapter_cls.__module__}.{adapter_cls.__name__} declares no default_experiment")
+    return f"start_time={de.start_time_s!r}, stop_time={de.stop_time_s!r}, step_size={de.step_size_s!r}"
 
 
 def check_fmu(path: Path) -> list[str]:

@@ -29,55 +29,47 @@ from __future__ import annotations
 
 from typing import Any
 
-from foundation.params import active_squeeze_force_N
+from foundation.signals import uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, position as x, velocity as v, force as f
-from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_effector_positions_m
+from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_grasp_points_m
 
-from .adapter import Adapter, ExperimentKeys, PortSpec
+from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
 
 
 class EhObjectAdapter(Adapter):
     description = ("EH_Object: planar rigid object held at two grasp points by isotropic spring-dampers "
                    "(RK4 sub-steps), Erhart-Hirche scenario")
-    scenario = "uncertain_length"
-    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
-                                             "simulation.start_time_s")
-    parameter_keys = ("object",)
+    parameters = PlanarObjectParameters()
+    #: exchanged at the seed's 9 ms (it sub-steps itself at internal_step_s), over one seed-002 run
+    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
 
-    def configure(self, defaults: dict[str, Any]) -> None:
-        self._start = initial_effector_positions_m(defaults, active_squeeze_force_N(defaults))
-
-    def input_ports(self) -> list[PortSpec]:
+    @classmethod
+    def input_ports(cls) -> list[PortSpec]:
         return ([PortSpec(x(i, a), "m", f"position of end effector {i}, world {a}") for i in ROBOTS for a in AXES]
                 + [PortSpec(v(i, a), "m/s", f"velocity of end effector {i}, world {a}, held over the coming step")
                    for i in ROBOTS for a in AXES])
 
     def input_start(self, name: str) -> float:
-        # the end effectors at rest on their initial points, so outputs before the first exchange are valid
-        for i in ROBOTS:
+        # the end effectors at rest on the grasp points, so outputs before the first exchange are valid
+        for i, point in zip(ROBOTS, initial_grasp_points_m(self.parameters)):
             for k, a in enumerate(AXES):
                 if name == x(i, a):
-                    return float(self._start[i - 1][k])
+                    return float(point[k])
         return 0.0
 
-    def output_ports(self) -> list[PortSpec]:
-        return ([PortSpec(f(i, a), "N", f"force on end effector {i} from the object, world {a}, as sampled at the "
-                          "communication point (velocity of the step just ended)") for i in ROBOTS for a in AXES]
-                + [PortSpec("eh_phio", "rad", "object angle phi_o of the grasp axis (oracle; unwrapped)"),
-                   PortSpec("eh_dist", "m", "distance |x_2 - x_1| between the end effectors"),
-                   PortSpec("eh_fint", "N", "internal force c_o^T (f_2 - f_1) / 2 along the object axis "
-                            "(> 0 compressed)")])
+    @classmethod
+    def output_ports(cls) -> list[PortSpec]:
+        return output_ports(sig.OBJECT_OUTPUTS)
 
-    def dependencies(self) -> dict[str, list[str]]:
+    @classmethod
+    def dependencies(cls) -> dict[str, list[str]]:
         positions = [x(i, a) for i in ROBOTS for a in AXES]
         deps = {f(i, a): [x(i, b) for b in AXES] for i in ROBOTS for a in AXES}
         deps.update({"eh_phio": [], "eh_dist": positions, "eh_fint": positions})
         return deps
 
-    def make_block(self, params: dict[str, Any]) -> PlanarGraspedObject:
-        obj = params["object"]
-        block = PlanarGraspedObject(PlanarObjectParameters.from_scenario(params), obj["centre_initial_m"],
-                                    obj["angle_initial_rad"])
+    def make_block(self, params: PlanarObjectParameters) -> PlanarGraspedObject:
+        block = PlanarGraspedObject(params)
         # at rest at t0 (the left limit of the velocity at the first sample)
         block.set_effectors(self._positions()[0], (0.0, 0.0), self._positions()[1], (0.0, 0.0))
         return block
@@ -88,12 +80,7 @@ class EhObjectAdapter(Adapter):
     def compute_outputs(self) -> dict[str, float]:
         p1, p2 = self._positions()
         self.block.set_effector_positions(p1, p2)  # velocities: those held over the step just ended
-        o = self.block.outputs()
-        values = {f(1, a): float(o.force1_N[k]) for k, a in enumerate(AXES)}
-        values.update({f(2, a): float(o.force2_N[k]) for k, a in enumerate(AXES)})
-        values.update({"eh_phio": float(o.angle_rad), "eh_dist": float(o.grasp_distance_m),
-                       "eh_fint": float(o.internal_force_N)})
-        return values
+        return output_values(sig.OBJECT_OUTPUTS, self.block.outputs().signals())
 
     def step_block(self, t: float, h: float) -> None:
         (p1, p2), vel = self._positions(), [[self.inputs[v(i, a)] for a in AXES] for i in ROBOTS]
@@ -106,4 +93,3 @@ class EhObjectAdapter(Adapter):
     def set_block_state(self, state: Any) -> None:
         self.block.set_state(state["object"])
         self.block.set_effector_inputs(state["effectors"])
-

@@ -13,55 +13,43 @@ Ports (world frame W, horizontal plane; robot i = 1, 2):
   only add an ordering edge, never hide one; in this scenario it creates no loop because the
   object's force outputs do not depend on ``eh_v``).
 
-Parameters: ``effectors.velocity_lag_s`` from the TOML and the initial end-effector points
-``eh_x{i}_start_{x,y}`` [m] (start values: the grasp points of the default parameters moved inwards by
-F_sq/k_g; the SSP binds the values of the actual run, see coopfmu.scenarios.uncertain_length.system).
+Parameters: :class:`plant.velocity_effector.VelocityEffectorParams` (``velocity_lag_s`` and the initial
+end-effector points ``start1_m``, ``start2_m``); the SSP binds the values of the actual run (the grasp points
+moved inwards by F_sq/k_g, see coopfmu.scenarios.uncertain_length.parameters).
 """
 from __future__ import annotations
 
-from typing import Any
+from foundation.signals import uncertain_length as sig
+from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, position as x, velocity as v
+from plant.velocity_effector import VelocityEffectorParams, VelocityEffectors
 
-from foundation.params import active_squeeze_force_N
-from foundation.signals.uncertain_length import (AXES, ROBOTS, reference_velocity as vr,
-                                                position as x, velocity as v, position_start as x_start)
-from plant.planar_object import initial_effector_positions_m
-from plant.velocity_effector import VelocityEffectors
-
-from .adapter import Adapter, ExperimentKeys, PortSpec
+from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
 
 
 class EhPlantAdapter(Adapter):
     description = ("EH_Plant: two velocity-controlled planar end effectors (dx/dt = v^r, optional first-order "
                    "lag), Erhart-Hirche scenario")
-    scenario = "uncertain_length"
-    default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
-                                             "simulation.start_time_s")
-    parameter_keys = ("effectors.velocity_lag_s",)
+    parameters = VelocityEffectorParams()
+    #: exchanged at the seed's 9 ms (its step is exact for any step size), over one seed-002 run
+    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
 
-    def configure(self, defaults: dict[str, Any]) -> None:
-        self._start = initial_effector_positions_m(defaults, active_squeeze_force_N(defaults))
-
-    def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
-        return [(PortSpec(x_start(i, a), "m", f"initial position of end effector {i}, world {a} (at rest)"),
-                 float(self._start[i - 1][k])) for i in ROBOTS for k, a in enumerate(AXES)]
-
-    def input_ports(self) -> list[PortSpec]:
+    @classmethod
+    def input_ports(cls) -> list[PortSpec]:
         return [PortSpec(vr(i, a), "m/s", f"reference velocity v_{i}^r of end effector {i}, world {a}, held "
                          "over the step") for i in ROBOTS for a in AXES]
 
-    def output_ports(self) -> list[PortSpec]:
-        return ([PortSpec(x(i, a), "m", f"position of end effector {i}, world {a}") for i in ROBOTS for a in AXES]
-                + [PortSpec(v(i, a), "m/s", f"velocity of end effector {i}, world {a} (no lag: the reference "
-                            "velocity held over the coming step)") for i in ROBOTS for a in AXES])
+    @classmethod
+    def output_ports(cls) -> list[PortSpec]:
+        return output_ports(sig.PLANT_OUTPUTS)
 
-    def dependencies(self) -> dict[str, list[str]]:
+    @classmethod
+    def dependencies(cls) -> dict[str, list[str]]:
         deps = {x(i, a): [] for i in ROBOTS for a in AXES}
         deps.update({v(i, a): [vr(i, a)] for i in ROBOTS for a in AXES})
         return deps
 
-    def make_block(self, params: dict[str, Any]) -> VelocityEffectors:
-        start = [[self.parameter_values[x_start(i, a)] for a in AXES] for i in ROBOTS]
-        return VelocityEffectors(start, params["effectors"]["velocity_lag_s"])
+    def make_block(self, params: VelocityEffectorParams) -> VelocityEffectors:
+        return VelocityEffectors.of(params)
 
     def _set_references(self) -> None:
         for i in ROBOTS:
@@ -69,13 +57,9 @@ class EhPlantAdapter(Adapter):
 
     def compute_outputs(self) -> dict[str, float]:
         self._set_references()
-        values: dict[str, float] = {}
-        for i in ROBOTS:
-            position, velocity = self.block.position_m(i - 1), self.block.velocity_m_s(i - 1)
-            for k, a in enumerate(AXES):
-                values[x(i, a)] = float(position[k])
-                values[v(i, a)] = float(velocity[k])
-        return values
+        values = {f"x{i}": self.block.position_m(i - 1) for i in ROBOTS}
+        values.update({f"v{i}": self.block.velocity_m_s(i - 1) for i in ROBOTS})
+        return output_values(sig.PLANT_OUTPUTS, values)
 
     def step_block(self, t: float, h: float) -> None:
         self._set_references()

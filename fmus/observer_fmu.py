@@ -6,70 +6,54 @@ nominal acceleration input (exact zero-order hold, spec §5.8 step 7).
 """
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from foundation.signals import circle as sig
-from observer.velocity import VelocityObserver
-from plant.grasp import initial_joint_angles
+from observer.velocity import ObserverParams, VelocityObserver
 
-from .adapter import Adapter, ExperimentKeys, PortSpec
-
-ROBOT = "A465"
+from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
 
 
 class ObserverAdapter(Adapter):
     description = "Velocity observer of one arm (no tachometers): joint-velocity estimate from the encoders"
-    #: runs at the controller sample
-    default_experiment_keys = ExperimentKeys("cell.sample_time_s", "cell.stop_time_s")
-    parameter_keys = (f"robots.{ROBOT}.gains.Lambda_z_per_s", f"robots.{ROBOT}.gains.k_d_per_s", "cell.sample_time_s")
-    parameter_rename = {f"robots.{ROBOT}": "robot"}
+    parameters = ObserverParams()
+    #: runs at the sample time it is discretized for
+    default_experiment = DefaultExperiment(step_size_s=ObserverParams().sample_time_s, stop_time_s=13.005)
 
-    def configure(self, defaults: dict[str, Any]) -> None:
-        self._q0 = initial_joint_angles(defaults, ROBOT)
-
-    def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
-        return [(PortSpec(n, "rad", f"initial estimate of joint {j + 1} (= q(0))"), float(self._q0[j]))
-                for j, n in enumerate(sig.joints("qhat_start"))]
-
-    def input_ports(self) -> list[PortSpec]:
+    @classmethod
+    def input_ports(cls) -> list[PortSpec]:
         return ([PortSpec(n, "rad", f"encoder reading of joint {j + 1}") for j, n in enumerate(sig.joints("q"))]
                 + [PortSpec(n, "rad/s2", f"nominal acceleration q_r_ddot of joint {j + 1}, from the controller")
                    for j, n in enumerate(sig.joints("qrdd"))])
 
     def input_start(self, name: str) -> float:
-        return float(self._q0[sig.joints("q").index(name)]) if name in sig.joints("q") else 0.0
+        # the encoder at the initial estimate: a zero innovation before the first exchange
+        q = sig.joints("q")
+        return float(self.parameters.qhat_start_rad[q.index(name)]) if name in q else 0.0
 
-    def output_ports(self) -> list[PortSpec]:
-        return ([PortSpec(n, "rad", f"estimated angle of joint {j + 1}") for j, n in enumerate(sig.joints("qhat"))]
-                + [PortSpec(n, "rad/s", f"estimated velocity of joint {j + 1}")
-                   for j, n in enumerate(sig.joints("qhatdot"))]
-                + [PortSpec(n, "rad/s", f"velocity-like signal q_o_dot of joint {j + 1} used by the control law")
-                   for j, n in enumerate(sig.joints("qodot"))])
+    @classmethod
+    def output_ports(cls) -> list[PortSpec]:
+        return output_ports(sig.OBSERVER_OUTPUTS)
 
-    def dependencies(self) -> dict[str, list[str]]:
+    @classmethod
+    def dependencies(cls) -> dict[str, list[str]]:
         deps = {n: [] for n in sig.joints("qhat")}
         deps.update({n: sig.joints("q") for n in sig.joints("qhatdot") + sig.joints("qodot")})
         return deps
 
-    def make_block(self, params: dict[str, Any]) -> VelocityObserver:
-        q0 = np.array([self.parameter_values[n] for n in sig.joints("qhat_start")])
-        return VelocityObserver.from_params(params, ROBOT, q0)
+    def make_block(self, params: ObserverParams) -> VelocityObserver:
+        return VelocityObserver(params)
 
     def _q(self) -> np.ndarray:
         return np.array([self.inputs[n] for n in sig.joints("q")], float)
 
     def compute_outputs(self) -> dict[str, float]:
         qhat, qhatdot, qodot = self.block.outputs(self._q())
-        values = dict(zip(sig.joints("qhat"), map(float, qhat)))
-        values.update(zip(sig.joints("qhatdot"), map(float, qhatdot)))
-        values.update(zip(sig.joints("qodot"), map(float, qodot)))
-        return values
+        return output_values(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
 
     def step_block(self, t: float, h: float) -> None:
         observer = self.block
         if abs(h - observer.step_size_s) > 1e-12:
             raise ValueError(f"the observer is discretized for the sample time {observer.step_size_s} s "
-                             f"(parameter cell.sample_time_s); the master called doStep with {h:.12g} s")
+                             f"(parameter sample_time_s); the master called doStep with {h:.12g} s")
         observer.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))

@@ -1,7 +1,8 @@
-"""The single parameter source: load a scenario's TOML file, apply overrides, validate.
+"""A scenario's parameter file: read its TOML once, apply overrides and named sets, keep every value's type.
 
-Every model, FMU start value, SSP binding, document and test reads parameters through
-:func:`load`, so a value lives in exactly one place (``foundation/data/<scenario>.toml``).
+A scenario's values live in exactly one place (``foundation/data/<scenario>.toml``); the scenario builds
+its blocks' typed parameters from what :func:`load` returns (``Scenario.load_params``), and the ranges and
+choices are checked there, by the typed field each key feeds (:mod:`foundation.typed`), not here.
 Keys carry their SI unit (``mass_kg``, ``sample_time_s``). Overrides use dotted keys and TOML
 values, e.g. ``robots.A465.gains.K_R_N_m_s_per_rad=[12, 15, 10]`` or ``object.mass_kg=0.5``.
 
@@ -13,8 +14,6 @@ wins over the set.
 """
 from __future__ import annotations
 
-import math
-import re
 import tomllib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -26,57 +25,6 @@ DATA_DIR = Path(__file__).resolve().parent / "data"
 
 class ParameterError(ValueError):
     """A parameter is unknown, of the wrong type or outside its valid range."""
-
-
-# (key regex, predicate, what is expected). A key is the dotted path of a leaf.
-_RANGE_RULES: list[tuple[re.Pattern[str], Any, str]] = [
-    (re.compile(r"(^|\.)(m\d_kg|mass_kg)$"), lambda v: v > 0, "> 0 kg"),
-    (re.compile(r"_kg_m2$"), lambda v: v >= 0, ">= 0 kg m^2"),
-    (re.compile(r"\.gains\.K_T_N$"), lambda v: v >= 0, ">= 0 N"),
-    (re.compile(r"\.gains\."), lambda v: v > 0, "> 0 (controller and observer gains must be positive)"),
-    (re.compile(r"(step_s|sample_time_s|time_constant_s|release_time_s)$"), lambda v: v > 0, "> 0 s"),
-    (re.compile(r"stop_time_s$"), lambda v: v > 0, "> 0 s"),
-    (re.compile(r"controller_stiffness_estimate_N_per_m$"), lambda v: v > 0, "> 0 N/m"),
-    (re.compile(r"(stiffness_N_per_m|damping_N_s_per_m|friction_coefficient|friction_epsilon_N)$"),
-     lambda v: v >= 0, ">= 0"),
-    (re.compile(r"(model_scale|slip_ratio|max_bristle_rate_per_s)$"), lambda v: v > 0, "> 0"),
-    (re.compile(r"(grasp_length_m|length_m|d1_m|a2_m|a3_m|lc2_m|lc3_m|circle_radius_m)$"),
-     lambda v: v > 0, "> 0 m"),
-    (re.compile(r"(viscous_N_m_s_per_rad|coulomb_N_m|coulomb_smoothing_rad_per_s)$"), lambda v: v >= 0, ">= 0"),
-    (re.compile(r"motor\.(gear_ratio|torque_constant_N_m_per_A|armature_resistance_ohm|armature_inductance_H|"
-                r"gear_efficiency|amp_gain_A_per_V|current_max_A|voltage_gain_V_per_V|bus_voltage_V|command_max_V)$"),
-     lambda v: v > 0, "> 0"),
-    (re.compile(r"motor\.(back_emf_V_s_per_rad|rotor_inertia_kg_m2)$"), lambda v: v >= 0, ">= 0"),
-    (re.compile(r"squeeze_force_N$"), lambda v: v >= 0, ">= 0 N"),
-    (re.compile(r"encoder_counts_per_motor_rev$"), lambda v: v > 0, "> 0"),
-    # uncertain_length scenario
-    (re.compile(r"velocity_lag_s$"), lambda v: v >= 0, ">= 0 s (0 = no lag)"),
-    (re.compile(r"excitation_period_s$"), lambda v: v > 0, "> 0 s"),
-]
-
-#: ``sensing.mode`` of the uncertain-length scenario (seed 002, spec §7.2)
-SENSING_MODES = ("oracle", "force")
-#: ``sensing.force.direction`` of the uncertain-length scenario: the force direction per robot or combined
-FORCE_DIRECTIONS = ("per_robot", "combined")
-
-_CHOICES: dict[str, tuple[str, ...]] = {
-    "simulation.amp_mode": ("C", "V"),
-    "controller.variant": ("baseline", "proposed"),
-    "controller.tanh_variant": ("add", "replace", "reference"),
-    "controller.coriolis_arg": ("qr", "qo"),
-    "cosimulation.algorithm": ("gauss-seidel", "jacobi"),
-    "cosimulation.feedthrough": ("resolve", "delay"),
-    "cosimulation.mechanics": ("separate", "container"),
-    # uncertain_length scenario
-    "sensing.mode": SENSING_MODES,
-    "sensing.force.direction": FORCE_DIRECTIONS,
-    "object.inertia_rule": ("slender_rod", "explicit"),
-}
-
-
-def choices(key: str) -> tuple[str, ...] | None:
-    """The values a string parameter may take (``controller.variant`` -> ("baseline", "proposed")), or None."""
-    return _CHOICES.get(key)
 
 
 def scenario_file(scenario: str) -> Path:
@@ -91,7 +39,8 @@ def scenario_file(scenario: str) -> Path:
 
 def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] | None = None,
          path: Path | None = None) -> dict[str, Any]:
-    """Load, override and validate a scenario's parameters.
+    """Load a scenario's parameter file and apply overrides and named sets (types are kept, not ranges:
+    ``Scenario.load_params`` checks them through the typed values).
 
     Args:
         scenario: the parameter file's stem: ``foundation/data/<scenario>.toml`` unless ``path`` is given.
@@ -103,7 +52,7 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
         A fresh nested dict (safe to mutate).
 
     Raises:
-        ParameterError: naming the file and the dotted key that is unknown, mistyped or out of range.
+        ParameterError: naming the file and the dotted key that is unknown or mistyped.
     """
     path = Path(path) if path is not None else scenario_file(scenario)
     try:
@@ -114,7 +63,6 @@ def load(scenario: str = "circle", overrides: Mapping[str, Any] | Iterable[str] 
     for key, value in explicit.items():
         set_by_key(params, key, value, source=str(path))
     _apply_presets(params, set(explicit), str(path))
-    validate(params, source=str(path))
     return params
 
 
@@ -206,50 +154,6 @@ def _leaves(node: Mapping[str, Any], prefix: str = ""):
             yield key, v
 
 
-def validate(params: Mapping[str, Any], source: str = "parameters") -> None:
-    """Check every leaf: finite numbers, valid ranges, valid choices. Raises ParameterError."""
-    problems: list[str] = []
-    for key, value in _leaves(params):
-        values = value if isinstance(value, list) else [value]
-        for v in values:
-            if isinstance(v, float) and not math.isfinite(v):
-                problems.append(f"{key} = {value!r} is not finite")
-                break
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                for pattern, ok, expected in _RANGE_RULES:
-                    if pattern.search(key):
-                        if not ok(v):
-                            problems.append(f"{key} = {value!r} is out of range (expected {expected})")
-                        break
-                else:
-                    continue
-                if problems and problems[-1].startswith(key):
-                    break
-        if key in _CHOICES and value not in _CHOICES[key]:
-            problems.append(f"{key} = {value!r} is not one of {_CHOICES[key]}")
-    task = params.get("task", {})
-    if "start_time_s" in task and "end_time_s" in task and not task["start_time_s"] < task["end_time_s"]:
-        problems.append(f"task.start_time_s = {task['start_time_s']!r} must be < task.end_time_s = "
-                        f"{task['end_time_s']!r}")
-    if problems:
-        raise ParameterError(f"{source}: " + "; ".join(problems))
-
-
 def flatten(params: Mapping[str, Any]) -> dict[str, Any]:
     """``{"a.b.c": value}`` view of the nested parameters (used for SSP bindings and docs)."""
     return dict(_leaves(params))
-
-
-def robot_names(params: Mapping[str, Any]) -> list[str]:
-    """Robot names ordered by their ``index`` (A465 = 1, A255 = 2)."""
-    return sorted(params["robots"], key=lambda name: params["robots"][name]["index"])
-
-
-
-def active_squeeze_force_N(params: Mapping[str, Any]) -> float:
-    """The squeeze ``F_sq`` (N) of the selected sensing mode, ``sensing.<mode>.squeeze_force_N`` (f^d = -F_sq)."""
-    sensing = params["sensing"]
-    mode = sensing["mode"]
-    if mode not in SENSING_MODES:
-        raise ValueError(f"sensing.mode must be one of {SENSING_MODES}, got {mode!r}")
-    return float(sensing[mode]["squeeze_force_N"])

@@ -12,6 +12,7 @@ tables (start values), the SSP reader/writer (``ssv:Real`` ...) and the master (
 * :func:`coerce` -- value -> checked value of a declared type (``1`` for a Real -> ``1.0``).
 * :func:`format_value` -- value -> text that :func:`parse_typed` reads back exactly.
 * :func:`is_finite_number` -- whether a value is a finite Real or Integer (not a bool): a figure.
+* :func:`parse_positive_seconds` -- text -> a time > 0 (the command lines' time options).
 
 Errors are :class:`ValueTypeError` (a ``TypeError`` and a ``ValueError``) whose message starts with ``where``.
 This module imports nothing of the project, so FMUs can ship it.
@@ -154,18 +155,15 @@ def format_value(value: Any, type_: str) -> str:
     return str(value)
 
 
-def positive_seconds(text: str) -> float:
-    """A command-line time (``--step-size``, ``--stop-time``, ``--real-time``): a finite number > 0.
+def parse_positive_seconds(text: str, where: str = "value") -> float:
+    """A time given as text (``--step-size``, ``--stop-time``, ``--real-time``): a finite number > 0.
 
-    Raises ``argparse.ArgumentTypeError`` so that argparse prints this message with the option's name.
+    Raises :class:`ValueTypeError` (the command lines turn it into their own error, naming the option).
     """
-    import argparse
-    import math
-
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        raise ValueTypeError(f"expected a number, got {text!r}", where, "Real", text) from None
     if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+        raise ValueTypeError(f"must be a finite number > 0, got {text!r}", where, "Real", text)
     return value

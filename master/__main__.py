@@ -16,12 +16,20 @@ import argparse
 import json
 import sys
 
-from foundation.values import ValueTypeError, positive_seconds
+from foundation.values import ValueTypeError, parse_positive_seconds
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
 from .run import ALGORITHMS, FEEDTHROUGH, run_system
 from .ssp import parameter_overrides
+
+
+def positive_seconds(text: str) -> float:
+    """The argparse type of a time option: argparse prints the reason with the option's name."""
+    try:
+        return parse_positive_seconds(text)
+    except ValueTypeError as exc:
+        raise argparse.ArgumentTypeError(exc.reason) from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,11 +18,25 @@ acceleration (spec §5.8: holding q biases the estimate by about (Lambda_z + k_d
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
+from foundation.typed import POSITIVE, Typed, param
+from plant.robot import MID_RANGE_POSE_RAD
+
 N_JOINTS = 3
+
+
+@dataclass(frozen=True)
+class ObserverParams(Typed):
+    """The velocity observer of one arm: its gains (defaults: the A465's G-nominal), its sample time and its
+    initial estimate."""
+
+    Lambda_z_per_s: float = param(20.0, "observer gain Lambda_z (pole -Lambda_z of the error dynamics)", POSITIVE)
+    k_d_per_s: float = param(80.0, "observer gain k_d (pole -k_d)", POSITIVE)
+    sample_time_s: float = param(0.009, "sample time h the observer is discretized for", POSITIVE)
+    qhat_start_rad: tuple[float, float, float] = param(MID_RANGE_POSE_RAD, "initial estimate q_hat(0) (= q(0))")
 
 
 def zoh_matrices(Lambda_z_per_s: float, k_d_per_s: float, step_size_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -40,31 +54,19 @@ class VelocityObserver:
     State layout (``get_state``): ``[q_hat_1..3 (rad), w_1..3 (rad/s)]``; initially q_hat = q0, w = 0.
 
     Args:
-        Lambda_z_per_s: observer gain Lambda_z [1/s] (pole -Lambda_z of the error dynamics).
-        k_d_per_s: observer gain k_d [1/s] (pole -k_d).
-        step_size_s: sample time h [s].
-        q0_rad: initial joint positions (the first encoder reading), (3,).
+        params: gains, sample time h and initial estimate q_hat(0) (the first encoder reading).
     """
 
-    def __init__(self, Lambda_z_per_s: float, k_d_per_s: float, step_size_s: float, q0_rad: np.ndarray):
-        for label, value in (("Lambda_z", Lambda_z_per_s), ("k_d", k_d_per_s), ("step size", step_size_s)):
-            if not value > 0.0:
-                raise ValueError(f"observer {label} must be > 0, got {value!r}")
-        self.Lambda_z_per_s = float(Lambda_z_per_s)
-        self.k_d_per_s = float(k_d_per_s)
-        self.step_size_s = float(step_size_s)
+    def __init__(self, params: ObserverParams):
+        self.Lambda_z_per_s = params.Lambda_z_per_s
+        self.k_d_per_s = params.k_d_per_s
+        self.step_size_s = params.sample_time_s
         self._Phi, self._Gamma = zoh_matrices(self.Lambda_z_per_s, self.k_d_per_s, self.step_size_s)
         # The same coefficients as Python floats for the per-sample update.
         self._coefficients = tuple(float(c) for c in (*self._Phi.ravel(), *self._Gamma.ravel()))
         self._gain_hat = self.Lambda_z_per_s + self.k_d_per_s
-        self.q_hat_rad = self._joint_vector(q0_rad, "q0").copy()
+        self.q_hat_rad = np.array(params.qhat_start_rad, float)
         self.w_rad_s = np.zeros(N_JOINTS)
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str, q0_rad: np.ndarray) -> "VelocityObserver":
-        """Observer of robot ``name`` with its gains and the cell's sample time."""
-        gains = params["robots"][name]["gains"]
-        return cls(gains["Lambda_z_per_s"], gains["k_d_per_s"], params["cell"]["sample_time_s"], q0_rad)
 
     @staticmethod
     def _joint_vector(value: np.ndarray, label: str) -> np.ndarray:

@@ -6,17 +6,42 @@ Inputs: amplifier command u (3) [V], held over a step; contact force F_c on the 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from foundation.typed import POSITIVE, Typed, group, param
+
 from .integrate import rk4_step, substep_count
-from .motor import MotorParams, Motors
-from .robot import RobotModel, RobotParams
-from .sensors import Encoder
+from .motor import MotorParams, Motors, amp_mode_param
+from .robot import MID_RANGE_POSE_RAD, RigidBodyParams, RobotModel, RobotParams, gravity_param
+from .sensors import Encoder, EncoderParams
 
 STATE_SIZE = 9
+
+
+@dataclass(frozen=True)
+class ArmPlantParams(Typed):
+    """Everything one arm as a block is built from (defaults: the CRS A465 at rest in a mid-range pose)."""
+
+    robot: RobotParams = group(RobotParams(), "geometry, masses and friction of the arm")
+    motor: MotorParams = group(MotorParams(), "motors, amplifiers and gears of its joints")
+    encoder: EncoderParams = group(EncoderParams(), "its joint encoders")
+    gravity_m_per_s2: float = gravity_param()
+    internal_step_s: float = param(0.001, "largest RK4 step inside a communication step", POSITIVE)
+    amp_mode: str = amp_mode_param()
+    q_start_rad: tuple[float, float, float] = param(MID_RANGE_POSE_RAD, "initial joint angles q(0), at rest, "
+                                                    "currents balancing gravity")
+    label: str = param("A465", "name of the robot in this block's messages")
+
+    def rigid_body_params(self) -> RigidBodyParams:
+        """What the Pinocchio model of this arm is built from (rotor inertias from its motors)."""
+        return RigidBodyParams.of(self.label, self.robot, self.motor, self.gravity_m_per_s2)
+
+    def rigid_body_model(self) -> RobotModel:
+        """The Pinocchio model of this arm."""
+        return RobotModel(self.rigid_body_params())
 
 
 class ArmDynamics:
@@ -47,9 +72,9 @@ class ArmDynamics:
         self._tip_placement = self._data.oMf[self._frame]
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str) -> "ArmDynamics":
-        robot = RobotModel(RobotParams.from_params(params, name))
-        return cls(robot, Motors(MotorParams.from_params(params, name), params["simulation"]["amp_mode"]))
+    def of(cls, params: ArmPlantParams) -> "ArmDynamics":
+        """The right-hand side of the arm ``params`` describes."""
+        return cls(params.rigid_body_model(), Motors(params.motor, params.amp_mode))
 
     def tip(self, state: np.ndarray):
         """(tool-tip position [m], velocity [m/s], translational Jacobian (3, 3)) in the world frame."""
@@ -126,17 +151,15 @@ class ArmDynamics:
 
 
 class ArmPlant:
-    """One arm as a block: command and contact force held over each step, RK4 inside."""
+    """One arm as a block: command and contact force held over each step, RK4 inside; it starts at rest at
+    ``params.q_start_rad`` with the currents balancing gravity (spec §3.6)."""
 
-    def __init__(self, params: Mapping[str, Any], name: str, internal_step_s: float | None = None,
-                 label: str | None = None):
-        """``name``: the robot whose parameters (``params["robots"][name]``) the arm takes; ``label``: how
-        messages call it (default ``name``; an FMU instance bound to another robot's values passes its own)."""
-        self.name = label or name
-        self.dynamics = ArmDynamics.from_params(params, name)
-        self.encoder = Encoder.from_params(params, name)
-        self.internal_step_s = float(internal_step_s or params["simulation"]["internal_step_s"])
-        self.state = np.zeros(STATE_SIZE)
+    def __init__(self, params: ArmPlantParams):
+        self.name = params.label
+        self.dynamics = ArmDynamics.of(params)
+        self.encoder = Encoder.of(params.encoder, params.motor.gear_ratio)
+        self.internal_step_s = params.internal_step_s
+        self.state = self.dynamics.gravity_balanced_state(np.array(params.q_start_rad, float))
         self.command_V = np.zeros(3)
         self.contact_force_N = np.zeros(3)
 

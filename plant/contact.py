@@ -23,12 +23,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
 
 import numpy as np
 
+from foundation.typed import NON_NEGATIVE, POSITIVE, Range, Typed, group, param
+
 from .integrate import rk4_step, substep_count
-from .sensors import ForceSensor
+from .robot import gravity_param
+from .sensors import ForceSensor, ForceSensorParams
 
 SIGMA = np.array([-1.0, 1.0])          # contact side: A465 (robot index 1) then A255 (index 2)
 E_X = np.array([1.0, 0.0, 0.0])
@@ -36,42 +38,46 @@ STATE_SIZE = 15
 
 
 @dataclass(frozen=True)
-class ContactParams:
-    """Object and contact constants (SI)."""
+class ContactParams(Typed):
+    """Object and contact constants (SI); defaults: the 0.4 kg box of the circle task (spec §3)."""
 
-    mass_kg: float
-    grasp_length_m: float
-    centre_initial_m: np.ndarray
-    normal_stiffness_N_per_m: float
-    normal_damping_N_s_per_m: float
-    tangential_stiffness_N_per_m: float
-    tangential_damping_N_s_per_m: float
-    friction_coefficient: float
-    friction_epsilon_N: float
-    slip_ratio: float
-    release_time_s: float
-    max_bristle_rate_per_s: float
-    gravity_m_per_s2: float
-    squeeze_force_N: float
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any]) -> "ContactParams":
-        o = params["object"]
-        return cls(
-            mass_kg=o["mass_kg"], grasp_length_m=o["grasp_length_m"],
-            centre_initial_m=np.array(o["centre_initial_m"], float),
-            normal_stiffness_N_per_m=o["normal_stiffness_N_per_m"], normal_damping_N_s_per_m=o["normal_damping_N_s_per_m"],
-            tangential_stiffness_N_per_m=o["tangential_stiffness_N_per_m"],
-            tangential_damping_N_s_per_m=o["tangential_damping_N_s_per_m"],
-            friction_coefficient=o["friction_coefficient"], friction_epsilon_N=o["friction_epsilon_N"],
-            slip_ratio=o["slip_ratio"], release_time_s=o["release_time_s"],
-            max_bristle_rate_per_s=o["max_bristle_rate_per_s"],
-            gravity_m_per_s2=params["cell"]["gravity_m_per_s2"], squeeze_force_N=params["task"]["squeeze_force_N"])
+    mass_kg: float = param(0.400, "object mass m_o", POSITIVE)
+    grasp_length_m: float = param(0.311, "L_g, distance between the two grasped end faces", POSITIVE)
+    centre_initial_m: tuple[float, float, float] = param((0.6555, 0.0, 0.400), "object centre x_o0 at t = 0, "
+                                                         "world frame (the grasp axis is world x)")
+    normal_stiffness_N_per_m: float = param(2.0e4, "contact normal stiffness k_n", NON_NEGATIVE)
+    normal_damping_N_s_per_m: float = param(60.0, "contact normal damping b_n", NON_NEGATIVE)
+    tangential_stiffness_N_per_m: float = param(2.0e4, "contact tangential stiffness k_t", NON_NEGATIVE)
+    tangential_damping_N_s_per_m: float = param(60.0, "contact tangential damping b_t", NON_NEGATIVE)
+    friction_coefficient: float = param(0.5, "Coulomb friction coefficient mu", NON_NEGATIVE)
+    friction_epsilon_N: float = param(1.0e-3, "eps_F of the stick-slip anchor rate (keeps it finite at lambda = 0)",
+                                      NON_NEGATIVE)
+    slip_ratio: float = param(0.95, "slip flag when |k_t zeta| > slip_ratio mu lambda",
+                              Range(0.0, 1.0, low_open=True))
+    release_time_s: float = param(0.002, "time constant of the tangential spring's release once lambda = 0",
+                                  POSITIVE)
+    max_bristle_rate_per_s: float = param(1000.0, "upper bound of the stick-slip anchor rate "
+                                                  "k_t |v_t| / (mu lambda + eps_F)", POSITIVE)
+    gravity_m_per_s2: float = gravity_param()
+    squeeze_force_N: float = param(10.0, "lambda_d: the squeeze the object is held with at t = 0 (grasp "
+                                         "equilibrium)", NON_NEGATIVE)
 
     @property
     def normals(self) -> np.ndarray:
         """Outward face normals n_i (2, 3), pointing towards robot i."""
         return SIGMA[:, None] * E_X
+
+
+@dataclass(frozen=True)
+class ObjectContactParams(Typed):
+    """Everything the object/contact block is built from: the object, its integration and both force sensors
+    (sensor i on the side of robot index i)."""
+
+    object: ContactParams = group(ContactParams(), "the object and its two contacts")
+    internal_step_s: float = param(0.001, "largest RK4 step inside a communication step", POSITIVE)
+    extrapolate_inputs: bool = param(True, "move the tool tips linearly inside a step (true) or hold them (false)")
+    sensor1: ForceSensorParams = group(ForceSensorParams(seed=1), "force sensor of contact 1 (A465 side)")
+    sensor2: ForceSensorParams = group(ForceSensorParams(seed=2), "force sensor of contact 2 (A255 side)")
 
 
 def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps: float, half: float,
@@ -219,6 +225,12 @@ class ObjectContact:
     exact for a tip moving at constant velocity) or stay at x_i(t_k) (zero-order hold). The integration is
     RK4 with steps of at most ``internal_step_s``.
     """
+
+    @classmethod
+    def of(cls, params: ObjectContactParams) -> "ObjectContact":
+        """The block with its force sensors, from its typed parameters."""
+        return cls(params.object, params.internal_step_s, extrapolate=params.extrapolate_inputs,
+                   force_sensors=[ForceSensor.of(params.sensor1), ForceSensor.of(params.sensor2)])
 
     def __init__(self, params: ContactParams, internal_step_s: float, extrapolate: bool = True,
                  force_sensors: "list[ForceSensor] | None" = None):

@@ -9,33 +9,38 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
 
 import numpy as np
 
+from foundation.typed import NON_NEGATIVE, POSITIVE, Range, Typed, param
+
+
+#: amplifier modes: "C" current amplifier (default), "V" voltage amplifier
+AMP_MODES = ("C", "V")
+
+
+def amp_mode_param() -> str:
+    """The one declaration of the amplifier mode, a field of every block that drives or inverts the motors."""
+    return param("C", "amplifier mode: C current amplifier, V voltage amplifier", choices=AMP_MODES)
+
 
 @dataclass(frozen=True)
-class MotorParams:
-    """Motor, amplifier and gear constants of one robot (identical for its three joints)."""
+class MotorParams(Typed):
+    """Motor, amplifier and gear constants of one robot (identical for its three joints); defaults: the A465's."""
 
-    gear_ratio: float
-    torque_constant_N_m_per_A: float
-    back_emf_V_s_per_rad: float
-    armature_resistance_ohm: float
-    armature_inductance_H: float
-    rotor_inertia_kg_m2: float
-    gear_efficiency: float
-    amp_gain_A_per_V: float
-    current_max_A: float
-    current_loop_time_constant_s: float
-    voltage_gain_V_per_V: float
-    bus_voltage_V: float
-    command_max_V: float
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str) -> "MotorParams":
-        m = params["robots"][name]["motor"]
-        return cls(**{f: float(m[f]) for f in cls.__dataclass_fields__})
+    gear_ratio: float = param(100.0, "gear ratio r", POSITIVE)
+    torque_constant_N_m_per_A: float = param(0.0775, "motor torque constant K_t", POSITIVE)
+    back_emf_V_s_per_rad: float = param(0.0775, "back-EMF constant K_b", NON_NEGATIVE)
+    armature_resistance_ohm: float = param(1.2, "armature resistance R_a", POSITIVE)
+    armature_inductance_H: float = param(0.0025, "armature inductance L_a", POSITIVE)
+    rotor_inertia_kg_m2: float = param(3.3e-5, "rotor inertia J_m (adds r^2 J_m at the joint)", NON_NEGATIVE)
+    gear_efficiency: float = param(1.0, "gear efficiency eta (joint torque eta r K_t i)", Range(0.0, 1.0, low_open=True))
+    amp_gain_A_per_V: float = param(1.0, "current-amplifier gain K_amp (mode C)", POSITIVE)
+    current_max_A: float = param(10.0, "amplifier current limit i_max", POSITIVE)
+    current_loop_time_constant_s: float = param(0.001, "inner current-loop time constant tau_c (mode C)", POSITIVE)
+    voltage_gain_V_per_V: float = param(2.4, "voltage-amplifier gain K_v (mode V)", POSITIVE)
+    bus_voltage_V: float = param(24.0, "voltage-amplifier saturation V_bus (mode V)", POSITIVE)
+    command_max_V: float = param(10.0, "analog command range u_max of the motion board", POSITIVE)
 
     @property
     def torque_per_amp_N_m_per_A(self) -> float:
@@ -47,8 +52,8 @@ class Motors:
     """The three joint drives of one robot. State: motor currents i [A] (3,)."""
 
     def __init__(self, params: MotorParams, mode: str = "C"):
-        if mode not in ("C", "V"):
-            raise ValueError(f"amplifier mode must be 'C' or 'V', got {mode!r}")
+        if mode not in AMP_MODES:
+            raise ValueError(f"amplifier mode must be one of {AMP_MODES}, got {mode!r}")
         self.p = params
         self.mode = mode
         self._kt_joint = params.torque_per_amp_N_m_per_A

@@ -46,9 +46,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
+
+from foundation.typed import NON_NEGATIVE, POSITIVE, Typed, param
 
 
 def slender_rod_inertia_kg_m2(mass_kg: float, length_m: float) -> float:
@@ -57,76 +59,37 @@ def slender_rod_inertia_kg_m2(mass_kg: float, length_m: float) -> float:
 
 
 @dataclass(frozen=True)
-class PlanarObjectParameters:
-    """Parameters of the grasped object.
+class PlanarObjectParameters(Typed):
+    """The grasped object and its grasp springs (defaults: the seed-002 object, spec §7.5 b)."""
 
-    Attributes:
-        length_m: d, distance between the two grasp points (m).
-        mass_kg: m_o (kg).
-        inertia_kg_m2: I_o about the centre, normal to the plane (kg m^2).
-        grasp_stiffness_N_per_m: k_g of each isotropic grasp spring (N/m).
-        grasp_damping_N_s_per_m: b_g of each isotropic grasp damper (N s/m).
-        internal_step_s: largest RK4 sub-step (s).
-    """
-
-    length_m: float
-    mass_kg: float
-    inertia_kg_m2: float
-    grasp_stiffness_N_per_m: float
-    grasp_damping_N_s_per_m: float
-    internal_step_s: float = 0.0005
-
-    def __post_init__(self) -> None:
-        checks = {
-            "length_m": self.length_m > 0.0,
-            "mass_kg": self.mass_kg > 0.0,
-            "inertia_kg_m2": self.inertia_kg_m2 > 0.0,
-            "grasp_stiffness_N_per_m": self.grasp_stiffness_N_per_m > 0.0,
-            "grasp_damping_N_s_per_m": self.grasp_damping_N_s_per_m >= 0.0,
-            "internal_step_s": self.internal_step_s > 0.0,
-        }
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
-                bound = ">= 0" if name == "grasp_damping_N_s_per_m" else "> 0"
-                raise ValueError(f"object parameter {name} must be finite and {bound}, got {value!r}")
-
-    @classmethod
-    def from_scenario(cls, params: Mapping[str, Any]) -> "PlanarObjectParameters":
-        """From the scenario parameters (``object.*``; the inertia by ``object.inertia_rule``)."""
-        obj = params["object"]
-        rule = obj["inertia_rule"]
-        if rule == "slender_rod":
-            inertia_kg_m2 = slender_rod_inertia_kg_m2(obj["mass_kg"], obj["true_length_m"])
-        elif rule == "explicit":
-            inertia_kg_m2 = obj["inertia_kg_m2"]
-        else:
-            raise ValueError(f"object.inertia_rule must be 'slender_rod' or 'explicit', got {rule!r}")
-        return cls(length_m=obj["true_length_m"], mass_kg=obj["mass_kg"], inertia_kg_m2=inertia_kg_m2,
-                   grasp_stiffness_N_per_m=obj["grasp_stiffness_N_per_m"],
-                   grasp_damping_N_s_per_m=obj["grasp_damping_N_s_per_m"], internal_step_s=obj["internal_step_s"])
+    length_m: float = param(0.48, "d, distance between the two grasp points", POSITIVE)
+    mass_kg: float = param(2.0, "object mass m_o", POSITIVE)
+    inertia_kg_m2: float = param(0.0384, "I_o about the centre, normal to the plane", POSITIVE)
+    grasp_stiffness_N_per_m: float = param(5000.0, "k_g of each isotropic grasp spring", POSITIVE)
+    grasp_damping_N_s_per_m: float = param(100.0, "b_g of each isotropic grasp damper", NON_NEGATIVE)
+    internal_step_s: float = param(0.0005, "largest RK4 sub-step", POSITIVE)
+    centre_initial_m: tuple[float, float] = param((0.0, 0.0), "object centre x_o(0), world frame")
+    angle_initial_rad: float = param(0.0, "object angle phi_o(0)")
 
 
-def initial_grasp_points_m(params: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """``p_1(0), p_2(0) = x_o(0) -/+ d/2 c(phi_o(0))`` in W (m), from the scenario parameters."""
-    obj = params["object"]
-    half = 0.5 * obj["true_length_m"]
-    (x, y), phi = obj["centre_initial_m"], obj["angle_initial_rad"]
+def initial_grasp_points_m(params: PlanarObjectParameters) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``p_1(0), p_2(0) = x_o(0) -/+ d/2 c(phi_o(0))`` in W (m)."""
+    half = 0.5 * params.length_m
+    (x, y), phi = params.centre_initial_m, params.angle_initial_rad
     c, s = math.cos(phi), math.sin(phi)
     return (x - half * c, y - half * s), (x + half * c, y + half * s)
 
 
-def initial_effector_positions_m(params: Mapping[str, Any], squeeze_force_N: float
+def initial_effector_positions_m(params: PlanarObjectParameters, squeeze_force_N: float
                                  ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Initial end-effector points (m, W): the grasp points moved inwards by ``F_sq / k_g`` each.
 
     Then the springs carry exactly the squeeze ``F_sq`` (N) at t = 0 with the object at rest
     (static equilibrium), so the run starts grasped and force sensing has a direction at once.
-    These are the EH_Plant "initial grasp points" parameters.
     """
     (p1x, p1y), (p2x, p2y) = initial_grasp_points_m(params)
-    preload_m = squeeze_force_N / params["object"]["grasp_stiffness_N_per_m"]
-    phi = params["object"]["angle_initial_rad"]
+    preload_m = squeeze_force_N / params.grasp_stiffness_N_per_m
+    phi = params.angle_initial_rad
     c, s = math.cos(phi), math.sin(phi)
     return (p1x + preload_m * c, p1y + preload_m * s), (p2x - preload_m * c, p2y - preload_m * s)
 
@@ -148,24 +111,32 @@ class ObjectOutputs(NamedTuple):
     grasp_distance_m: float           #: |x_2 - x_1|, distance between the end effectors
     internal_force_N: float           #: c_o^T (f_2 - f_1) / 2 with c_o the object axis; > 0 compressed
 
+    def signals(self) -> dict[str, object]:
+        """The outputs EH_Object and the reference record, keyed as
+        :data:`foundation.signals.uncertain_length.OBJECT_OUTPUTS`."""
+        return {"f1": self.force1_N, "f2": self.force2_N, "eh_phio": self.angle_rad,
+                "eh_dist": self.grasp_distance_m, "eh_fint": self.internal_force_N}
+
 
 class PlanarGraspedObject:
     """The object component: own state, end-effector inputs, RK4 sub-stepping.
 
     Args:
         parameters: see :class:`PlanarObjectParameters`.
-        centre_m: initial ``x_o`` in W (m).
-        angle_rad: initial ``phi_o`` (rad).
+        centre_m: initial ``x_o`` in W (m); default ``parameters.centre_initial_m``.
+        angle_rad: initial ``phi_o`` (rad); default ``parameters.angle_initial_rad``.
         velocity_m_s: initial centre velocity (m/s).
         angular_velocity_rad_s: initial ``omega_o`` (rad/s).
     """
 
     STATE_NAMES = ("x_o_m", "y_o_m", "phi_o_rad", "vx_o_m_s", "vy_o_m_s", "omega_o_rad_s")
 
-    def __init__(self, parameters: PlanarObjectParameters, centre_m: Sequence[float] = (0.0, 0.0),
-                 angle_rad: float = 0.0, velocity_m_s: Sequence[float] = (0.0, 0.0),
+    def __init__(self, parameters: PlanarObjectParameters, centre_m: Sequence[float] | None = None,
+                 angle_rad: float | None = None, velocity_m_s: Sequence[float] = (0.0, 0.0),
                  angular_velocity_rad_s: float = 0.0) -> None:
         self.parameters = parameters
+        centre_m = parameters.centre_initial_m if centre_m is None else centre_m
+        angle_rad = parameters.angle_initial_rad if angle_rad is None else angle_rad
         self._state = [float(centre_m[0]), float(centre_m[1]), float(angle_rad),
                        float(velocity_m_s[0]), float(velocity_m_s[1]), float(angular_velocity_rad_s)]
         self._check_finite(self._state, "initial state", None)

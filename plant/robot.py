@@ -10,28 +10,76 @@ Frames and conventions (spec §0.3, §1.2):
 The model is the Pinocchio model (``RobotModel.model``) with the rotor inertias r^2 J_m as armature, so
 ``mass_matrix`` is H(q) + diag(r^2 J_m) of eq. (1.1) and ``aba`` solves (1.1) for the joint accelerations.
 Friction (viscous and smoothed Coulomb) is kept outside Pinocchio in :meth:`RobotModel.friction_torque`.
-The two robots differ only in their :class:`RobotParams`.
+The two robots differ only in their :class:`RobotParams` (and motors: the rotor inertias).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
+
+from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Typed, param
+
+if TYPE_CHECKING:
+    from .motor import MotorParams
 
 
 class InverseKinematicsError(ValueError):
     """The requested tool-tip position is outside the arm's reach or joint limits."""
 
 
+VECTOR3 = (0.0, 0.0, 0.0)
+#: a pose inside the joint limits of both arms, the blocks' default start (shoulder at 45 deg, elbow at -90 deg)
+MID_RANGE_POSE_RAD = (0.0, math.pi / 4, -math.pi / 2)
+
+
 @dataclass(frozen=True)
-class RobotParams:
-    """Geometry, mass and friction of one arm (SI units). Read from the parameter source."""
+class RobotParams(Typed):
+    """Geometry, masses and friction of one arm (joints 1-3), SI units; defaults: the CRS A465 (spec §1)."""
+
+    base_position_m: tuple[float, float, float] = param(VECTOR3, "arm base position in the world frame")
+    base_yaw_rad: float = param(0.0, "arm base yaw about world z")
+    d1_m: float = param(0.3302, "floor to shoulder height", POSITIVE)
+    a2_m: float = param(0.3048, "upper-arm length (shoulder to elbow)", POSITIVE)
+    a3_m: float = param(0.5064, "elbow to tool tip (forearm, flange and tool)", POSITIVE)
+    I1z_kg_m2: float = param(0.10, "column inertia about joint 1", NON_NEGATIVE)
+    m2_kg: float = param(6.0, "upper-arm mass", POSITIVE)
+    lc2_m: float = param(0.15, "joint 2 to the upper arm's centre of mass", POSITIVE)
+    I2_kg_m2: tuple[float, float, float] = param((0.004, 0.046, 0.046), "upper-arm principal inertias (along the "
+                                                 "link, normal, joint axis) about its centre of mass", NON_NEGATIVE)
+    m3_kg: float = param(4.5, "forearm mass (with braked wrist, flange, sensor and tool)", POSITIVE)
+    lc3_m: float = param(0.22, "joint 3 to the forearm's centre of mass", POSITIVE)
+    I3_kg_m2: tuple[float, float, float] = param((0.004, 0.09, 0.09), "forearm principal inertias (along the link, "
+                                                 "normal, joint axis) about its centre of mass", NON_NEGATIVE)
+    viscous_N_m_s_per_rad: tuple[float, float, float] = param((2.0, 2.0, 1.5), "joint viscous friction (with the "
+                                                              "reflected motor viscous term)", NON_NEGATIVE)
+    coulomb_N_m: tuple[float, float, float] = param((1.0, 1.2, 0.8), "joint Coulomb friction", NON_NEGATIVE)
+    coulomb_smoothing_rad_per_s: float = param(0.01, "v_s of the smoothed Coulomb term f_c tanh(qdot / v_s)",
+                                               POSITIVE)
+    joint_min_rad: tuple[float, float, float] = param((-3.0543261909900767, 0.0, -3.490658503988659),
+                                                      "lower joint limits")
+    joint_max_rad: tuple[float, float, float] = param((3.0543261909900767, 3.141592653589793, 0.3490658503988659),
+                                                      "upper joint limits")
+
+    def check_consistency(self) -> None:
+        for j, (low, high) in enumerate(zip(self.joint_min_rad, self.joint_max_rad)):
+            if not low < high:
+                raise FieldError(f"joint_min_rad[{j + 1}]", low, "must be <", (f"joint_max_rad[{j + 1}]",))
+
+
+def gravity_param(description: str = "gravity acceleration g0 (world z up, gravity along -z)") -> float:
+    """The one declaration of g0 [m/s^2], a field of every block that feels gravity."""
+    return param(9.81, description, NON_NEGATIVE)
+
+
+@dataclass(frozen=True)
+class RigidBodyParams:
+    """What the Pinocchio model of one arm is built from (derived from the typed parameters, SI units)."""
 
     name: str
-    index: int
     base_position_m: np.ndarray
     base_yaw_rad: float
     d1_m: float
@@ -53,26 +101,20 @@ class RobotParams:
     gravity_m_per_s2: float
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str) -> "RobotParams":
-        """Build from the nested parameter dict (``foundation.params.load``) for robot ``name``."""
-        r = params["robots"][name]
-        m = r["motor"]
-        rotor = m["gear_ratio"] ** 2 * m["rotor_inertia_kg_m2"]
+    def of(cls, name: str, robot: RobotParams, motor: "MotorParams", gravity_m_per_s2: float) -> "RigidBodyParams":
+        """The arm ``name`` (in messages) with geometry ``robot``, rotor inertias from ``motor``, gravity g0."""
+        rotor = motor.gear_ratio ** 2 * motor.rotor_inertia_kg_m2
         return cls(
-            name=name, index=int(r["index"]),
-            base_position_m=np.array(r["base_position_m"], float), base_yaw_rad=float(r["base_yaw_rad"]),
-            d1_m=r["d1_m"], a2_m=r["a2_m"], a3_m=r["a3_m"], I1z_kg_m2=r["I1z_kg_m2"],
-            m2_kg=r["m2_kg"], lc2_m=r["lc2_m"], I2_kg_m2=np.array(r["I2_kg_m2"], float),
-            m3_kg=r["m3_kg"], lc3_m=r["lc3_m"], I3_kg_m2=np.array(r["I3_kg_m2"], float),
-            viscous_N_m_s_per_rad=np.array(r["viscous_N_m_s_per_rad"], float),
-            coulomb_N_m=np.array(r["coulomb_N_m"], float),
-            coulomb_smoothing_rad_per_s=float(r["coulomb_smoothing_rad_per_s"]),
-            joint_min_rad=np.array(r["joint_min_rad"], float), joint_max_rad=np.array(r["joint_max_rad"], float),
-            rotor_inertia_joint_kg_m2=np.full(3, rotor, float),
-            gravity_m_per_s2=float(params["cell"]["gravity_m_per_s2"]),
-        )
+            name=name, base_position_m=np.array(robot.base_position_m, float), base_yaw_rad=robot.base_yaw_rad,
+            d1_m=robot.d1_m, a2_m=robot.a2_m, a3_m=robot.a3_m, I1z_kg_m2=robot.I1z_kg_m2,
+            m2_kg=robot.m2_kg, lc2_m=robot.lc2_m, I2_kg_m2=np.array(robot.I2_kg_m2, float),
+            m3_kg=robot.m3_kg, lc3_m=robot.lc3_m, I3_kg_m2=np.array(robot.I3_kg_m2, float),
+            viscous_N_m_s_per_rad=np.array(robot.viscous_N_m_s_per_rad, float),
+            coulomb_N_m=np.array(robot.coulomb_N_m, float), coulomb_smoothing_rad_per_s=robot.coulomb_smoothing_rad_per_s,
+            joint_min_rad=np.array(robot.joint_min_rad, float), joint_max_rad=np.array(robot.joint_max_rad, float),
+            rotor_inertia_joint_kg_m2=np.full(3, rotor, float), gravity_m_per_s2=float(gravity_m_per_s2))
 
-    def scaled(self, factor: float) -> "RobotParams":
+    def scaled(self, factor: float) -> "RigidBodyParams":
         """Masses, inertias and friction scaled by ``factor`` (a deliberately wrong nominal model)."""
         return replace(
             self, I1z_kg_m2=self.I1z_kg_m2 * factor, m2_kg=self.m2_kg * factor, m3_kg=self.m3_kg * factor,
@@ -86,7 +128,7 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def build_pinocchio_model(p: RobotParams) -> tuple[pin.Model, int]:
+def build_pinocchio_model(p: RigidBodyParams) -> tuple[pin.Model, int]:
     """Pinocchio model of the arm and the frame id of its tool tip ("tool_tip")."""
     model = pin.Model()
     model.name = p.name
@@ -118,7 +160,7 @@ class RobotModel:
     rad, rad/s, rad/s^2 and N m.
     """
 
-    def __init__(self, params: RobotParams):
+    def __init__(self, params: RigidBodyParams):
         self.params = params
         self.model, self.tip_frame = build_pinocchio_model(params)
         self.data = self.model.createData()
@@ -213,6 +255,6 @@ class RobotModel:
         return float(pin.computePotentialEnergy(self.model, self.data, q))
 
 
-def robot_models(params: Mapping[str, Any]) -> dict[str, RobotModel]:
-    """One :class:`RobotModel` per robot of the parameter set, keyed by name."""
-    return {name: RobotModel(RobotParams.from_params(params, name)) for name in params["robots"]}
+def robot_model(name: str, robot: RobotParams, motor: "MotorParams", gravity_m_per_s2: float) -> RobotModel:
+    """The :class:`RobotModel` of arm ``name`` from its typed parameters."""
+    return RobotModel(RigidBodyParams.of(name, robot, motor, gravity_m_per_s2))

@@ -2,9 +2,28 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping
+from dataclasses import dataclass
 
 import numpy as np
+
+from foundation.typed import NON_NEGATIVE, POSITIVE, Typed, param
+
+
+@dataclass(frozen=True)
+class EncoderParams(Typed):
+    """The joint encoders of one arm (on the motor shaft, behind the gear)."""
+
+    counts_per_motor_rev: int = param(4000, "encoder counts per motor turn (1000 lines, quadrature)", POSITIVE)
+    quantization: bool = param(False, "round the joint angles to whole counts (experiment-like runs, spec §2.3)")
+
+
+@dataclass(frozen=True)
+class ForceSensorParams(Typed):
+    """One wrist force sensor: the normal force it reads, with optional Gaussian noise (one draw per step)."""
+
+    noise_sigma_N: float = param(0.05, "standard deviation of the sensor noise", NON_NEGATIVE)
+    noisy: bool = param(False, "add the Gaussian noise")
+    seed: int = param(1, "seed of the noise generator", NON_NEGATIVE)
 
 
 class Encoder:
@@ -15,10 +34,9 @@ class Encoder:
         self.quantize = quantize
 
     @classmethod
-    def from_params(cls, params: Mapping[str, Any], name: str) -> "Encoder":
-        r = params["robots"][name]
-        return cls(r["sensors"]["encoder_counts_per_motor_rev"], r["motor"]["gear_ratio"],
-                   bool(params["simulation"]["encoder_quantization"]))
+    def of(cls, params: EncoderParams, gear_ratio: float) -> "Encoder":
+        """The encoders of an arm with gear ratio ``gear_ratio``."""
+        return cls(params.counts_per_motor_rev, gear_ratio, params.quantization)
 
     def read(self, q: np.ndarray) -> np.ndarray:
         """Measured joint angles [rad]: the true angle rounded to whole counts when quantization is on."""
@@ -33,6 +51,10 @@ class ForceSensor:
     The noise generator is seeded, and its state is part of the block state so that a saved and
     restored run reproduces the same draws.
     """
+
+    @classmethod
+    def of(cls, params: ForceSensorParams) -> "ForceSensor":
+        return cls(params.noise_sigma_N, params.noisy, params.seed)
 
     def __init__(self, sigma_N: float, noisy: bool, seed: int):
         self.sigma_N = sigma_N
@@ -53,11 +75,3 @@ class ForceSensor:
     def set_state(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.noise_N = state["noise_N"]
-
-
-def force_sensors(params: Mapping[str, Any]) -> list[ForceSensor]:
-    """One force sensor per robot, ordered by robot index; seeds ``force_noise_seed + index - 1``."""
-    sim = params["simulation"]
-    robots = sorted(params["robots"].values(), key=lambda r: r["index"])
-    return [ForceSensor(r["sensors"]["force_noise_sigma_N"], bool(sim["force_noise"]),
-                        int(sim["force_noise_seed"]) + int(r["index"]) - 1) for r in robots]

@@ -26,9 +26,23 @@ the last step. The reference velocities themselves are inputs, not state.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+
+from foundation.typed import NON_NEGATIVE, Typed, param
+
+
+@dataclass(frozen=True)
+class VelocityEffectorParams(Typed):
+    """The two end effectors of the seed-002 scenario (defaults: at rest on the grasp points of the 0.48 m
+    object centred at the origin, no lag)."""
+
+    velocity_lag_s: float = param(0.0, "tau_v of tau_v dv/dt = v^r - v; 0 = the end effector follows v^r "
+                                       "exactly", NON_NEGATIVE)
+    start1_m: tuple[float, float] = param((-0.24, 0.0), "initial position of end effector 1, world frame (at rest)")
+    start2_m: tuple[float, float] = param((0.24, 0.0), "initial position of end effector 2, world frame (at rest)")
 
 
 class VelocityEffectors:
@@ -38,6 +52,10 @@ class VelocityEffectors:
         initial_positions_m: N points ``[x, y]`` in W (m); the end effectors start at rest.
         velocity_lag_s: ``tau_v`` (s); 0 means the reference velocity is followed exactly.
     """
+
+    @classmethod
+    def of(cls, params: VelocityEffectorParams) -> "VelocityEffectors":
+        return cls([params.start1_m, params.start2_m], params.velocity_lag_s)
 
     def __init__(self, initial_positions_m: Sequence[Sequence[float]], velocity_lag_s: float = 0.0) -> None:
         positions = [[float(c) for c in p] for p in initial_positions_m]

@@ -3,19 +3,22 @@ from __future__ import annotations
 
 import pytest
 
-from controller.trajectory import CircleTask
-from foundation.params import load
+
+def load_circle(overrides=()):
+    """The circle scenario's parameters (file values and the typed values of its blocks) with ``overrides``."""
+    from coopfmu.scenarios import get_scenario
+    return get_scenario("circle").load_params(list(overrides) if not isinstance(overrides, dict) else overrides)
 
 
 @pytest.fixture(scope="session")
 def params():
-    """Default circle parameters (a fresh dict: tests that change values copy or reload)."""
-    return load("circle")
+    """Default circle parameters (read-only: tests that change values load their own)."""
+    return load_circle()
 
 
 @pytest.fixture(scope="session")
 def task(params):
-    return CircleTask(params)
+    return params.circle_task()
 
 
 @pytest.fixture(scope="session")
@@ -72,7 +75,7 @@ def circle_reference():
     def run(overrides=(), stop_time_s=None):
         key = (tuple(sorted(overrides)), stop_time_s)
         if key not in cache:
-            cache[key] = run_reference(load("circle", list(overrides)), None, stop_time_s)
+            cache[key] = run_reference(load_circle(overrides), None, stop_time_s)
         return cache[key]
 
     return run

@@ -20,7 +20,7 @@ from controller.adaptive_length import (
     interaction_force_and_rotation_speed,
     simulate_reduced_model,
 )
-from foundation import params as params_mod
+from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.uncertain_length import reference as scenario
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT
@@ -36,11 +36,11 @@ TABLE_TIMES_S = (10.0, 20.0, 40.0, 60.0)
 
 
 def _params(**overrides):
-    return params_mod.load("uncertain_length", {k.replace("__", "."): v for k, v in overrides.items()})
+    return get_scenario("uncertain-length").load_params({k.replace("__", "."): v for k, v in overrides.items()})
 
 
 def _ctrl_params(start_length_m: float, **changes) -> AdaptiveLengthParameters:
-    par = scenario.controller_parameters(_params(task__initial_length_m=start_length_m))
+    par = _params(task__initial_length_m=start_length_m).controller
     return dataclasses.replace(par, **changes)
 
 
@@ -207,7 +207,7 @@ def test_compliant_force_sensing_converges_to_compressed_grasp_length(initial_le
 # Object and end-effector blocks
 
 def _object(phi_rad: float = 0.3, damping: float = 100.0) -> PlanarGraspedObject:
-    par = scenario.object_parameters(_params())
+    par = _params().object
     par = dataclasses.replace(par, grasp_damping_N_s_per_m=damping)
     return PlanarGraspedObject(par, centre_m=(0.1, -0.2), angle_rad=phi_rad)
 
@@ -392,10 +392,9 @@ def test_initial_effector_positions_hold_the_squeeze_equilibrium():
     initial_effector_positions_m and everything at rest, exert exactly the forces EH_Ctrl takes as its
     inputs' start values (squeeze_equilibrium_forces_N), at an oblique object angle."""
     squeeze_N, phi = 5.0, 0.3
-    params = params_mod.load("uncertain_length", {"object.angle_initial_rad": phi})
-    p1, p2 = initial_effector_positions_m(params, squeeze_N)
-    obj = PlanarGraspedObject(PlanarObjectParameters.from_scenario(params),
-                              centre_m=params["object"]["centre_initial_m"], angle_rad=phi)
+    params = _params(object__angle_initial_rad=phi)
+    p1, p2 = initial_effector_positions_m(params.object, squeeze_N)
+    obj = PlanarGraspedObject(params.object, centre_m=params["object"]["centre_initial_m"], angle_rad=phi)
     obj.set_effectors(p1, (0.0, 0.0), p2, (0.0, 0.0))
     out = obj.outputs()
     (f1, f2) = squeeze_equilibrium_forces_N(squeeze_N, phi)

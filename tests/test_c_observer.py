@@ -89,17 +89,19 @@ def _fmu_slave(fmu: Path, tmp: Path, name: str):
 def test_c_observer_steps_like_observer_velocity(fmu_dir, tmp_path, params):
     """The C FMU driven through FMI against observer.velocity on the same random encoder and acceleration
     sequence: identical doubles at every sample (same operations in the same order)."""
+    import dataclasses
+
     from observer.velocity import VelocityObserver
 
-    gains = params["robots"]["A255"]["gains"]
-    h = float(params["cell"]["sample_time_s"])
     q0 = np.array([0.1, 1.2, -1.7])
-    block = VelocityObserver(gains["Lambda_z_per_s"], gains["k_d_per_s"], h, q0)
+    observer = dataclasses.replace(params.robot("A255").observer, qhat_start_rad=tuple(q0))
+    block = VelocityObserver(observer)
+    h = observer.sample_time_s
     slave, vr = _fmu_slave(fmu_dir / C_OBSERVER_FMU, tmp_path, "observer")
     slave.instantiate()
-    slave.setReal([vr["robot.gains.Lambda_z_per_s"], vr["robot.gains.k_d_per_s"], vr["cell.sample_time_s"]],
-                  [gains["Lambda_z_per_s"], gains["k_d_per_s"], h])
-    slave.setReal([vr[f"qhat_start[{j + 1}]"] for j in range(3)], list(q0))
+    slave.setReal([vr["Lambda_z_per_s"], vr["k_d_per_s"], vr["sample_time_s"]],
+                  [observer.Lambda_z_per_s, observer.k_d_per_s, h])
+    slave.setReal([vr[f"qhat_start_rad[{j + 1}]"] for j in range(3)], list(q0))
     slave.setupExperiment(startTime=0.0)
     slave.enterInitializationMode()
     slave.exitInitializationMode()

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from foundation.signals import circle as sig
-from foundation import params as P
+from conftest import load_circle
 from coopfmu.cosim import run_cosim
 from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.circle.reference import run_reference
@@ -39,7 +39,7 @@ def runs(fmu_dir, tmp_path_factory, circle_reference):
     once per session: tests/test_libcosim.py compares with them too)."""
     result = {}
     for controller in ("baseline", "proposed"):
-        params = P.load(overrides={"controller.variant": controller})
+        params = load_circle({"controller.variant": controller})
         out = tmp_path_factory.mktemp(f"cosim_{controller}")
         cosim = run_cosim(get_scenario("circle"), params, out, fmu_dir, progress=False, plots=False)
         reference = circle_reference([f"controller.variant={controller}"])
@@ -59,7 +59,7 @@ def test_cosimulation_matches_reference(runs, controller):
     # both record every 9 ms sample (the master counts 1 ms ticks, the reference 9 ms samples)
     assert c["time"].shape == r["time"].shape and np.allclose(c["time"], r["time"], rtol=0, atol=1e-12)
     for robot in ROBOTS:
-        i = P.load()["robots"][robot]["index"]
+        i = load_circle().robot(robot).index
         lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
         assert _rms(c[lam] - r[lam]) <= FORCE_RMS_TOL_N
         tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
@@ -100,7 +100,7 @@ def test_stiff_contact_stays_stable_and_accurate(fmu_dir, tmp_path):
     """k_n = k_t = 1e5 N/m: the object mode (707 rad/s) is far above the 9 ms Nyquist frequency; the 1 ms
     multi-rate exchange stays stable and matches the reference."""
     stiff = {"object.normal_stiffness_N_per_m": 1e5, "object.tangential_stiffness_N_per_m": 1e5}
-    params = P.load(overrides=stiff)
+    params = load_circle(stiff)
     stop = 3.006
     cosim = run_cosim(get_scenario("circle"), params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False)
     reference = run_reference(params, stop_time_s=stop)

@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from foundation.params import load
+from conftest import load_circle
 from plant.contact import ContactModel, ContactParams, ObjectContact
 from plant.integrate import rk4_step
-from plant.sensors import force_sensors
+from plant.sensors import ForceSensor
 
 E_X = np.array([1.0, 0.0, 0.0])
 SIGMA = (-1.0, 1.0)
@@ -22,7 +22,7 @@ SIGMA = (-1.0, 1.0)
 
 @pytest.fixture(scope="module")
 def cp(params) -> ContactParams:
-    return ContactParams.from_params(params)
+    return params.contact.object
 
 
 @pytest.fixture(scope="module")
@@ -337,9 +337,10 @@ def test_position_form_matches_the_literal_velocity_form_while_sticking(cp, mode
 
 # --- the block: state save/restore, input extrapolation -------------------------------------------
 def test_object_contact_save_restore_continues_bit_identically():
-    params = load("circle", {"simulation.force_noise": True})
-    cp = ContactParams.from_params(params)
-    block = ObjectContact(cp, 0.25e-3, extrapolate=True, force_sensors=force_sensors(params))
+    params = load_circle({"simulation.force_noise": True})
+    cp = params.contact.object
+    sensors = (params.contact.sensor1, params.contact.sensor2)
+    block = ObjectContact(cp, 0.25e-3, extrapolate=True, force_sensors=[ForceSensor.of(s) for s in sensors])
     _, tips0 = block.model.initial_state()
 
     def drive(block, k0, n):
@@ -357,7 +358,7 @@ def test_object_contact_save_restore_continues_bit_identically():
     drive(block, 0, 40)
     saved = block.get_state()
     first = drive(block, 40, 40)
-    fresh = ObjectContact(cp, 0.25e-3, extrapolate=True, force_sensors=force_sensors(params))
+    fresh = ObjectContact(cp, 0.25e-3, extrapolate=True, force_sensors=[ForceSensor.of(s) for s in sensors])
     fresh.set_state(saved)
     again = drive(fresh, 40, 40)
     np.testing.assert_array_equal(first, again)

@@ -1,6 +1,7 @@
 """Hybrid force/position controller (spec §3.8, §5): projectors, control law identities, closed loop."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -10,11 +11,9 @@ import pytest
 from closed_form_arm import ClosedFormArm
 from controller.hybrid import HybridController, ScalarConstraint
 from controller.performance import l2_index
-from controller.trajectory import CircleTask
-from foundation.params import load
+from conftest import load_circle
 from observer.velocity import VelocityObserver
-from plant.motor import MotorParams, Motors
-from plant.robot import RobotModel, RobotParams
+from plant.motor import Motors
 
 ROBOTS = ["A465", "A255"]
 TORQUE_TOL = 1e-9   # N m; identities of the law hold to round-off
@@ -24,7 +23,7 @@ WALL_SIM_STEP_S = 0.25e-3   # RK4 step of the in-test plant (spec §8.3), indepe
 def controller(variant: str = "baseline", name: str = "A465", **overrides) -> HybridController:
     ov = {"controller.variant": variant}
     ov.update({k.replace("__", "."): v for k, v in overrides.items()})
-    return HybridController(load("circle", overrides=ov), name)
+    return HybridController(load_circle(ov).robot(name).controller)
 
 
 def zero_error_inputs(ctrl: HybridController, t: float):
@@ -57,10 +56,10 @@ def projection_derivatives(a: np.ndarray, a_dot: np.ndarray) -> tuple[np.ndarray
 
 
 @pytest.mark.parametrize("name", ROBOTS)
-def test_projector_properties_along_the_task(task, name):
+def test_projector_properties_along_the_task(params, task, name):
     model = task.models[name]
     _, n = task.face(name)
-    for t in np.linspace(0.0, task.stop_time_s, 41):
+    for t in np.linspace(0.0, params.run.stop_time_s, 41):
         q = task.robot_reference(name, t).q_d
         J = model.jacobian(q)
         proj = constraint_projection(J, n)
@@ -78,8 +77,8 @@ def test_projector_properties_along_the_task(task, name):
 
 @pytest.mark.parametrize("name", ROBOTS)
 def test_projector_derivatives_match_central_differences(params, name):
-    model = RobotModel(RobotParams.from_params(params, name))
-    n = CircleTask(params).face(name)[1]
+    model = params.robot(name).plant.rigid_body_model()
+    n = params.circle_task().face(name)[1]
     rng = np.random.default_rng(21)
     eps = 1e-6
     for _ in range(10):
@@ -104,7 +103,7 @@ def test_zero_error_torque_is_reference_inverse_dynamics_minus_squeeze(params, v
     ctrl = controller(variant, name)
     arm = ClosedFormArm(params, name)
     viscous = np.array(params["robots"][name]["viscous_N_m_s_per_rad"])
-    motor = MotorParams.from_params(params, name)
+    motor = params.robot(name).plant.motor
     for t in (0.0, 1.7, 4.2, 6.0, 10.6):
         inputs, ref = zero_error_inputs(ctrl, t)
         out = ctrl.outputs(*inputs)
@@ -208,7 +207,7 @@ def test_mode_v_command_compensates_back_emf(params):
     inputs = perturbed_inputs(ctrl, 5.0, 7)
     out = ctrl.outputs(*inputs)
     qhat_dot = inputs[4]
-    p = MotorParams.from_params(params, "A465")
+    p = params.robot("A465").plant.motor
     # Plant side, steady current at the estimated speed: (K_v u - K_b r qdot) / R_a.
     current = (p.voltage_gain_V_per_V * out.u_V - p.back_emf_V_s_per_rad * p.gear_ratio * qhat_dot) / p.armature_resistance_ohm
     np.testing.assert_allclose(Motors(p, "V").joint_torque(current), out.tau_cmd_N_m, rtol=1e-12)
@@ -219,7 +218,7 @@ def test_command_saturation_flags(params):
     ctrl.set_state(np.array([-400.0]))        # an absurd force integral demands far too much torque
     inputs, _ = zero_error_inputs(ctrl, 2.0)
     out = ctrl.outputs(*inputs)
-    p = MotorParams.from_params(params, "A465")
+    p = params.robot("A465").plant.motor
     raw = out.tau_cmd_N_m / (p.torque_per_amp_N_m_per_A * p.amp_gain_A_per_V)
     np.testing.assert_array_equal(out.usat, np.abs(raw) > p.command_max_V)
     assert out.usat.any()
@@ -247,12 +246,17 @@ def test_outputs_are_side_effect_free_and_state_round_trips():
 
 
 def test_invalid_configuration_is_rejected(params):
+    import dataclasses
+
+    from controller.hybrid import HybridLaw
+    from controller.trajectory import CircleTask
+    from foundation.typed import FieldError
     with pytest.raises(KeyError, match="unknown robot"):
-        HybridController(params, "A999")
-    bad = load("circle")
-    bad["controller"]["model_scale"] = 0.0
-    with pytest.raises(ValueError, match="model_scale"):
-        HybridController(bad, "A465")
+        HybridController(params.robot("A465").controller, CircleTask(params.task, {"A255": params.kinematic_models["A255"]}))
+    with pytest.raises(FieldError, match=r"model_scale = 0.0 is out of range \(expected > 0\)"):
+        dataclasses.replace(params.robot("A465").controller.law, model_scale=0.0)
+    with pytest.raises(FieldError, match=r"variant = 'fast' is not one of"):
+        HybridLaw(variant="fast")
 
 
 # --- closed loop against a fixed compliant wall ----------------------------------------------------
@@ -263,10 +267,10 @@ def simulate_against_wall(variant: str, name: str, duration_s: float, start: str
     start = "preload": tool tip at the reference (lambda = lambda_d); "touch": on the wall surface (lambda = 0).
     Motor currents start at gravity balance (spec §3.6). Returns (times, position errors, force errors, usat).
     """
-    params = load("circle", overrides={"controller.variant": variant})
-    ctrl = HybridController(params, name)
-    plant = RobotModel(RobotParams.from_params(params, name))
-    motors = Motors(MotorParams.from_params(params, name), "C")
+    params = load_circle({"controller.variant": variant})
+    ctrl = HybridController(params.robot(name).controller)
+    plant = params.robot(name).plant.rigid_body_model()
+    motors = Motors(params.robot(name).plant.motor, "C")
     k_n = params["object"]["normal_stiffness_N_per_m"]
     face_point, n = ctrl.task.face(name)
     h = params["cell"]["sample_time_s"]
@@ -277,7 +281,7 @@ def simulate_against_wall(variant: str, name: str, duration_s: float, start: str
     if start == "touch":
         x0 = x0 + n * ctrl.task.penetration_desired_m
     q0 = plant.ik(x0)
-    observer = VelocityObserver.from_params(params, name, q0)
+    observer = VelocityObserver(dataclasses.replace(params.robot(name).observer, qhat_start_rad=tuple(q0)))
 
     def wall_force(q):
         return k_n * max(0.0, -float(n @ (plant.fk(q) - face_point)))

@@ -27,16 +27,15 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
 
+import dataclasses
+
+from conftest import load_circle
 from controller.hybrid import HybridController
-from controller.trajectory import CircleTask
-from foundation import params as P
+from fmus.ports import parameter_scalars
 from observer.velocity import VelocityObserver
 from plant.arm import ArmPlant
-from plant.contact import ContactParams, ObjectContact
-from plant.grasp import initial_joint_angles, initial_tool_tips
-from plant.motor import MotorParams
-from plant.robot import RobotModel, RobotParams
-from plant.sensors import force_sensors
+from plant.contact import ObjectContact
+from plant.grasp import initial_tool_tips
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -54,8 +53,36 @@ RTOL = ATOL = 1e-12
 
 
 # --- running the driver ---------------------------------------------------------------------------------
+def bindings(values) -> dict[str, Any]:
+    """``{FMI parameter: value}`` of a block's typed parameters, as a scenario's SSP binds them."""
+    return {s.name: s.start for s in parameter_scalars(values)}
+
+
+def circle_bindings(model: str) -> dict[str, Any]:
+    """What the circle system binds to the A465's instance of ``model`` (the contact: its one instance)."""
+    params, a465 = load_circle(), load_circle().robot("A465")
+    return bindings({PLANT: a465.plant, CONTACT: params.contact, OBSERVER: a465.observer,
+                     CONTROLLER: a465.controller}[model])
+
+
+def bound(calls: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``calls`` with every ``init`` of one of our circle FMUs binding the circle scenario's A465 values first
+    (as the circle SSP does; the call's own ``parameters`` win): the FMUs' own defaults are the blocks', not a
+    scenario's."""
+    models: dict[str, str] = {}
+    out = []
+    for call in calls:
+        if call["op"] == "load":
+            models[call["id"]] = Path(call["fmu"]).stem
+        if call["op"] == "init" and models.get(call["id"]) in ALL:
+            call = {**call, "parameters": {**circle_bindings(models[call["id"]]), **call.get("parameters", {})}}
+        out.append(call)
+    return out
+
+
 def drive(calls: list[dict[str, Any]], expect_ok: bool = True, timeout: float = 120.0) -> dict[str, Any]:
-    """Run ``calls`` in a fresh process; return ``{"results": [...], "logs": {...}}``."""
+    """Run ``calls`` (:func:`bound`) in a fresh process; return ``{"results": [...], "logs": {...}}``."""
+    calls = bound(calls)
     proc = subprocess.run([sys.executable, str(DRIVER), "-"], input=json.dumps(calls), capture_output=True,
                           text=True, timeout=timeout, cwd=str(TESTS), encoding="utf-8")
     assert proc.returncode == 0, f"driver crashed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
@@ -126,9 +153,13 @@ def vec(inputs: dict[str, float], name: str) -> np.ndarray:
     return np.array([inputs[f"{name}[{j + 1}]"] for j in range(3)])
 
 
+def q_start(params, name: str) -> np.ndarray:
+    """The robot's joint angles at the grasp equilibrium (what the circle system starts its plant at)."""
+    return np.array(params.robot(name).plant.q_start_rad)
+
+
 def pure_plant_rows(params, name: str, q0, inputs: list[dict[str, float]], h: float, names: list[str]) -> np.ndarray:
-    plant = ArmPlant(params, name)
-    plant.state = plant.dynamics.gravity_balanced_state(np.asarray(q0, float))
+    plant = ArmPlant(dataclasses.replace(params.robot(name).plant, q_start_rad=tuple(np.asarray(q0, float))))
     u, F = np.zeros(3), np.zeros(3)
     out = []
     for step_inputs in inputs:
@@ -142,8 +173,7 @@ def pure_plant_rows(params, name: str, q0, inputs: list[dict[str, float]], h: fl
 
 
 def pure_contact_rows(params, inputs: list[dict[str, float]], h: float, names: list[str]) -> np.ndarray:
-    block = ObjectContact(ContactParams.from_params(params), params["simulation"]["internal_step_s"],
-                          extrapolate=True, force_sensors=force_sensors(params))
+    block = ObjectContact.of(params.contact)
     out = []
     for step_inputs in inputs:
         x = [[step_inputs[f"r{i}_ee_{a}"] for a in AXES] for i in (1, 2)]
@@ -156,7 +186,8 @@ def pure_contact_rows(params, inputs: list[dict[str, float]], h: float, names: l
 
 
 def pure_observer_rows(params, q0, inputs: list[dict[str, float]], names: list[str]) -> np.ndarray:
-    observer = VelocityObserver.from_params(params, "A465", q0)
+    observer = VelocityObserver(dataclasses.replace(params.robot("A465").observer,
+                                                    qhat_start_rad=tuple(np.asarray(q0, float))))
     out = []
 
     def values(q):
@@ -175,7 +206,7 @@ def pure_observer_rows(params, q0, inputs: list[dict[str, float]], names: list[s
 
 
 def pure_controller_rows(params, inputs: list[dict[str, float]], t0: float, h: float, names: list[str]) -> np.ndarray:
-    controller = HybridController(params, "A465")
+    controller = HybridController(params.robot("A465").controller)
     out = []
 
     def values(t, step_inputs):
@@ -199,16 +230,16 @@ def pure_controller_rows(params, inputs: list[dict[str, float]], t0: float, h: f
 # --- input sequences ---------------------------------------------------------------------------------------
 def balancing_command(params, name: str, q0) -> np.ndarray:
     """Amplifier command (mode C) whose current balances gravity at rest: i = g(q0) / (eta r K_t) (§2.1, §3.6)."""
-    m = MotorParams.from_params(params, name)
-    g = RobotModel(RobotParams.from_params(params, name)).gravity(np.asarray(q0, float))
+    m = params.robot(name).plant.motor
+    g = params.robot(name).plant.rigid_body_model().gravity(np.asarray(q0, float))
     return g / (m.gear_efficiency * m.gear_ratio * m.torque_constant_N_m_per_A) / m.amp_gain_A_per_V
 
 
 def plant_inputs(params, name: str, n: int, h: float, amplitude_V: float = 0.3) -> list[dict[str, float]]:
     """Sinusoidal commands about the balancing command; a contact force set once and then held."""
-    q0 = initial_joint_angles(params, name)
+    q0 = q_start(params, name)
     u_eq = balancing_command(params, name, q0)
-    sigma = -1.0 if params["robots"][name]["index"] == 1 else 1.0
+    sigma = -1.0 if params.robot(name).index == 1 else 1.0
     seq = []
     for k in range(n):
         t = k * h
@@ -231,7 +262,7 @@ def tip_offset(t: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def contact_inputs(params, n: int, h: float) -> list[dict[str, float]]:
-    tips0 = initial_tool_tips(params)
+    tips0 = initial_tool_tips(params.contact.object)
     seq = []
     for k in range(n):
         d, v = tip_offset(k * h)
@@ -249,7 +280,7 @@ RAMP_RAD_S = np.array([0.2, -0.1, 0.15])
 
 def observer_inputs(params, n: int, h: float) -> list[dict[str, float]]:
     """Encoder readings of joints moving at constant speed; the nominal acceleration is then zero."""
-    q0 = initial_joint_angles(params, "A465")
+    q0 = q_start(params, "A465")
     seq = []
     for k in range(n):
         q = q0 + RAMP_RAD_S * (k * h)
@@ -261,7 +292,7 @@ def observer_inputs(params, n: int, h: float) -> list[dict[str, float]]:
 
 def controller_inputs(params, n: int, t0: float, h: float) -> list[dict[str, float]]:
     """Near the reference (joint offsets of a few mrad), observer signals near its velocity, a varying force."""
-    task = CircleTask(params)
+    task = params.circle_task()
     lam_d = params["task"]["squeeze_force_N"]
     seq = []
     for k in range(n):
@@ -435,13 +466,13 @@ def test_plant_fmu_matches_pure_model_over_a_trajectory(built_fmus, params, h):
     out = drive([{"op": "load", "id": "p", "fmu": str(built_fmus[PLANT])}, {"op": "init", "id": "p"},
                  {"op": "run", "id": "p", "h": h, "inputs": seq}])
     names, fmu = rows(out, "p")
-    pure = pure_plant_rows(params, "A465", initial_joint_angles(params, "A465"), seq, h, names)
+    pure = pure_plant_rows(params, "A465", q_start(params, "A465"), seq, h, names)
     assert_rows_close(fmu, pure, names, "plant")
 
     # physics of the outputs (spec §1.2, §2.1): tool tip from the forward kinematics, joint torque from the current
     col = {name: fmu[:, c] for c, name in enumerate(names)}
-    model = RobotModel(RobotParams.from_params(params, "A465"))
-    m = MotorParams.from_params(params, "A465")
+    model = params.robot("A465").plant.rigid_body_model()
+    m = params.robot("A465").plant.motor
     for k in range(0, n + 1, 10):
         q = np.array([col[f"q[{j}]"][k] for j in (1, 2, 3)])
         qdot = np.array([col[f"qdot_true[{j}]"][k] for j in (1, 2, 3)])
@@ -456,7 +487,7 @@ def test_plant_fmu_matches_pure_model_over_a_trajectory(built_fmus, params, h):
 
 def test_plant_fmu_rests_at_the_gravity_equilibrium(built_fmus, params, h):
     """Commanding the gravity-balancing current (spec §3.6) with no contact force keeps the arm at rest at q(0)."""
-    q0 = initial_joint_angles(params, "A465")
+    q0 = q_start(params, "A465")
     u_eq = balancing_command(params, "A465", q0)
     seq = [{f"u[{j + 1}]": float(u_eq[j]) for j in range(3)} for _ in range(30)]
     out = drive([{"op": "load", "id": "p", "fmu": str(built_fmus[PLANT])}, {"op": "init", "id": "p"},
@@ -508,7 +539,7 @@ def test_observer_fmu_matches_pure_model(built_fmus, params, h):
     out = drive([{"op": "load", "id": "o", "fmu": str(built_fmus[OBSERVER])}, {"op": "init", "id": "o"},
                  {"op": "run", "id": "o", "h": h, "inputs": seq}])
     names, fmu = rows(out, "o")
-    assert_rows_close(fmu, pure_observer_rows(params, initial_joint_angles(params, "A465"), seq, names), names,
+    assert_rows_close(fmu, pure_observer_rows(params, q_start(params, "A465"), seq, names), names,
                       "observer")
     col = {name: fmu[:, c] for c, name in enumerate(names)}
     lambda_z = params["robots"]["A465"]["gains"]["Lambda_z_per_s"]
@@ -553,17 +584,11 @@ def test_controller_fmu_matches_pure_model(built_fmus, params, h):
 # 3. Two plant instances with different parameters in one process
 # =============================================================================================================
 def a255_plant_parameters(built_fmus, params) -> dict[str, Any]:
-    """The A255's values bound to the plant FMU's ``robot.*`` names (as the SSP binds them), and its q(0)."""
-    robot = params["robots"]["A255"]
-    values: dict[str, Any] = {}
-    for v in read_model_description(str(built_fmus[PLANT])).modelVariables:
-        if v.causality != "parameter" or not v.name.startswith("robot."):
-            continue
-        m = re.fullmatch(r"robot\.([\w.]+?)(?:\[(\d+)\])?", v.name)
-        value = P.get_by_key(robot, m.group(1))
-        values[v.name] = value[int(m.group(2)) - 1] if m.group(2) else value
-    q0 = initial_joint_angles(params, "A255")
-    values.update({f"q_start[{j + 1}]": float(q0[j]) for j in range(3)})
+    """The A255's values bound to every parameter of the plant FMU (as the SSP binds them), with its q(0)."""
+    values = bindings(params.robot("A255").plant)
+    declared = {v.name for v in read_model_description(str(built_fmus[PLANT])).modelVariables
+                if v.causality == "parameter"}
+    assert set(values) == declared, "the plant FMU's parameters are exactly the arm's typed parameters"
     return values
 
 
@@ -571,7 +596,7 @@ def test_two_plant_instances_with_different_parameters_do_not_share_state(built_
     n = 40
     seq_465, seq_255 = plant_inputs(params, "A465", 2 * n, h), plant_inputs(params, "A255", 2 * n, h)
     a255 = a255_plant_parameters(built_fmus, params)
-    assert a255["robot.motor.gear_ratio"] == 72.0 and a255["robot.index"] == 2
+    assert a255["motor.gear_ratio"] == 72.0 and a255["label"] == "A255"
     path = str(built_fmus[PLANT])
     # interleaved: half of the A465's run, all of the A255's, the rest of the A465's
     out = drive([{"op": "load", "id": "A465", "fmu": path}, {"op": "load", "id": "A255", "fmu": path},
@@ -583,14 +608,14 @@ def test_two_plant_instances_with_different_parameters_do_not_share_state(built_
     _, second = rows(out, "A465", 1)
     fmu_465 = np.vstack([first[:-1], second])
     _, fmu_255 = rows(out, "A255")
-    pure_465 = pure_plant_rows(params, "A465", initial_joint_angles(params, "A465"), seq_465, h, names)
-    pure_255 = pure_plant_rows(params, "A255", initial_joint_angles(params, "A255"), seq_255, h, names)
+    pure_465 = pure_plant_rows(params, "A465", q_start(params, "A465"), seq_465, h, names)
+    pure_255 = pure_plant_rows(params, "A255", q_start(params, "A255"), seq_255, h, names)
     assert_rows_close(fmu_465, pure_465, names, "A465 plant instance")
     assert_rows_close(fmu_255, pure_255, names, "A255 plant instance")
     # the A255 tool tip starts on its own face of the object (spec §1.1, §3.6)
     ee = names.index("ee_x")
-    assert fmu_255[0, ee] == pytest.approx(initial_tool_tips(params)[1][0], abs=1e-9)
-    assert fmu_465[0, ee] == pytest.approx(initial_tool_tips(params)[0][0], abs=1e-9)
+    assert fmu_255[0, ee] == pytest.approx(initial_tool_tips(params.contact.object)[1][0], abs=1e-9)
+    assert fmu_465[0, ee] == pytest.approx(initial_tool_tips(params.contact.object)[0][0], abs=1e-9)
 
 
 # =============================================================================================================
@@ -602,7 +627,7 @@ def test_fmu_state_restore_is_bit_identical(built_fmus, params, h, model, tmp_pa
     t0 = start_time(model)
     seq = inputs_for(model, params, 15, h)
     # the contact block with noisy force sensors: the restore must bring back the noise generators too
-    parameters = {"simulation.force_noise": True} if model == CONTACT else {}
+    parameters = {"sensor1.noisy": True, "sensor2.noisy": True} if model == CONTACT else {}
     blob = tmp_path / "state.bin"
     after = dict(op="run", id="a", t0=t0, h=h, k0=5, inputs=seq[5:])
     out = drive([{"op": "load", "id": "a", "fmu": path}, {"op": "init", "id": "a", "start": t0, "parameters": parameters},
@@ -725,7 +750,7 @@ def test_fmus_built_from_different_sources_do_not_share_code(built_fmus, params,
     names, cur = rows(out, "current")
     _, pat = rows(out, "patched")
     assert np.array_equal(rows(out, "current2")[1], cur), "the current FMU picked up the patched code"
-    assert_rows_close(cur, pure_plant_rows(params, "A465", initial_joint_angles(params, "A465"), seq, h, names),
+    assert_rows_close(cur, pure_plant_rows(params, "A465", q_start(params, "A465"), seq, h, names),
                       names, "current plant")
     for c, name in enumerate(names):
         expected = cur[:, c] + ENCODER_OFFSET_RAD if re.fullmatch(r"q\[\d\]", name) else cur[:, c]
@@ -811,11 +836,14 @@ def test_a_wrong_value_reference_is_an_error(built_fmus, call, pattern):
 
 @pytest.mark.parametrize("model, values, name, valid", [
     (PLANT, {"robot.m2_kg": -1.0}, "robot.m2_kg", "expected > 0 kg"),
-    (PLANT, {"simulation.internal_step_s": 0.0}, "simulation.internal_step_s", "expected > 0 s"),
+    (PLANT, {"internal_step_s": 0.0}, "internal_step_s", "expected > 0 s"),
+    (PLANT, {"motor.gear_efficiency": 50.0}, "motor.gear_efficiency", "expected (0, 1]"),
+    (PLANT, {"amp_mode": "I"}, "amp_mode", "is not one of ('C', 'V')"),
     (CONTACT, {"object.mass_kg": -0.4}, "object.mass_kg", "expected > 0 kg"),
-    (CONTACT, {"simulation.internal_step_s": 0.0}, "simulation.internal_step_s", "expected > 0 s"),
-    (OBSERVER, {"robot.gains.k_d_per_s": 0.0}, "robot.gains.k_d_per_s", "expected > 0"),
-    (CONTROLLER, {"robot.gains.K_R_N_m_s_per_rad[2]": -1.0}, "robot.gains.K_R_N_m_s_per_rad", "expected > 0"),
+    (CONTACT, {"internal_step_s": 0.0}, "internal_step_s", "expected > 0 s"),
+    (OBSERVER, {"k_d_per_s": 0.0}, "k_d_per_s", "expected > 0"),
+    (CONTROLLER, {"gains.K_R_N_m_s_per_rad[2]": -1.0}, "gains.K_R_N_m_s_per_rad", "expected > 0"),
+    (CONTROLLER, {"law.variant": "fast"}, "law.variant", "is not one of ('baseline', 'proposed')"),
     (CONTROLLER, {"robot.m2_kg": -1.0}, "robot.m2_kg", "expected > 0 kg"),
 ])
 def test_a_parameter_out_of_range_fails_initialization(built_fmus, model, values, name, valid):
@@ -840,4 +868,4 @@ def test_the_observer_rejects_a_step_other_than_its_sample_time(built_fmus, h):
     out = drive([{"op": "load", "id": "o", "fmu": str(built_fmus[OBSERVER])}, {"op": "init", "id": "o"},
                  {"op": "step", "id": "o", "t": 0.0, "h": h / 9}], expect_ok=False)
     _, log = _expect_failure(out, "step")
-    assert "cell.sample_time_s" in log, log
+    assert "parameter sample_time_s" in log, log

@@ -33,7 +33,6 @@ from coopfmu.libcosim_run import libcosim_missing_reason, run_libcosim
 from coopfmu.results import read_csv
 from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.circle.mechanics import MECHANICS_COMPONENT, member_columns
-from foundation.params import load
 from foundation.signals import circle as sig
 from master import run_system, write_ssp
 from coopfmu.container import fmucontainer_missing_reason
@@ -246,7 +245,7 @@ def test_libcosim_on_the_container_with_robust_gains_is_stable(libcosim_runs):
 
 def test_libcosim_runs_the_uncertain_length_export(libcosim_runs):
     """Spec §7.6 / §9.2: from d_hat(0) = 0.7 m the estimate reaches the true 0.48 m within 2 mm by 60 s."""
-    params = load("uncertain_length")
+    params = get_scenario("uncertain-length").load_params()
     run = libcosim_runs["uncertain_length"].result().columns
     d_hat = run["eh_ctrl.eh_dhat"]
     assert d_hat[0] == pytest.approx(0.7, abs=1e-12)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from foundation.params import load
+from conftest import load_circle
 from plant.motor import MotorParams, Motors
 
 ROBOTS = ["A465", "A255"]
@@ -13,12 +13,12 @@ ROBOTS = ["A465", "A255"]
 
 @pytest.fixture(scope="module")
 def params():
-    return load("circle")
+    return load_circle()
 
 
 @pytest.fixture(params=ROBOTS)
 def motor_params(request, params) -> MotorParams:
-    return MotorParams.from_params(params, request.param)
+    return params.robot(request.param).plant.motor
 
 
 def steady_current(motors: Motors, u_V: np.ndarray, qdot: np.ndarray, settle_s: float) -> np.ndarray:
@@ -90,7 +90,7 @@ def test_mode_v_back_emf_damping(motor_params):
 
 def test_mode_v_damping_of_a465_is_about_50(params):
     # Spec §2.1: "about 50 N m s/rad for the A465 values", far above the controller's K_R.
-    p = MotorParams.from_params(params, "A465")
+    p = params.robot("A465").plant.motor
     damping = p.gear_efficiency * p.gear_ratio ** 2 * p.torque_constant_N_m_per_A * p.back_emf_V_s_per_rad / p.armature_resistance_ohm
     assert damping == pytest.approx(50.0, rel=0.01)
 

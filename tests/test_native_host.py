@@ -185,20 +185,44 @@ def test_free_instance_after_fatal_exits_cleanly(host, cases):
     assert f"value reference {wrong.valueReference}" in proc.stderr, proc.stderr[-2000:]
 
 
-def test_default_experiment_is_the_step_the_master_runs_each_block_at(cases, tmp_path):
-    """Cross-check against the systems the master runs: every component's step and the system's stop time."""
+#: the parameter each block's own step comes from (blocks without one run at the 9 ms of their seed)
+OWN_STEP = {"CoopfmuVelocityObserver": "sample_time_s", "CoopfmuPlant": "internal_step_s",
+            "CoopfmuObjectContact": "internal_step_s", "EH_Object": None, "EH_Plant": None, "EH_Ctrl": None,
+            "CoopfmuHybridController": None}
+
+
+def test_default_experiment_is_the_blocks_own(cases):
+    """Each FMU's DefaultExperiment is its block's own, independent of any scenario: a run of whole steps at the
+    step its own start values call for (the observer accepts its sample time only; plant and contact exchange
+    at their internal step). The C host above runs every FMU at it."""
+    assert set(OWN_STEP) == set(MODELS)
+    for model, case in cases.items():
+        de = case.md.defaultExperiment
+        steps = (float(de.stopTime) - float(de.startTime or 0.0)) / float(de.stepSize)
+        assert abs(steps - round(steps)) < 1e-9 and round(steps) >= 1, model
+        if OWN_STEP[model]:
+            start = {v.name: v.start for v in case.md.modelVariables}[OWN_STEP[model]]
+            assert float(de.stepSize) == float(start), model
+
+
+def test_each_scenario_steps_each_component_as_its_bound_parameters_allow(cases, tmp_path):
+    """Every registered scenario binds every parameter of each component and declares its step in its SSP;
+    where a block's bound parameters fix its step (the observer accepts its sample time only) the two agree.
+    A scenario with other steps (README "Adding a scenario") uses the same FMUs."""
     from coopfmu.scenarios import get_scenario, scenario_names
 
-    scenarios = [get_scenario(name) for name in scenario_names()]
-    systems = [sc.system(sc.load_params(()), tmp_path) for sc in scenarios]
     checked = set()
-    for system in systems:
-        for component in system.components:
+    for name in scenario_names():
+        sc = get_scenario(name)
+        for component in sc.system(sc.load_params(()), tmp_path).components:
             model = Path(component.source).stem
-            de = cases[model].md.defaultExperiment
-            assert float(de.stepSize) == pytest.approx(component.step_size, rel=1e-15), model
-            assert float(de.stopTime) == pytest.approx(system.stop_time, rel=1e-15), model
-            assert float(de.startTime or 0.0) == pytest.approx(system.start_time, abs=0.0), model
+            if model not in cases:
+                continue
+            bound = {p.name: p.value for p in component.parameters}
+            assert set(bound) == {v.name for v in cases[model].md.modelVariables if v.causality == "parameter"}, \
+                f"{name}: {component.name} binds every parameter of {model}"
+            if OWN_STEP[model] == "sample_time_s":
+                assert component.step_size == bound["sample_time_s"], (name, component.name)
             checked.add(model)
     assert checked == set(MODELS)
 

@@ -5,10 +5,16 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from foundation.params import load
-from observer.velocity import VelocityObserver, zoh_matrices
+from conftest import load_circle
+from foundation.typed import FieldError
+from observer.velocity import ObserverParams, VelocityObserver, zoh_matrices
 
 LAMBDA_Z, K_D, H = 20.0, 80.0, 0.009
+
+
+def make_observer(Lambda_z: float, k_d: float, h: float, q0) -> VelocityObserver:
+    return VelocityObserver(ObserverParams(Lambda_z_per_s=Lambda_z, k_d_per_s=k_d, sample_time_s=h,
+                                           qhat_start_rad=tuple(np.asarray(q0, float))))
 
 
 def continuous_matrices(Lambda_z: float, k_d: float) -> tuple[np.ndarray, np.ndarray]:
@@ -42,7 +48,7 @@ def test_zoh_matrices_equal_augmented_matrix_exponential(Lambda_z, k_d, h):
 
 
 def test_error_dynamics_eigenvalues():
-    eig = np.sort(np.linalg.eigvals(error_transition(VelocityObserver(LAMBDA_Z, K_D, H, np.zeros(3)))).real)[::-1]
+    eig = np.sort(np.linalg.eigvals(error_transition(make_observer(LAMBDA_Z, K_D, H, np.zeros(3)))).real)[::-1]
     # Spec §5.8 step 7 quotes 0.8387 and 0.1965.
     np.testing.assert_allclose(eig, [0.8387, 0.1965], atol=5e-5)
     assert np.all(np.abs(eig) < 1.0)
@@ -56,7 +62,7 @@ def test_discrete_poles_tend_to_the_continuous_ones():
     # As h -> 0 the eigenvalues approach exp(-Lambda_z h), exp(-k_d h): ln(eig)/h -> -Lambda_z, -k_d, with a
     # first-order error (the held innovation is an O(h) approximation of the continuous one).
     for h, rel in ((1e-4, 0.01), (1e-5, 0.001)):
-        eig = np.sort(np.linalg.eigvals(error_transition(VelocityObserver(LAMBDA_Z, K_D, h, np.zeros(3)))).real)
+        eig = np.sort(np.linalg.eigvals(error_transition(make_observer(LAMBDA_Z, K_D, h, np.zeros(3)))).real)
         np.testing.assert_allclose(np.log(eig) / h, [-K_D, -LAMBDA_Z], rtol=rel)
 
 
@@ -76,22 +82,22 @@ def test_ramp_and_parabola_reproduced_to_round_off():
     q = lambda t: q0 + v0 * t + 0.5 * a0 * t * t
     qd = lambda t: v0 + a0 * t
     qdd = lambda _t: a0
-    observer = VelocityObserver(LAMBDA_Z, K_D, H, q0)
+    observer = make_observer(LAMBDA_Z, K_D, H, q0)
     observer.set_state(np.concatenate([q0, v0]))  # consistent start: exact from the first sample
     errors = run_observer(observer, q, qd, qdd, 1000)
     assert np.abs(errors).max() < 1e-11
     # From rest (w = 0) the error decays with the slowest pole 0.84^k and then stays at round-off.
-    errors = run_observer(VelocityObserver(LAMBDA_Z, K_D, H, q0), q, qd, qdd, 1000)
+    errors = run_observer(make_observer(LAMBDA_Z, K_D, H, q0), q, qd, qdd, 1000)
     assert np.abs(errors[0, 1] - v0).max() < 1e-15     # the first estimate knows nothing of the speed
     assert np.abs(errors[500:]).max() < 1e-10
-    ramp = run_observer(VelocityObserver(LAMBDA_Z, K_D, H, q0), lambda t: q0 + v0 * t, lambda _t: v0,
+    ramp = run_observer(make_observer(LAMBDA_Z, K_D, H, q0), lambda t: q0 + v0 * t, lambda _t: v0,
                         lambda _t: np.zeros(3), 1000)
     assert np.abs(ramp[500:]).max() < 1e-11
 
 
 def test_sine_velocity_error_after_transient():
     ones = np.ones(3)
-    observer = VelocityObserver(LAMBDA_Z, K_D, H, np.zeros(3))
+    observer = make_observer(LAMBDA_Z, K_D, H, np.zeros(3))
     errors = run_observer(observer, lambda t: np.sin(t) * ones, lambda t: np.cos(t) * ones,
                           lambda t: -np.sin(t) * ones, 3000)
     settled = errors[300:]   # 2.7 s: the initial error (w = 0, qdot = 1) has decayed by 0.84^300
@@ -102,7 +108,7 @@ def test_sine_velocity_error_after_transient():
 
 
 def test_outputs_definitions_and_purity():
-    observer = VelocityObserver(LAMBDA_Z, K_D, H, np.array([0.0, 1.0, -1.0]))
+    observer = make_observer(LAMBDA_Z, K_D, H, np.array([0.0, 1.0, -1.0]))
     observer.set_state(np.array([0.01, 1.02, -0.98, 0.3, -0.2, 0.1]))
     state = observer.get_state()
     q = np.array([0.02, 1.0, -1.0])
@@ -118,10 +124,10 @@ def test_outputs_definitions_and_purity():
 
 
 def test_state_round_trip_is_exact():
-    a = VelocityObserver(LAMBDA_Z, K_D, H, np.array([0.1, 0.2, 0.3]))
+    a = make_observer(LAMBDA_Z, K_D, H, np.array([0.1, 0.2, 0.3]))
     for k in range(7):
         a.update(np.array([0.1, 0.2, 0.3]) + 0.01 * k, np.array([1.0, -2.0, 0.5]))
-    b = VelocityObserver(LAMBDA_Z, K_D, H, np.zeros(3))
+    b = make_observer(LAMBDA_Z, K_D, H, np.zeros(3))
     b.set_state(a.get_state())
     np.testing.assert_array_equal(b.get_state(), a.get_state())
     for obs in (a, b):
@@ -132,9 +138,10 @@ def test_state_round_trip_is_exact():
     assert a.get_state()[0] != state[0]
 
 
-def test_from_params_and_bad_inputs():
-    params = load("circle")
-    obs = VelocityObserver.from_params(params, "A255", np.array([0.0, 1.5, -1.8]))
+def test_typed_parameters_and_bad_inputs():
+    import dataclasses
+    params = load_circle()
+    obs = VelocityObserver(dataclasses.replace(params.robot("A255").observer, qhat_start_rad=(0.0, 1.5, -1.8)))
     assert (obs.Lambda_z_per_s, obs.k_d_per_s, obs.step_size_s) == (
         params["robots"]["A255"]["gains"]["Lambda_z_per_s"], params["robots"]["A255"]["gains"]["k_d_per_s"],
         params["cell"]["sample_time_s"])
@@ -143,5 +150,5 @@ def test_from_params_and_bad_inputs():
         obs.outputs(np.zeros(2))
     with pytest.raises(ValueError, match="shape"):
         obs.set_state(np.zeros(5))
-    with pytest.raises(ValueError, match="k_d"):
-        VelocityObserver(20.0, 0.0, 0.009, np.zeros(3))
+    with pytest.raises(FieldError, match=r"k_d_per_s = 0.0 is out of range \(expected > 0 1/s\)"):
+        make_observer(20.0, 0.0, 0.009, np.zeros(3))

@@ -1,5 +1,6 @@
-"""The parameter source (foundation.params, foundation/data/circle.toml): loader validation, overrides, flatten,
-and the unit/description conventions the FMUs and docs rely on (fmus.ports)."""
+"""The parameter source (foundation.params, foundation/data/*.toml) and the typed parameters it feeds
+(foundation.typed): overrides, flatten, every key checked by the range or choices of the typed field it feeds,
+and the unit/description conventions the FMUs and docs rely on (foundation.units)."""
 from __future__ import annotations
 
 import math
@@ -8,10 +9,17 @@ import re
 import numpy as np
 import pytest
 
-from foundation.params import ParameterError, flatten, get_by_key, load, scenario_file, set_by_key, validate
-from fmus.ports import UNIT_TOKENS, toml_comments, unit_from_key
+from coopfmu.scenarios import get_scenario
+from foundation.params import ParameterError, flatten, get_by_key, load, scenario_file
+from foundation.typed import describe
+from foundation.units import UNIT_TOKENS, unit_from_key
 
 CIRCLE = scenario_file("circle")
+
+
+def load_circle(overrides=None):
+    """The circle scenario's parameters: the file's values, checked through its blocks' typed parameters."""
+    return get_scenario("circle").load_params(overrides)
 
 # Numeric leaves that are genuinely dimensionless (unit "1"); any other unit-less number is a naming bug.
 DIMENSIONLESS = {"index", "gear_ratio", "gear_efficiency", "encoder_counts_per_motor_rev", "friction_coefficient",
@@ -60,7 +68,7 @@ def test_type_changes_and_wrong_lengths_are_rejected(key, value, expected):
 @pytest.mark.parametrize("key, value, expected", [
     ("object.mass_kg", -0.4, "> 0 kg"),
     ("robots.A465.m2_kg", 0.0, "> 0 kg"),
-    ("robots.A255.I3_kg_m2", [0.002, -0.028, 0.028], ">= 0 kg m^2"),
+    ("robots.A255.I3_kg_m2", [0.002, -0.028, 0.028], ">= 0 kg.m2"),
     ("robots.A465.gains.k_d_per_s", 0.0, "> 0"),
     ("robots.A255.gains.K_R_N_m_s_per_rad", [12.0, -15.0, 10.5], "> 0"),
     ("robots.A465.gains.K_T_N", -1.0, ">= 0 N"),
@@ -74,32 +82,76 @@ def test_type_changes_and_wrong_lengths_are_rejected(key, value, expected):
     ("task.controller_stiffness_estimate_N_per_m", 0.0, "> 0 N/m"),
     ("cell.stop_time_s", float("inf"), "not finite"),
     ("object.mass_kg", float("nan"), "not finite"),
+    ("robots.A465.coulomb_smoothing_rad_per_s", 0.0, "> 0 rad/s"),   # v_s divides: tanh(qdot / v_s)
+    ("object.slip_ratio", 1.5, "(0, 1]"),
+    ("simulation.force_noise_seed", -1, ">= 0"),
 ])
 def test_out_of_range_values_name_the_key_and_the_range(key, value, expected):
     with pytest.raises(ParameterError) as err:
-        load("circle", {key: value})
+        load_circle({key: value})
     message = str(err.value)
-    assert key in message and expected in message
+    assert key in message and expected in message and str(CIRCLE) in message
+
+
+@pytest.mark.parametrize("key", ["robots.A465.motor.gear_efficiency", "robots.A255.motor.gear_efficiency"])
+@pytest.mark.parametrize("value, accepted", [(50.0, False), (1.0001, False), (0.0, False), (-0.5, False),
+                                             (1.0, True), (0.85, True)])
+def test_an_efficiency_is_in_the_half_open_unit_interval(key, value, accepted):
+    """Issue 17: ``--set ...gear_efficiency=50`` was accepted (the only rule was > 0); an efficiency is in (0, 1]."""
+    if accepted:
+        robot = key.split(".")[1]
+        assert load_circle({key: value}).robot(robot).plant.motor.gear_efficiency == value
+        return
+    with pytest.raises(ParameterError) as err:
+        load_circle({key: value})
+    assert f"{key} = {value!r} is out of range (expected (0, 1])" in str(err.value)
+
+
+def test_the_cli_refuses_an_efficiency_of_50_naming_the_key(tmp_path, capsys):
+    from coopfmu.cli import main
+
+    assert main(["reference", "circle", "--out", str(tmp_path / "r"), "--stop-time", "0.009",
+                 "--set", "robots.A465.motor.gear_efficiency=50"]) == 2
+    err = capsys.readouterr().err
+    assert "robots.A465.motor.gear_efficiency = 50.0 is out of range (expected (0, 1])" in err
+    assert not (tmp_path / "r").exists()
 
 
 def test_task_times_must_be_ordered():
     with pytest.raises(ParameterError, match=r"task.start_time_s = 12.0 must be < task.end_time_s = 11.0"):
-        load("circle", {"task.start_time_s": 12.0})
+        load_circle({"task.start_time_s": 12.0})
+
+
+def test_joint_limits_must_be_ordered():
+    with pytest.raises(ParameterError, match=r"robots.A255.joint_min_rad\[3\] = 0.5 must be < "
+                                             r"robots.A255.joint_max_rad\[3\] = 0.349"):
+        load_circle({"robots.A255.joint_min_rad": [-3.0, 0.0, 0.5]})
 
 
 @pytest.mark.parametrize("key, value", [("controller.variant", "fast"), ("controller.tanh_variant", "mul"),
-                                        ("controller.coriolis_arg", "qd"), ("simulation.amp_mode", "I")])
+                                        ("controller.coriolis_arg", "qd"), ("simulation.amp_mode", "I"),
+                                        ("cosimulation.mechanics", "fused"), ("cosimulation.algorithm", "newton")])
 def test_bad_choices_are_rejected_with_the_allowed_values(key, value):
     with pytest.raises(ParameterError) as err:
-        load("circle", {key: value})
+        load_circle({key: value})
     assert key in str(err.value) and "is not one of" in str(err.value)
 
 
-def test_validate_checks_a_programmatically_changed_dict():
-    params = load("circle")
-    params["object"]["mass_kg"] = -1.0
-    with pytest.raises(ParameterError, match="object.mass_kg"):
-        validate(params)
+def test_typed_values_are_checked_from_a_programmatically_changed_dict():
+    values = load("circle")
+    values["object"]["mass_kg"] = -1.0
+    with pytest.raises(ParameterError, match=r"object.mass_kg = -1.0 is out of range"):
+        get_scenario("circle").build_parameters(values, "changed in code")
+
+
+def test_a_key_that_no_block_uses_is_refused(tmp_path):
+    """Every key feeds a typed field: a key nothing reads would be set (or swept) without any effect."""
+    text = CIRCLE.read_text(encoding="utf-8").replace("[object]\n", "[object]\ncolour_index = 3\n", 1)
+    path = tmp_path / "circle.toml"
+    path.write_text(text, encoding="utf-8")
+    values = load(path=path)
+    with pytest.raises(ParameterError, match=r"object.colour_index: no block of the circle task uses this parameter"):
+        get_scenario("circle").build_parameters(values, str(path))
 
 
 def test_unknown_scenario_lists_the_known_ones():
@@ -123,7 +175,7 @@ def test_integer_leaves_reject_non_integer_values(key):
 @pytest.mark.parametrize("value", [0.0, -0.002])
 def test_release_time_must_be_positive(value):
     with pytest.raises(ParameterError, match="object.release_time_s"):
-        load("circle", {"object.release_time_s": value})
+        load_circle({"object.release_time_s": value})
 
 
 # --- overrides keep types ---------------------------------------------------------------------------
@@ -153,6 +205,7 @@ def test_load_returns_a_fresh_dict_every_time():
 
 
 def test_set_by_key_rejects_new_keys_in_code_too():
+    from foundation.params import set_by_key
     params = load("circle")
     with pytest.raises(ParameterError, match="unknown parameter 'object.color'"):
         set_by_key(params, "object.color", "white")
@@ -246,16 +299,46 @@ def test_units_are_dimensionally_consistent_with_the_model():
     np.testing.assert_array_equal(u["squeeze_force_N"] - u["controller_stiffness_estimate_N_per_m"], dimension("m"))
 
 
-def test_every_leaf_has_a_description():
-    descriptions = toml_comments(CIRCLE)
-    leaves = flatten(load("circle"))
-    missing = {k for k in leaves if not descriptions.get(k, "").strip()}
-    assert missing <= KNOWN_MISSING_DESCRIPTIONS, f"parameters without a description: {sorted(missing)}"
-    assert set(descriptions) <= set(leaves), "a description belongs to no parameter"
+def _block_classes():
+    """Every block's typed parameters and the scenarios' own settings (foundation.typed)."""
+    from controller.adaptive_length import AdaptiveLengthParameters
+    from controller.hybrid import HybridControllerParams
+    from coopfmu.scenarios.circle.parameters import CircleRun
+    from coopfmu.scenarios.uncertain_length.parameters import ObjectInertia, UncertainLengthRun
+    from observer.velocity import ObserverParams
+    from plant.arm import ArmPlantParams
+    from plant.contact import ObjectContactParams
+    from plant.planar_object import PlanarObjectParameters
+    from plant.velocity_effector import VelocityEffectorParams
+    return (ArmPlantParams, ObjectContactParams, ObserverParams, HybridControllerParams, AdaptiveLengthParameters,
+            PlanarObjectParameters, VelocityEffectorParams, CircleRun, UncertainLengthRun, ObjectInertia)
+
+
+@pytest.mark.parametrize("cls", _block_classes(), ids=lambda c: c.__name__)
+def test_every_typed_field_has_a_description_a_unit_and_its_default_within_its_range(cls):
+    for info in describe(cls):
+        assert info.description.strip(), f"{cls.__name__}.{info.path} has no description"
+        if info.kind == "Real":
+            assert _UNIT_SYNTAX.match(info.unit), f"{cls.__name__}.{info.path}: unit {info.unit!r}"
+            if info.unit == "1":
+                assert info.path.split(".")[-1] in DIMENSIONLESS, f"{info.path}: no unit suffix"
+        for v in (info.default if info.size else (info.default,)):
+            if info.range is not None:
+                assert info.range.contains(v), f"{cls.__name__}.{info.path} default {v} outside {info.range}"
+            if info.choices is not None:
+                assert v in info.choices
+
+
+def test_the_ranges_are_data():
+    """What a model description's min/max is made from: field -> (min, max), unit, description."""
+    from plant.motor import MotorParams
+    efficiency = {i.path: i for i in describe(MotorParams)}["gear_efficiency"]
+    assert (efficiency.minimum, efficiency.maximum, efficiency.unit) == (0.0, 1.0, "1")
+    assert efficiency.range.low_open and not efficiency.range.high_open and str(efficiency.range) == "(0, 1]"
 
 
 def test_uncertain_length_scenario_loads_and_has_units():
-    params = load("uncertain_length")
+    params = get_scenario("uncertain-length").load_params().file_values
     for key in numeric_leaves(params):
         assert _UNIT_SYNTAX.match(unit_from_key(key)), key
     assert math.isfinite(sum(float(np.sum(v)) for v in numeric_leaves(params).values()))
@@ -280,13 +363,16 @@ def test_gain_set_choice_and_explicit_override():
     with pytest.raises(ParameterError, match=r"controller.gains = 'fast' is not one of \['nominal', 'robust'\]"):
         load("circle", ["controller.gains=fast"])
     with pytest.raises(ParameterError, match=r"cosimulation.feedthrough = 'later' is not one of"):
-        load("circle", ["cosimulation.feedthrough=later"])
+        load_circle(["cosimulation.feedthrough=later"])
 
 
-def test_the_parameter_choices_of_the_master_are_the_masters():
-    """foundation/ cannot import the master, so it lists the master's algorithm and feedthrough names itself."""
-    from foundation import params as P
-    from master.algorithm import ALGORITHMS, FEEDTHROUGH
+@pytest.mark.parametrize("scenario", ["circle", "uncertain-length"])
+def test_the_parameter_choices_of_the_master_are_the_masters(scenario):
+    """The scenarios' algorithm and feedthrough choices are the master's own lists, not copies."""
+    from master import ALGORITHMS, FEEDTHROUGH
 
-    assert P._CHOICES["cosimulation.algorithm"] == ALGORITHMS
-    assert P._CHOICES["cosimulation.feedthrough"] == FEEDTHROUGH
+    sc = get_scenario(scenario)
+    assert sc.choices("cosimulation.feedthrough") is FEEDTHROUGH
+    with pytest.raises(ParameterError, match="cosimulation.algorithm = 'newton' is not one of"):
+        sc.load_params({"cosimulation.algorithm": "newton"})
+    assert all(sc.load_params({"cosimulation.algorithm": a}).run.algorithm == a for a in ALGORITHMS)

@@ -11,11 +11,9 @@ import matplotlib.image as mpimg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from controller.trajectory import CircleTask  # noqa: E402
 from foundation.signals import circle as sig  # noqa: E402
 from coopfmu.scenarios.circle import plots  # noqa: E402
 from coopfmu.compare import ComparisonError, compare_runs, relative_change_pct  # noqa: E402
-from foundation.params import robot_names  # noqa: E402
 from coopfmu.results import CsvRecorder, read_csv  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -31,13 +29,13 @@ EXPECTED_SIZE = {
 def synthetic_series(params, offset_m=(0.0, 0.0, 0.0), force_offset_n=0.0, step_s=0.09):
     """Columns of a circle run that tracks its references exactly, plus a constant position and force
     offset on every robot (tool tip and object centre)."""
-    task = CircleTask(params)
-    t = np.arange(0.0, task.stop_time_s + 1e-9, step_s)
+    task = params.circle_task()
+    t = np.arange(0.0, params.run.stop_time_s + 1e-9, step_s)
     obj = np.array([task.object_reference(tk).x_o for tk in t]) + np.asarray(offset_m)
     cols: dict[str, np.ndarray] = {"time": t}
     for a, k in zip(sig.AXES, range(3)):
         cols[sig.column(sig.CONTACT_COMPONENT, f"obj_{a}")] = obj[:, k]
-    for r in robot_names(params):
+    for r in params.robot_names:
         index = params["robots"][r]["index"]
         p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
         xd = np.array([task.tool_tip_path(r, tk)[0] for tk in t])
@@ -98,11 +96,11 @@ def test_plot_circle_run_writes_valid_pngs(tmp_path, params, offset_m, force_off
 
 def test_synthetic_errors_are_the_known_offsets(tmp_path, params):
     """The quantities the figures draw: zero for exact tracking, the offset for a constant offset."""
-    task = CircleTask(params)
+    task = params.circle_task()
     offset = np.array([0.0, 0.002, -0.001])
     for off, df in ((np.zeros(3), 0.0), (offset, 0.5)):
         series = read_csv(write_run(tmp_path / f"run{df}", synthetic_series(params, off, df)) / "results.csv")
-        for r in robot_names(params):
+        for r in params.robot_names:
             ee = plots._vec(series, sig.plant_component(r), sig.axes("ee"))
             xd = plots._vec(series, sig.controller_component(r), sig.axes("xd"))
             np.testing.assert_allclose(ee - xd, np.broadcast_to(off, ee.shape), atol=1e-12)

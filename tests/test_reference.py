@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import coopfmu.cli as cli
-from controller.trajectory import CircleTask
+from conftest import load_circle
 from foundation.signals import circle as sig
-from foundation.params import ParameterError, load, robot_names
+from foundation.params import ParameterError
 from coopfmu.scenarios.circle.reference import CircleReference, SimulationError, run_reference
 from coopfmu.results import read_csv
 from plant.arm import ArmDynamics
@@ -35,7 +35,7 @@ def runs(tmp_path_factory):
     """{controller: (params, ReferenceResult, out_dir)} of the full task, each run once."""
     out = {}
     for controller in CONTROLLERS:
-        params = load("circle", {"controller.variant": controller})
+        params = load_circle({"controller.variant": controller})
         folder = tmp_path_factory.mktemp(f"reference_{controller}")
         out[controller] = (params, run_reference(params, folder), folder)
     return out
@@ -154,7 +154,7 @@ def test_the_object_follows_the_circle(runs):
     while no slip is flagged), the weight preload m_o g0 / (2 k_t) of the anchor, and the anchor's creep
     (eq. 3.3 has no pure stick: |a_dot| = k_t |v_t| |zeta| / (mu lambda + eps) <= 0.95 |v_t| while not slipping)."""
     for controller, (params, result, _) in runs.items():
-        task = CircleTask(params)
+        task = params.circle_task()
         t = result.series["time"]
         obj = params["object"]
         x_o = vectors(result, sig.CONTACT_COMPONENT, [f"obj_{a}" for a in sig.AXES])
@@ -216,10 +216,10 @@ def test_controllers_compute_the_matrix_form_of_the_law(overrides):
     """The reference's controllers (HybridController.outputs, written on floats for speed) agree with the
     matrix form of the law to round-off, at perturbed states along the whole task."""
     from controller.hybrid import HybridController
-    params = load("circle", overrides)
+    params = load_circle(overrides)
     rng = np.random.default_rng(11)
     for robot in ROBOTS:
-        ctrl = HybridController(params, robot)
+        ctrl = HybridController(params.robot(robot).controller)
         for t in rng.uniform(0.0, params["cell"]["stop_time_s"], 25):
             ref = ctrl.task.robot_reference(robot, t)
             q = ref.q_d + 0.01 * rng.normal(size=3)
@@ -243,7 +243,7 @@ def test_rk4_step_convergence():
     h^2.5 (RK4 is 4th order away from the smoothed Coulomb kink), so |x_1ms - x_0.25ms| / (1 - 4^-p) bounds
     the 1 ms error; it must stay below 1e-3 N and 1e-6 m."""
     stop = 2.007
-    results = {h: run_reference(load("circle", {"simulation.internal_step_s": h}), stop_time_s=stop)
+    results = {h: run_reference(load_circle({"simulation.internal_step_s": h}), stop_time_s=stop)
                for h in (1e-3, 0.5e-3, 0.25e-3)}
     cols = results[1e-3].columns
     force = [k for k, c in enumerate(cols) if c.endswith("_lambda") or "_Fc_" in c]
@@ -268,7 +268,7 @@ def energy_balance_mismatch(internal_step_s: float, duration_s: float) -> tuple[
     (Across a contact loss F_t jumps to zero and RK4 loses its order there.)
 
     Returns (energy change - work, energy change, integral of |power|) [J]."""
-    params = load("circle", {"simulation.internal_step_s": internal_step_s})
+    params = load_circle({"simulation.internal_step_s": internal_step_s})
     sim = CircleReference(params)
     arms, contact, so = sim.arms, sim.contact, sim._obj_slice
     m_o, g0 = params["object"]["mass_kg"], params["cell"]["gravity_m_per_s2"]
@@ -337,7 +337,7 @@ def test_mechanical_energy_balance_of_the_coupled_model():
 def test_bad_parameters_fail_before_any_file(tmp_path, capsys, override, key, fragment):
     out = tmp_path / "run"
     with pytest.raises(ParameterError, match=key.replace(".", r"\.")):
-        load("circle", [override])
+        load_circle([override])
     assert cli.main(["reference", "circle", "--out", str(out), "--set", override]) == 2
     err = capsys.readouterr().err
     assert err.startswith("coopfmu: parameter error:") and key in err and fragment in err
@@ -356,7 +356,7 @@ def test_cli_exit_code_and_message_in_a_subprocess(tmp_path):
 
 
 def test_unreachable_trajectory_names_robot_and_time_and_writes_nothing(tmp_path, capsys):
-    params = load("circle", {"task.circle_radius_m": 1.0})
+    params = load_circle({"task.circle_radius_m": 1.0})
     out = tmp_path / "run"
     with pytest.raises(InverseKinematicsError, match=r"robot A465: reference at t = \d+\.\d+ s is unreachable"):
         run_reference(params, out)
@@ -370,7 +370,7 @@ def test_unreachable_trajectory_names_robot_and_time_and_writes_nothing(tmp_path
 def test_stop_time_off_the_sample_grid_fails_before_any_file(tmp_path, capsys):
     out = tmp_path / "run"
     with pytest.raises(ValueError, match="not a whole number"):
-        run_reference(load("circle"), out, stop_time_s=1.0001)
+        run_reference(load_circle(), out, stop_time_s=1.0001)
     assert not out.exists() or not any(out.iterdir())
     assert cli.main(["reference", "circle", "--out", str(out), "--stop-time", "1.0001"]) == 1
     assert "not a whole number" in capsys.readouterr().err
@@ -414,7 +414,7 @@ def check_partial_results(out: Path, params, t_last: float) -> None:
 
 
 def test_nan_mid_run_raises_simulation_error_and_keeps_valid_results(tmp_path, nan_from_the_arm_dynamics_at):
-    params = load("circle")
+    params = load_circle()
     nan_from_the_arm_dynamics_at(1.0)
     out = tmp_path / "run"
     t_last = 112 * params["cell"]["sample_time_s"]        # the first sample at or after 1 s: 1.008 s
@@ -424,7 +424,7 @@ def test_nan_mid_run_raises_simulation_error_and_keeps_valid_results(tmp_path, n
 
 
 def test_nan_mid_run_through_the_cli(tmp_path, capsys, nan_from_the_arm_dynamics_at):
-    params = load("circle")
+    params = load_circle()
     nan_from_the_arm_dynamics_at(0.5)
     out = tmp_path / "run"
     t_last = 56 * params["cell"]["sample_time_s"]
@@ -447,7 +447,7 @@ def test_non_finite_controller_output_is_caught_at_its_sample(tmp_path, monkeypa
         return out
 
     monkeypatch.setattr(hybrid.HybridController, "outputs", poisoned)
-    params = load("circle")
+    params = load_circle()
     out = tmp_path / "run"
     t_bad = 56 * params["cell"]["sample_time_s"]
     with pytest.raises(SimulationError, match=rf"non-finite signal at t = {t_bad:.6f} s: controller_A255\.u\[2\]"):
@@ -465,4 +465,4 @@ def test_cli_success_prints_the_summary(tmp_path, capsys):
     assert head["simulated_time_s"] == pytest.approx(0.09)
     assert len(read_csv(out / "results.csv")["time"]) == 11
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert set(summary["robots"]) == set(robot_names(load("circle")))
+    assert set(summary["robots"]) == set(load_circle().robot_names)

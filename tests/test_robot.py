@@ -6,8 +6,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from closed_form_arm import ClosedFormArm
-from foundation.params import load
-from plant.robot import InverseKinematicsError, RobotModel, RobotParams
+from conftest import load_circle
+from plant.robot import InverseKinematicsError, RobotModel
 
 ROBOTS = ["A465", "A255"]
 # Spec §1.4 "higher-precision values" (Pinocchio and closed form agreed to 1e-14 there).
@@ -33,13 +33,13 @@ MODEL_TOL = 1e-9    # Pinocchio vs closed form: both exact, only round-off diffe
 
 @pytest.fixture(scope="module")
 def params():
-    return load("circle")
+    return load_circle()
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
 def arm(request, params):
     name = request.param
-    return name, RobotModel(RobotParams.from_params(params, name)), ClosedFormArm(params, name)
+    return name, params.robot(name).plant.rigid_body_model(), ClosedFormArm(params, name)
 
 
 def random_configurations(model: RobotModel, count: int, seed: int) -> list[np.ndarray]:
@@ -203,9 +203,9 @@ def test_friction_torque_is_viscous_plus_smoothed_coulomb(arm):
 
 
 def test_robots_differ_only_in_parameters(params):
-    a465 = RobotParams.from_params(params, "A465")
-    a255 = RobotParams.from_params(params, "A255")
-    assert (a465.index, a255.index) == (1, 2)
+    a465 = params.robot("A465").plant.rigid_body_params()
+    a255 = params.robot("A255").plant.rigid_body_params()
+    assert (params.robot("A465").index, params.robot("A255").index) == (1, 2)
     assert a465.a3_m != a255.a3_m
     scaled = a465.scaled(1.3)
     np.testing.assert_allclose(RobotModel(scaled).mass_matrix(TEST_Q), 1.3 * RobotModel(a465).mass_matrix(TEST_Q))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from closed_form_arm import ClosedFormArm
+from conftest import load_circle
 from controller.trajectory import CircleTask, quintic_path_angle
-from foundation.params import load
 from plant.robot import InverseKinematicsError
 
 ROBOTS = ["A465", "A255"]
@@ -57,7 +57,7 @@ def test_object_path_is_the_circle_in_the_yz_plane(task, params):
     np.testing.assert_allclose(task.object_reference(0.0).x_o, x_o0, atol=1e-15)
     np.testing.assert_allclose(task.object_reference(task.end_time_s + 1.0).x_o, x_o0, atol=1e-15)
     eps = 1e-6
-    for t in np.linspace(0.0, task.stop_time_s, 101):
+    for t in np.linspace(0.0, params.run.stop_time_s, 101):
         x, v, a = task.object_reference(t)
         assert x[0] == pytest.approx(x_o0[0], abs=1e-15)
         assert np.linalg.norm(x - centre) == pytest.approx(r_c, abs=1e-15)
@@ -86,7 +86,7 @@ def test_faces_and_constraint(task, params):
 def test_tool_tip_paths_stay_on_the_constraint_planes(task, params):
     L_g = params["object"]["grasp_length_m"]
     delta_d = task.penetration_desired_m
-    for t in np.linspace(0.0, task.stop_time_s, 201):
+    for t in np.linspace(0.0, params.run.stop_time_s, 201):
         x1, v1, a1 = task.tool_tip_path("A465", t)
         x2, v2, a2 = task.tool_tip_path("A255", t)
         for name, x, v, a in (("A465", x1, v1, a1), ("A255", x2, v2, a2)):
@@ -130,15 +130,20 @@ def test_joint_ranges_along_the_circle_match_spec(task, params, name, q_ranges_d
     assert max(cond) == pytest.approx(cond_range[1], abs=1.5e-3)
 
 
-def test_default_task_is_reachable(task):
-    task.check_reachable()
+def every_sample(params) -> np.ndarray:
+    h = params.run.sample_time_s
+    return np.arange(round(params.run.stop_time_s / h) + 1) * h
+
+
+def test_default_task_is_reachable(task, params):
+    task.check_reachable(every_sample(params))
 
 
 def test_unreachable_circle_names_robot_and_time(params):
-    big = load("circle", overrides={"task.circle_radius_m": 1.0})
-    task = CircleTask(big)
+    big = load_circle({"task.circle_radius_m": 1.0})
+    task = big.circle_task()
     with pytest.raises(InverseKinematicsError) as info:
-        task.check_reachable()
+        task.check_reachable(every_sample(big))
     message = str(info.value)
     match = re.search(r"robot (\w+): reference at t = ([0-9.]+) s", message)
     assert match, message

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from controller.adaptive_length import simulate_reduced_model
-from foundation import params as P
+from coopfmu.scenarios import get_scenario
 from coopfmu.cli import main as cli_main
 from coopfmu.cosim import run_cosim
 from coopfmu.scenarios import get_scenario
@@ -50,7 +50,7 @@ IN_PROCESS_TOL_M = 1e-10
 
 
 def _params(**overrides):
-    return P.load("uncertain_length", {k.replace("__", "."): v for k, v in overrides.items()})
+    return get_scenario("uncertain-length").load_params({k.replace("__", "."): v for k, v in overrides.items()})
 
 
 def _at(result, name: str, t_s: float) -> float:
@@ -137,7 +137,7 @@ def test_oracle_estimate_converges_to_the_true_length(runs, d0):
 def test_oracle_agrees_with_reduced_model_and_in_process_reference(runs, d0):
     run, _, params = runs[("oracle", d0)]
     t = run.columns["time"]
-    reduced = simulate_reduced_model(reference.controller_parameters(params), params["object"]["true_length_m"],
+    reduced = simulate_reduced_model(params.controller, params["object"]["true_length_m"],
                                      RUN_60_S, time_s=t)
     d_hat = run.columns[column(CTRL, "eh_dhat")]
     assert np.max(np.abs(d_hat - reduced.length_estimate_m)) <= REDUCED_MODEL_TOL_M
@@ -272,11 +272,13 @@ def test_ssp_binds_every_parameter_from_the_toml(fmu_dir, tmp_path):
         ctrl = {p.name: p.value for p in spec.component(CTRL).parameters}
         obj = {p.name: p.value for p in spec.component(OBJECT).parameters}
         plant = {p.name: p.value for p in spec.component(PLANT).parameters}
-        assert ctrl["sensing.mode"] == "force" and ctrl["task.initial_length_m"] == 0.2
-        assert ctrl["controller.gains.gamma_per_rad_m2"] == 200.0
-        assert obj["object.internal_step_s"] == 0.0005 and obj["object.true_length_m"] == 0.48
+        assert ctrl["sensing_mode"] == "force" and ctrl["initial_length_m"] == 0.2
+        assert ctrl["squeeze_force_N"] == 5.0            # the chosen mode's squeeze (sensing.force.squeeze_force_N)
+        assert ctrl["gamma_per_rad_m2"] == 200.0
+        assert obj["internal_step_s"] == 0.0005 and obj["length_m"] == 0.48
+        assert obj["inertia_kg_m2"] == pytest.approx(2.0 * 0.48 ** 2 / 12, rel=1e-15)   # the slender-rod rule
         # the end effectors start squeezed inwards by F_sq / k_g = 1 mm on each side
-        assert plant["eh_x1_start_x"] == pytest.approx(-0.24 + 0.001) and plant["eh_x2_start_x"] == pytest.approx(0.239)
+        assert plant["start1_m[1]"] == pytest.approx(-0.24 + 0.001) and plant["start2_m[1]"] == pytest.approx(0.239)
     finally:
         spec.cleanup()
 
@@ -331,8 +333,8 @@ def test_fmu_rejects_force_sensing_without_squeeze_at_initialization(fmu_dir, tm
     """Without our pre-check (an SSP run with an overridden parameter) the EH_Ctrl FMU itself refuses to
     initialize, and the master's error carries the FMU's message."""
     ssp = export_uncertain_length_ssp(_params(sensing__mode="force"), tmp_path / "eh.ssp", fmu_dir, SHORT_S)
-    with pytest.raises(MasterError, match="squeeze_force_N must be > 0"):
+    with pytest.raises(MasterError, match="squeeze_force_N = 0.0 must be > 0"):
         run_system(ssp, tmp_path / "run", algorithm="jacobi", progress=False,
-                   parameter_overrides={f"{CTRL}.sensing.force.squeeze_force_N": 0.0})
+                   parameter_overrides={f"{CTRL}.squeeze_force_N": 0.0})
     rows = (tmp_path / "run" / "results.csv")
     assert not rows.exists() or len(rows.read_text(encoding="utf-8").splitlines()) <= 1

@@ -2,13 +2,33 @@
 flat figures of a summary); each scenario's folder fills in the rest (see :mod:`coopfmu.scenarios`)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Iterator, Mapping
 
 import numpy as np
 
 from foundation import params as P
 from foundation.values import is_finite_number
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioParameters(Mapping):
+    """A scenario's parameters as loaded: the file's values after overrides (read by dotted key as a nested
+    mapping, the way ``--set`` and sweeps name them) and, in a subclass, the typed values of its blocks
+    built from them once. Treat it as read-only: the typed values do not follow a changed file value."""
+
+    file_values: Mapping[str, Any]
+    source: str
+
+    def __getitem__(self, key: str) -> Any:
+        return self.file_values[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.file_values)
+
+    def __len__(self) -> int:
+        return len(self.file_values)
 
 
 class Scenario:
@@ -19,8 +39,8 @@ class Scenario:
 
     #: the one spelling: CLI word and ``summary["scenario"]``
     name: str = ""
-    #: stem of its parameter file ``foundation/data/<parameter_file>.toml``
-    parameter_file: str = ""
+    #: its parameter file: a stem of ``foundation/data/<parameter_file>.toml`` or a path
+    parameter_file: str | Path = ""
     #: CLI option (``--controller``) -> parameter key; also accepted as override aliases
     options: Mapping[str, str] = {}
     #: model names of the FMUs its system uses (:data:`fmus.build.BLOCKS`)
@@ -31,15 +51,33 @@ class Scenario:
     comparison: Any = None
 
     # --- parameters ------------------------------------------------------------------------------
-    def load_params(self, overrides: Mapping[str, Any] | Iterable[str] | None = None) -> dict[str, Any]:
-        """The scenario's parameters with ``overrides`` (``"key=value"`` strings or a mapping) applied.
+    def load_params(self, overrides: Mapping[str, Any] | Iterable[str] | None = None) -> ScenarioParameters:
+        """The scenario's parameters with ``overrides`` (``"key=value"`` strings or a mapping) applied: the
+        file read once, its values built into the typed values of the scenario's blocks once.
 
         An option name (``controller=baseline``) stands for its parameter key (``controller.variant``).
 
         Raises:
-            foundation.params.ParameterError: naming the file and key (unknown, bad type, out of range).
+            foundation.params.ParameterError: naming the file and key (unknown, bad type, out of range,
+                not one of the choices, used by no block).
         """
-        return P.load(self.parameter_file, self._resolve_aliases(overrides))
+        path = self.parameter_path()
+        return self.build_parameters(P.load(path=path, overrides=self._resolve_aliases(overrides)), str(path))
+
+    def parameter_path(self) -> Path:
+        """The parameter file: :attr:`parameter_file` as a path, or ``foundation/data/<stem>.toml``."""
+        if isinstance(self.parameter_file, Path):
+            return self.parameter_file
+        return P.scenario_file(self.parameter_file)
+
+    def build_parameters(self, values: dict[str, Any], source: str) -> ScenarioParameters:
+        """The typed parameters of the scenario's blocks from the file's ``values`` (ParameterError naming
+        ``source`` and the key); by default the values alone."""
+        return ScenarioParameters(values, source)
+
+    def choices(self, key: str) -> tuple[str, ...] | None:
+        """The values a string parameter ``key`` may take (for the CLI's option choices), or None."""
+        return None
 
     def _resolve_aliases(self, overrides: Mapping[str, Any] | Iterable[str] | None):
         if overrides is None:

@@ -9,7 +9,7 @@
  * The coefficients and the sums are evaluated in the same order as observer.velocity (and it must be compiled
  * without floating-point contraction, -ffp-contract=off), so both give the same doubles.
  * The optional FMI functions it does not support are in fmi2_common.c.
- * State: q_hat = qhat_start, w = 0 when Initialization Mode is left.  Units: rad, rad/s, rad/s2, 1/s, s.
+ * State: q_hat = qhat_start_rad, w = 0 when Initialization Mode is left.  Units: rad, rad/s, rad/s2, 1/s, s.
  */
 #include <math.h>
 #include <stdlib.h>
@@ -70,7 +70,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fm
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Observer* x = (Observer*)c;
     if (!(x->lambda_z_per_s > 0.0) || !(x->k_d_per_s > 0.0) || !(x->sample_time_s > 0.0)) {
-        LOG_ERROR(x, "robot.gains.Lambda_z_per_s, robot.gains.k_d_per_s and cell.sample_time_s must be > 0, got "
+        LOG_ERROR(x, "Lambda_z_per_s, k_d_per_s and sample_time_s must be > 0, got "
                   "%g 1/s, %g 1/s, %g s", x->lambda_z_per_s, x->k_d_per_s, x->sample_time_s);
         return fmi2Error;
     }
@@ -135,7 +135,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
     (void)noSetPrior;
     /* the same tolerance as observer_fmu.ObserverAdapter.step_block */
     if (fabs(h - x->sample_time_s) > 1e-12) {
-        LOG_ERROR(x, "the observer is discretized for the sample time %.17g s (parameter cell.sample_time_s); "
+        LOG_ERROR(x, "the observer is discretized for the sample time %.17g s (parameter sample_time_s); "
                   "the master called fmi2DoStep at t=%g s with %.17g s", x->sample_time_s, t, h);
         return fmi2Error;
     }

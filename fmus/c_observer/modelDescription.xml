@@ -19,22 +19,22 @@
   </LogCategories>
   <DefaultExperiment startTime="0" stepSize="0.009"/>
   <ModelVariables>
-    <ScalarVariable name="robot.gains.Lambda_z_per_s" valueReference="0" description="observer gain Lambda_z" causality="parameter" variability="fixed">
+    <ScalarVariable name="Lambda_z_per_s" valueReference="0" description="observer gain Lambda_z" causality="parameter" variability="fixed">
       <Real start="20" unit="1/s"/>
     </ScalarVariable>
-    <ScalarVariable name="robot.gains.k_d_per_s" valueReference="1" description="observer gain k_d" causality="parameter" variability="fixed">
+    <ScalarVariable name="k_d_per_s" valueReference="1" description="observer gain k_d" causality="parameter" variability="fixed">
       <Real start="80" unit="1/s"/>
     </ScalarVariable>
-    <ScalarVariable name="cell.sample_time_s" valueReference="2" description="sample time h: the only communication step accepted" causality="parameter" variability="fixed">
+    <ScalarVariable name="sample_time_s" valueReference="2" description="sample time h: the only communication step accepted" causality="parameter" variability="fixed">
       <Real start="0.009" unit="s"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat_start[1]" valueReference="3" description="initial estimate of joint 1" causality="parameter" variability="fixed">
+    <ScalarVariable name="qhat_start_rad[1]" valueReference="3" description="initial estimate of joint 1" causality="parameter" variability="fixed">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat_start[2]" valueReference="4" description="initial estimate of joint 2" causality="parameter" variability="fixed">
+    <ScalarVariable name="qhat_start_rad[2]" valueReference="4" description="initial estimate of joint 2" causality="parameter" variability="fixed">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat_start[3]" valueReference="5" description="initial estimate of joint 3" causality="parameter" variability="fixed">
+    <ScalarVariable name="qhat_start_rad[3]" valueReference="5" description="initial estimate of joint 3" causality="parameter" variability="fixed">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
     <ScalarVariable name="q[1]" valueReference="6" description="encoder reading of joint 1" causality="input">

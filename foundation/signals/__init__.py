@@ -1,9 +1,60 @@
 """Signal-name tables of the scenarios' systems, shared by the FMU adapters, the SSP systems, the monolithic
 references and the plots, so that a reference column and a co-simulation column of the same signal have the
-same name (``component.variable``)."""
+same name (``component.variable``).
+
+Each block's outputs are declared once, as a table of :class:`Output` (in the order of its FMU's output
+variables): the FMU adapter makes its output ports from it and fills them from the block's values, and a
+reference records the same values under the same names in the same order (:func:`row`).
+"""
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
 
 
 def column(component: str, variable: str) -> str:
     """The recorded column of ``variable`` of ``component``: ``plant_A465.q[1]``."""
     return f"{component}.{variable}"
+
+
+@dataclass(frozen=True)
+class Output:
+    """One output of a block: its key in the block's values, its FMI variables (one per element, a scalar has
+    one), their SI unit and descriptions."""
+
+    key: str
+    names: tuple[str, ...]
+    unit: str
+    descriptions: tuple[str, ...]
+
+    @classmethod
+    def scalar(cls, name: str, unit: str, description: str) -> "Output":
+        return cls(name, (name,), unit, (description,))
+
+    @classmethod
+    def vector(cls, key: str, names: Sequence[str], labels: Sequence[Any], unit: str, description: str) -> "Output":
+        """One variable per element: ``description`` with ``{}`` replaced by each element's label."""
+        return cls(key, tuple(names), unit, tuple(description.format(label) for label in labels))
+
+
+def names(table: Iterable[Output]) -> list[str]:
+    """The FMI variable names of a table of outputs, in order."""
+    return [n for output in table for n in output.names]
+
+
+def row(table: Iterable[Output], values: Mapping[str, Any]) -> list[float]:
+    """The values of a table's variables, in order, as Python floats, from ``values`` keyed by output key (a
+    vector's values as a sequence)."""
+    out: list[float] = []
+    for output in table:
+        v = values[output.key]
+        if len(output.names) == 1 and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
+            out.append(float(v))
+        else:
+            out.extend(float(x) for x in v)
+    return out
+
+
+def named(table: Iterable[Output], values: Mapping[str, Any]) -> dict[str, float]:
+    """``{variable name: value}`` of a table's variables (see :func:`row`)."""
+    return dict(zip(names(table), row(table, values)))

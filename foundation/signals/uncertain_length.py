@@ -5,6 +5,8 @@ Robots ``i`` = 1, 2; axes ``a`` = x, y of the world frame W (horizontal plane).
 """
 from __future__ import annotations
 
+from foundation.signals import Output
+
 PLANT, OBJECT, CTRL = "eh_plant", "eh_object", "eh_ctrl"
 AXES = ("x", "y")
 ROBOTS = (1, 2)
@@ -30,6 +32,35 @@ def reference_velocity(i: int, a: str) -> str:
     return f"eh_vr{i}_{a}"
 
 
-def position_start(i: int, a: str) -> str:
-    """EH_Plant parameter: initial end-effector position [m]."""
-    return f"eh_x{i}_start_{a}"
+def _per_robot(key: str, name, unit: str, description: str) -> tuple[Output, ...]:
+    """One vector output per robot i: ``name(i, a)`` for the axes a, ``description`` formatted with i."""
+    return tuple(Output.vector(f"{key}{i}", [name(i, a) for a in AXES], AXES, unit,
+                               description.replace("{i}", str(i))) for i in ROBOTS)
+
+
+#: EH_Plant's outputs (plant.velocity_effector.VelocityEffectors)
+PLANT_OUTPUTS = (*_per_robot("x", position, "m", "position of end effector {i}, world {}"),
+                 *_per_robot("v", velocity, "m/s", "velocity of end effector {i}, world {} (no lag: the reference "
+                                                   "velocity held over the coming step)"))
+
+#: EH_Object's outputs (plant.planar_object.PlanarGraspedObject.outputs)
+OBJECT_OUTPUTS = (*_per_robot("f", force, "N", "force on end effector {i} from the object, world {}, as sampled "
+                                              "at the communication point (velocity of the step just ended)"),
+                  Output.scalar("eh_phio", "rad", "object angle phi_o of the grasp axis (oracle; unwrapped)"),
+                  Output.scalar("eh_dist", "m", "distance |x_2 - x_1| between the end effectors"),
+                  Output.scalar("eh_fint", "N", "internal force c_o^T (f_2 - f_1) / 2 along the object axis "
+                                                "(> 0 compressed)"))
+
+#: EH_Ctrl's outputs (controller.adaptive_length.ControllerOutputs)
+CTRL_OUTPUTS = (*_per_robot("vr", reference_velocity, "m/s", "reference velocity v_{i}^r of end effector {i}, "
+                                                             "world {}"),
+                *(Output.scalar(f"eh_phihat{i}", "rad", f"robot {i}'s estimate phi_hat_{i} of the object angle")
+                  for i in ROBOTS),
+                *(Output.scalar(f"eh_eps{i}", "rad", f"sensed angular error eps_{i} = wrap(phi_hat_{i} - phi_o)")
+                  for i in ROBOTS),
+                Output.scalar("eh_delta_hat", "1/m", "estimate delta_hat of delta = 1/d"),
+                Output.scalar("eh_dhat", "m", "length estimate d_hat = 1/delta_hat"),
+                Output.scalar("eh_psi", "m/s", "psi = n(c_o)^T (v_2^r - v_1^r), closed form of spec 7.3"),
+                Output.scalar("eh_fint_model", "N", "internal force f of the rigid model, closed form of spec 7.3 "
+                                                    "(> 0 compressed)"),
+                Output.scalar("eh_rate_d", "rad/s", "desired rotation rate dphi_o^d/dt (excitation)"))

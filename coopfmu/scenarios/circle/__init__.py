@@ -25,6 +25,7 @@ from foundation import params as P
 from ...compare import COMPARISON_PNG, Index, ScenarioComparison
 from ..base import Scenario, numeric_items
 from .metrics import NAME, scenario_keys
+from .parameters import CircleParameters, CircleRun, build_circle_parameters
 
 
 def _comparison_figures(summaries, dirs, out: Path) -> list[Path]:
@@ -56,16 +57,24 @@ class CircleScenario(Scenario):
     ssp_file = "circle.ssp"
     comparison = COMPARISON
 
-    def stop_time_s(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> float:
-        return float(stop_time_s if stop_time_s is not None else params["cell"]["stop_time_s"])
+    def build_parameters(self, values: dict[str, Any], source: str) -> CircleParameters:
+        return build_circle_parameters(values, source)
 
-    def check_run(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> None:
+    def choices(self, key: str) -> tuple[str, ...] | None:
+        from controller.hybrid import HybridLaw
+        from foundation.typed import choices_of
+        section, _, field = key.partition(".")
+        return choices_of({"controller": HybridLaw, "cosimulation": CircleRun}.get(section), field)
+
+    def stop_time_s(self, params: CircleParameters, stop_time_s: float | None = None) -> float:
+        return float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
+
+    def check_run(self, params: CircleParameters, stop_time_s: float | None = None) -> None:
         """The whole circle must be reachable (inverse kinematics at every sample) before time zero."""
-        from controller.trajectory import CircleTask
-        h = float(params["cell"]["sample_time_s"])
+        h = params.run.sample_time_s
         stop = self.stop_time_s(params, stop_time_s)
-        CircleTask(params).check_reachable([k * h for k in range(round(stop / h) + 1)])
-        if params["cosimulation"]["mechanics"] == "container":
+        params.circle_task().check_reachable([k * h for k in range(round(stop / h) + 1)])
+        if params.run.mechanics == "container":
             from ...container import fmucontainer_missing_reason
             reason = fmucontainer_missing_reason()
             if reason is not None:
@@ -91,11 +100,9 @@ class CircleScenario(Scenario):
             flat.update(numeric_items(values, f"{robot}."))
         return flat
 
-    def figure_names(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> list[str]:
-        from foundation.params import robot_names
-
+    def figure_names(self, params: CircleParameters, stop_time_s: float | None = None) -> list[str]:
         from .metrics import ROBOT_FIGURES
-        return [f"{robot}.{name}" for robot in robot_names(params) for name in ROBOT_FIGURES]
+        return [f"{robot}.{name}" for robot in params.robot_names for name in ROBOT_FIGURES]
 
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):

@@ -13,32 +13,33 @@ in a results CSV); :func:`member_columns` gives the recorded columns under the s
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
 
-from foundation.params import robot_names
 from foundation.signals import circle as sig
-from ...container import SEPARATOR, merge_components, split_container_port
 from master.ssp import SystemSpec
+
+from ...container import SEPARATOR, merge_components, split_container_port
+from .parameters import CircleParameters
 
 MECHANICS_COMPONENT = "mechanics"
 MECHANICS_FMU = "CoopfmuMechanics.fmu"
 
 
-def mechanics_members(params: Mapping[str, Any]) -> list[str]:
+def mechanics_members(params: CircleParameters) -> list[str]:
     """The components the container holds: every plant and the contact."""
-    return [sig.plant_component(r) for r in robot_names(params)] + [sig.CONTACT_COMPONENT]
+    return [sig.plant_component(r) for r in params.robot_names] + [sig.CONTACT_COMPONENT]
 
 
-def container_system(spec: SystemSpec, params: Mapping[str, Any], fmu_dir: Path) -> tuple[SystemSpec, list[str]]:
+def container_system(spec: SystemSpec, params: CircleParameters, fmu_dir: Path) -> tuple[SystemSpec, list[str]]:
     """``spec`` (the seven-component circle system) with the mechanics merged into ``fmu_dir/CoopfmuMechanics.fmu``.
 
     Returns the five-component system and fmucontainer's build log (its "loop of links" warnings: the plants
     and the contact feed each other, a loop the container's one-inner-step link delay breaks).
     """
     return merge_components(spec, mechanics_members(params), MECHANICS_COMPONENT, Path(fmu_dir) / MECHANICS_FMU,
-                            step_size_s=float(params["cell"]["sample_time_s"]))
+                            step_size_s=params.run.sample_time_s)
 
 
 def member_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -6,14 +6,15 @@ same ``component.variable`` names (``foundation.signals.circle``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import numpy as np
 
 from controller import performance as perf
-
-from foundation.params import robot_names
 from foundation.signals import circle as sig
+
+if TYPE_CHECKING:
+    from .parameters import CircleParameters
 
 #: the scenario's one spelling (CLI word, ``summary["scenario"]``)
 NAME = "circle"
@@ -30,9 +31,9 @@ def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
     return keys
 
 
-def robot_errors(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str):
+def robot_errors(params: "CircleParameters", series: Mapping[str, np.ndarray], robot: str):
     """(position error (N, 3) [m] world frame, force error (N,) [N]) of ``robot`` at every sample."""
-    index = params["robots"][robot]["index"]
+    index = params.robot(robot).index
     p, c = sig.plant_component(robot), sig.controller_component(robot)
     ee = np.column_stack([series[sig.column(p, v)] for v in sig.axes("ee")])
     xd = np.column_stack([series[sig.column(c, v)] for v in sig.axes("xd")])
@@ -79,10 +80,10 @@ ROBOT_FIGURES: dict[str, Callable[[RobotSeries], float | int | None]] = {
 }
 
 
-def robot_series(params: Mapping[str, Any], series: Mapping[str, np.ndarray], robot: str) -> RobotSeries:
+def robot_series(params: "CircleParameters", series: Mapping[str, np.ndarray], robot: str) -> RobotSeries:
     """The recorded columns of ``robot`` that its figures use."""
     t = series["time"]
-    index = params["robots"][robot]["index"]
+    index = params.robot(robot).index
     e_pos, e_force = robot_errors(params, series, robot)
     p, o, c = sig.plant_component(robot), sig.observer_component(robot), sig.controller_component(robot)
 
@@ -91,16 +92,16 @@ def robot_series(params: Mapping[str, Any], series: Mapping[str, np.ndarray], ro
 
     return RobotSeries(
         e_pos=e_pos, e_force=e_force,
-        window=(t >= params["task"]["start_time_s"]) & (t <= params["task"]["end_time_s"]),
+        window=(t >= params.task.start_time_s) & (t <= params.task.end_time_s),
         qdot=joints(p, "qdot_true"), qhatdot=joints(o, "qhatdot"), u=joints(c, "u"), usat=joints(c, "usat"),
         lam=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "lambda"))],
         slip=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "slip"))])
 
 
-def circle_summary(params: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> dict[str, Any]:
+def circle_summary(params: "CircleParameters", series: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot."""
     robots: dict[str, Any] = {}
-    for r in robot_names(params):
+    for r in params.robot_names:
         s = robot_series(params, series, r)
         robots[r] = {name: figure(s) for name, figure in ROBOT_FIGURES.items()}
     return {"robots": robots}

@@ -19,11 +19,11 @@ import numpy as np
 
 from controller import performance as perf
 from controller.trajectory import CircleTask
-from foundation.params import load, robot_names
 from foundation.signals import circle as sig
 
 from ...plotting import DPI, plt, save_figure as _save
 from ...results import read_csv
+from .parameters import CircleParameters
 
 ROBOT_COLOURS = {"A465": "tab:blue", "A255": "tab:orange"}
 AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
@@ -63,15 +63,14 @@ def _time(series: Mapping[str, np.ndarray], source: str = "results") -> np.ndarr
     return t
 
 
-def _shade_motion(ax, params: Mapping[str, Any], t: np.ndarray) -> None:
-    t_i, t_f = float(params["task"]["start_time_s"]), float(params["task"]["end_time_s"])
+def _shade_motion(ax, params: CircleParameters, t: np.ndarray) -> None:
+    t_i, t_f = params.task.start_time_s, params.task.end_time_s
     if t_i < t[-1]:
         ax.axvspan(t_i, min(t_f, t[-1]), **_MOTION_SHADE)
 
 
-def _motion_note(params: Mapping[str, Any]) -> str:
-    return (f"grey band: circle motion {params['task']['start_time_s']:g}–"
-            f"{params['task']['end_time_s']:g} s")
+def _motion_note(params: CircleParameters) -> str:
+    return f"grey band: circle motion {params.task.start_time_s:g}–{params.task.end_time_s:g} s"
 
 
 def _min_span(ax, half_span: float, centre: float = 0.0) -> None:
@@ -81,7 +80,7 @@ def _min_span(ax, half_span: float, centre: float = 0.0) -> None:
     ax.ticklabel_format(axis="y", useOffset=False)
 
 
-def _error_axes(ax, params: Mapping[str, Any], t: np.ndarray, min_half_span: float) -> None:
+def _error_axes(ax, params: CircleParameters, t: np.ndarray, min_half_span: float) -> None:
     """The frame of an error-against-time axes: zero line, at least +- ``min_half_span``, the motion band,
     time label and grid."""
     ax.axhline(0.0, color="k", lw=0.8)
@@ -91,7 +90,7 @@ def _error_axes(ax, params: Mapping[str, Any], t: np.ndarray, min_half_span: flo
     ax.grid(True, alpha=0.3)
 
 
-def _save_time_figure(fig, out_path: Path, run_title: str | None, what: str, params: Mapping[str, Any]) -> Path:
+def _save_time_figure(fig, out_path: Path, run_title: str | None, what: str, params: CircleParameters) -> Path:
     """Title a figure drawn against time (with the motion band's note), lay it out and save it."""
     fig.suptitle(_title(run_title, what) + "\n" + _motion_note(params), fontsize=11)
     fig.tight_layout()
@@ -103,12 +102,12 @@ def _title(run_title: str | None, what: str) -> str:
 
 
 # --- figures of one circle run ----------------------------------------------------------------------
-def plot_paths_yz(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
+def plot_paths_yz(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                   run_title: str | None = None) -> Path:
     """Object centre and both tool-tip paths in the world y–z plane against the desired circle."""
     t = _time(series)
-    task = CircleTask(params)
-    robots = robot_names(params)
+    task = params.circle_task()
+    robots = params.robot_names
     t_ref = np.linspace(task.start_time_s, task.end_time_s, 721)
     x_ref = np.array([task.object_reference(tk).x_o for tk in t_ref])
     obj = _vec(series, sig.CONTACT_COMPONENT, sig.axes("obj"))
@@ -159,14 +158,14 @@ def _radial_deviation(x_m: np.ndarray, task: CircleTask) -> np.ndarray:
     return np.hypot(d[:, 0], d[:, 1]) - task.circle_radius_m
 
 
-def plot_normal_force(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
+def plot_normal_force(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                       run_title: str | None = None) -> Path:
     """Per robot: desired and actual normal (squeeze) force, and the force error lambda - lambda_d."""
     t = _time(series)
-    robots = robot_names(params)
+    robots = params.robot_names
     fig, axes = plt.subplots(2, len(robots), figsize=(6.2 * len(robots), 6.5), sharex=True, squeeze=False)
     for k, r in enumerate(robots):
-        index = params["robots"][r]["index"]
+        index = params.robot(r).index
         lam = _col(series, sig.CONTACT_COMPONENT, sig.contact_port(index, "lambda"))
         lam_d = _col(series, sig.controller_component(r), "lambda_d")
         err = lam - lam_d
@@ -187,11 +186,11 @@ def plot_normal_force(series: Mapping[str, np.ndarray], params: Mapping[str, Any
     return _save_time_figure(fig, out_path, run_title, "Normal force at the grasp faces", params)
 
 
-def plot_position_error(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
+def plot_position_error(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                         run_title: str | None = None) -> Path:
     """Per robot: tool-tip position error x - x_d along world x, y, z in mm."""
     t = _time(series)
-    robots = robot_names(params)
+    robots = params.robot_names
     fig, axes = plt.subplots(1, len(robots), figsize=(6.2 * len(robots), 4.6), sharey=True, squeeze=False)
     for k, r in enumerate(robots):
         ee = _vec(series, sig.plant_component(r), sig.axes("ee"))
@@ -209,11 +208,11 @@ def plot_position_error(series: Mapping[str, np.ndarray], params: Mapping[str, A
     return _save_time_figure(fig, out_path, run_title, r"Tool-tip position error $x - x_d$ (world frame)", params)
 
 
-def plot_joint_velocity(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_path: Path,
+def plot_joint_velocity(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                         run_title: str | None = None) -> Path:
     """Per robot and joint: true and observed joint velocity; last row: the observer error."""
     t = _time(series)
-    robots = robot_names(params)
+    robots = params.robot_names
     fig, axes = plt.subplots(4, len(robots), figsize=(6.2 * len(robots), 9.0), sharex=True, squeeze=False)
     for k, r in enumerate(robots):
         qdot = _vec(series, sig.plant_component(r), sig.joints("qdot_true"))
@@ -255,7 +254,7 @@ def _clip_initial_transient(ax, t: np.ndarray, values: np.ndarray, unit: str, se
             transform=ax.transAxes, fontsize=7, color="0.3")
 
 
-def plot_circle_series(series: Mapping[str, np.ndarray], params: Mapping[str, Any], out_dir: Path,
+def plot_circle_series(series: Mapping[str, np.ndarray], params: CircleParameters, out_dir: Path,
                        run_title: str | None = None) -> list[Path]:
     """All figures of a circle run from its columns, written into ``out_dir``."""
     out_dir = Path(out_dir)
@@ -263,7 +262,7 @@ def plot_circle_series(series: Mapping[str, np.ndarray], params: Mapping[str, An
     return [f(series, params, out_dir / name, run_title) for f, name in zip(figures, CIRCLE_FIGURES)]
 
 
-def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None,
+def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
                     columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
     """Write ``paths_yz.png``, ``normal_force.png``, ``position_error.png`` and ``joint_velocity.png``
     into ``run_dir`` from ``columns`` or its ``results.csv``.
@@ -287,7 +286,9 @@ def plot_circle_run(run_dir: Path, params: Mapping[str, Any] | None = None,
     series = _read_results(csv_path) if columns is None else columns
     from .mechanics import member_columns  # a container run records mechanics.<component>__<variable>
     series = member_columns(series)
-    params = load("circle") if params is None else params
+    if params is None:
+        from . import SCENARIO
+        params = SCENARIO.load_params()
     try:
         return plot_circle_series(series, params, run_dir, _run_title(run_dir))
     except PlotError as exc:

@@ -19,26 +19,26 @@ Signals are logged at every sample under the names the co-simulation records (:m
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
 import numpy as np
 
 from controller.hybrid import HybridController
-from controller.trajectory import CircleTask
+from foundation.signals import circle as sig
+from foundation.signals import names, row as signal_row
 from observer.velocity import VelocityObserver
 from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
-from plant.contact import ContactModel, ContactParams, STATE_SIZE as OBJECT_STATE
+from plant.contact import ContactModel, STATE_SIZE as OBJECT_STATE
 from plant.integrate import rk4_step, substep_count
-from plant.grasp import initial_joint_angles
-from plant.sensors import Encoder, force_sensors
-from foundation.params import robot_names
-from foundation.signals import circle as sig
+from plant.sensors import Encoder, ForceSensor
 
 from ...results import CsvRecorder, recorded_run, write_json_atomic
 from .metrics import circle_summary, scenario_keys
+from .parameters import CircleParameters
 
 
 class SimulationError(RuntimeError):
@@ -58,44 +58,40 @@ class ReferenceResult:
 
 
 def _columns(robots: list[str]) -> list[str]:
+    """The recorded columns: each robot's plant, observer and controller outputs, then the contact's (the
+    co-simulation's names, each block's outputs in the order its FMU declares them)."""
     cols: list[str] = []
     for r in robots:
-        p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
-        cols += [sig.column(p, v) for v in sig.joints("q") + sig.joints("qdot_true") + sig.axes("ee")
-                 + [f"ee_v{a}" for a in sig.AXES] + sig.joints("current") + sig.joints("tau")]
-        cols += [sig.column(o, v) for v in sig.joints("qhat") + sig.joints("qhatdot") + sig.joints("qodot")]
-        cols += [sig.column(c, v) for v in sig.joints("u") + sig.joints("qrdd") + sig.axes("xd")
-                 + ["lambda_d", "dF"] + sig.joints("tau_cmd") + sig.joints("usat")]
-    k = sig.CONTACT_COMPONENT
-    for i in (1, 2):
-        cols += [sig.column(k, sig.contact_port(i, v)) for v in sig.axes("Fc") + ["lambda", "pen", "slip"]]
-    cols += [sig.column(k, v) for v in sig.axes("obj") + [f"obj_v{a}" for a in sig.AXES]]
-    return cols
+        for component, table in ((sig.plant_component(r), sig.PLANT_OUTPUTS), (sig.observer_component(r),
+                                 sig.OBSERVER_OUTPUTS), (sig.controller_component(r), sig.CONTROLLER_OUTPUTS)):
+            cols += [sig.column(component, n) for n in names(table)]
+    return cols + [sig.column(sig.CONTACT_COMPONENT, n) for n in names(sig.CONTACT_OUTPUTS)]
 
 
 class CircleReference:
     """The coupled plant + object ODE with sampled controllers and observers."""
 
-    def __init__(self, params: Mapping[str, Any]):
+    def __init__(self, params: CircleParameters):
         self.params = params
-        self.robots = robot_names(params)
-        self.h = float(params["cell"]["sample_time_s"])
-        self.internal_step_s = float(params["simulation"]["internal_step_s"])
-        self.task = CircleTask(params)
-        self.arms = [ArmDynamics.from_params(params, r) for r in self.robots]
-        self.encoders = [Encoder.from_params(params, r) for r in self.robots]
-        self.force_sensors = force_sensors(params)
-        self.contact = ContactModel(ContactParams.from_params(params))
+        self.robots = params.robot_names
+        self.h = params.run.sample_time_s
+        self.internal_step_s = params.contact.internal_step_s
+        self.task = params.circle_task()
+        self.arms = [ArmDynamics.of(r.plant) for r in params.robots]
+        self.encoders = [Encoder.of(r.plant.encoder, r.plant.motor.gear_ratio) for r in params.robots]
+        self.force_sensors = [ForceSensor.of(params.contact.sensor1), ForceSensor.of(params.contact.sensor2)]
+        self.contact = ContactModel(params.contact.object)
         # The controllers share the task, so the IK solutions of run_reference's reachability check are
         # reused by their per-sample references.
-        self.controllers = [HybridController(params, r, self.task) for r in self.robots]
+        self.controllers = [HybridController(r.controller, self.task) for r in params.robots]
         obj_state, _ = self.contact.initial_state()
-        arm_states = [arm.gravity_balanced_state(initial_joint_angles(params, r))
-                      for arm, r in zip(self.arms, self.robots)]
+        arm_states = [arm.gravity_balanced_state(np.array(r.plant.q_start_rad, float))
+                      for arm, r in zip(self.arms, params.robots)]
         self.state = np.concatenate([*arm_states, obj_state])
-        self.observers = [VelocityObserver.from_params(params, r, self.encoders[k].read(arm_states[k][0:3]))
-                          for k, r in enumerate(self.robots)]
-        self.delay_feedthrough = params["cosimulation"]["feedthrough"] == "delay"
+        # each observer starts at its robot's first encoder reading
+        self.observers = [VelocityObserver(dataclasses.replace(r.observer, qhat_start_rad=tuple(
+            self.encoders[k].read(arm_states[k][0:3]).tolist()))) for k, r in enumerate(params.robots)]
+        self.delay_feedthrough = params.run.feedthrough == "delay"
         # per robot: the inputs each sampled block held during the last step (delayed feedthrough only)
         self._held_observer_q: list[np.ndarray | None] = [None] * len(self.robots)
         self._held_controller_inputs: list[tuple | None] = [None] * len(self.robots)
@@ -143,6 +139,7 @@ class CircleReference:
         commands: list[np.ndarray] = []
         lam_meas_all: list[float] = []
         self._pending_updates = []
+        contact_values: dict[str, Any] = {"obj": obj[0:3], "obj_v": obj[3:6]}
         for k, r in enumerate(self.robots):
             sl = self._arm_slices[k]
             xs, xsl = x[sl], xl[sl]
@@ -156,16 +153,15 @@ class CircleReference:
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
             tip_x, tip_v, _ = tips[k]
-            # plant: q, qdot_true, ee, ee_v, current, tau; observer: qhat, qhatdot, qodot;
-            # controller: u, qrdd, xd, lambda_d, dF, tau_cmd, usat (the order of _columns)
-            row += [*q_meas.tolist(), *xsl[3:6], *tip_x, *tip_v, *xsl[6:9],
-                    *self.arms[k].motors.joint_torque(xs[6:9]).tolist(),
-                    *qhat.tolist(), *qhatdot.tolist(), *qodot.tolist(),
-                    *out.u_V.tolist(), *out.qrdd_rad_s2.tolist(), *out.x_d_m.tolist(), out.lambda_d_N, out.dF_N_s,
-                    *out.tau_cmd_N_m.tolist(), *out.usat.astype(float).tolist()]
-        for i in range(2):
-            row += [*F_c[3 * i:3 * i + 3], lam_meas_all[i] if i < len(lam_meas_all) else lam[i], delta[i], slip[i]]
-        row += obj[0:6]
+            row += signal_row(sig.PLANT_OUTPUTS, {"q": q_meas, "qdot_true": xsl[3:6], "ee": tip_x, "ee_v": tip_v,
+                                                  "current": xsl[6:9],
+                                                  "tau": self.arms[k].motors.joint_torque(xs[6:9])})
+            row += signal_row(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
+            row += signal_row(sig.CONTROLLER_OUTPUTS, out.signals())
+        for i in (1, 2):
+            contact_values.update({f"Fc{i}": F_c[3 * i - 3:3 * i], sig.contact_port(i, "lambda"): lam_meas_all[i - 1],
+                                   sig.contact_port(i, "pen"): delta[i - 1], sig.contact_port(i, "slip"): slip[i - 1]})
+        row += signal_row(sig.CONTACT_OUTPUTS, contact_values)
         return row, commands, lam_meas_all
 
     def _feedthrough_input(self, held: list, k: int, current: Any) -> Any:
@@ -221,14 +217,14 @@ class CircleReference:
         return np.array(rows, float)
 
 
-def run_reference(params: Mapping[str, Any], out_dir: Path | None = None, stop_time_s: float | None = None,
+def run_reference(params: CircleParameters, out_dir: Path | None = None, stop_time_s: float | None = None,
                   progress: Callable[[int, int], None] | None = None) -> ReferenceResult:
     """Run the reference; with ``out_dir`` write ``results.csv`` (flushed as it goes) and ``summary.json``.
 
     Every problem that can be found before time zero (parameters, reachability of the whole circle) is
     raised before any file is created.
     """
-    stop = float(stop_time_s if stop_time_s is not None else params["cell"]["stop_time_s"])
+    stop = float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
     sim = CircleReference(params)
     sim.task.check_reachable(np.arange(sim.sample_count(stop) + 1) * sim.h)
     columns = _columns(sim.robots)

@@ -1,4 +1,4 @@
-"""The circle task as data: an SSP system of our FMUs with every parameter bound from the parameter file.
+"""The circle task as data: an SSP system of our FMUs with every parameter bound from the typed parameters.
 
 Seven components (spec §8.1, Architecture B): ``plant_A465``, ``plant_A255`` (the same plant FMU, bound
 to each robot's values), ``contact`` (object and both contacts), ``observer_<robot>`` and
@@ -10,13 +10,12 @@ the 9 ms sample. The step sizes travel in the SSP as libcosim's ``osp:StepSizeHi
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
 
-from foundation.params import robot_names
 from foundation.signals import circle as sig
-from master import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec
+from master import ComponentSpec, ConnectionSpec, SystemSpec
 
-from ...bindings import adapter_bindings
+from ...bindings import parameter_values
+from .parameters import CircleParameters
 
 PLANT_FMU = "CoopfmuPlant.fmu"
 CONTACT_FMU = "CoopfmuObjectContact.fmu"
@@ -24,51 +23,29 @@ OBSERVER_FMU = "CoopfmuVelocityObserver.fmu"
 CONTROLLER_FMU = "CoopfmuHybridController.fmu"
 
 
-def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str) -> list[ParameterValue]:
-    """The adapter's file-backed parameters for ``robot``, plus its initial joint angles (grasp equilibrium)
-    and, where the block has one, its label."""
-    from fmus.adapter import MetadataProbe
-    from plant.grasp import initial_joint_angles
-
-    values = adapter_bindings(adapter_cls, params, robot)
-    names = {n.split("[")[0] for n in adapter_cls(MetadataProbe()).parameter_values}
-    q0 = initial_joint_angles(params, robot)
-    for start_name in ("q_start", "qhat_start"):
-        if start_name in names:
-            values += [ParameterValue(n, "Real", float(q0[j]), origin="grasp equilibrium (spec §3.6)")
-                       for j, n in enumerate(sig.joints(start_name))]
-    if "label" in names:  # the block names its own robot in its messages
-        values.append(ParameterValue("label", "String", robot, origin="robot name"))
-    return values
-
-
-def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
+def circle_system(params: CircleParameters, fmu_dir: Path) -> SystemSpec:
     """The circle system of our FMUs in ``fmu_dir`` with ``params`` bound (not yet written)."""
-    from fmus.contact_fmu import ContactAdapter
-    from fmus.controller_fmu import ControllerAdapter
-    from fmus.observer_fmu import ObserverAdapter
-    from fmus.plant_fmu import PlantAdapter
-
     fmu_dir = Path(fmu_dir)
-    h = float(params["cell"]["sample_time_s"])
-    fast = float(params["cosimulation"]["plant_contact_step_s"])
+    run = params.run
+    h, fast = run.sample_time_s, run.plant_contact_step_s
     components = [ComponentSpec(sig.CONTACT_COMPONENT, str(fmu_dir / CONTACT_FMU),
-                                parameters=adapter_bindings(ContactAdapter, params), step_size=fast)]
+                                parameters=parameter_values(params.contact, params.source), step_size=fast)]
     connections: list[ConnectionSpec] = []
 
     def connect(a: str, va: str, b: str, vb: str) -> None:
         connections.append(ConnectionSpec(a, va, b, vb))
 
-    for robot in robot_names(params):
-        i = int(params["robots"][robot]["index"])
-        plant, obs, ctrl = sig.plant_component(robot), sig.observer_component(robot), sig.controller_component(robot)
+    for robot in params.robots:
+        i = robot.index
+        plant, obs, ctrl = (sig.plant_component(robot.name), sig.observer_component(robot.name),
+                            sig.controller_component(robot.name))
         components += [
-            ComponentSpec(plant, str(fmu_dir / PLANT_FMU), parameters=_bindings(PlantAdapter, params, robot),
+            ComponentSpec(plant, str(fmu_dir / PLANT_FMU), parameters=parameter_values(robot.plant, params.source),
                           step_size=fast),
-            ComponentSpec(obs, str(fmu_dir / OBSERVER_FMU), parameters=_bindings(ObserverAdapter, params, robot),
-                          step_size=h),
+            ComponentSpec(obs, str(fmu_dir / OBSERVER_FMU),
+                          parameters=parameter_values(robot.observer, params.source), step_size=h),
             ComponentSpec(ctrl, str(fmu_dir / CONTROLLER_FMU),
-                          parameters=_bindings(ControllerAdapter, params, robot), step_size=h),
+                          parameters=parameter_values(robot.controller, params.source), step_size=h),
         ]
         for a in sig.AXES:
             connect(plant, f"ee_{a}", sig.CONTACT_COMPONENT, sig.contact_port(i, f"ee_{a}"))
@@ -83,13 +60,11 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
         for name in ("qhat", "qhatdot", "qodot"):
             for v in sig.joints(name):
                 connect(obs, v, ctrl, v)
-    spec = SystemSpec(name=f"circle_{params['controller']['variant']}", components=components,
-                      connections=connections, start_time=0.0, stop_time=float(params["cell"]["stop_time_s"]),
-                      step_size=fast, algorithm=str(params["cosimulation"]["algorithm"]),
-                      feedthrough=str(params["cosimulation"]["feedthrough"]))
-    if params["cosimulation"]["mechanics"] == "container":
+    spec = SystemSpec(name=f"circle_{params.robots[0].controller.law.variant}", components=components,
+                      connections=connections, start_time=0.0, stop_time=run.stop_time_s,
+                      step_size=fast, algorithm=run.algorithm, feedthrough=run.feedthrough)
+    if run.mechanics == "container":
         from .mechanics import container_system
         # fmucontainer's build log holds only its "loop of links" warnings for the plant-contact feedback
         spec, _build_log = container_system(spec, params, fmu_dir)
     return spec
-

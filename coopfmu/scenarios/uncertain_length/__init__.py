@@ -16,6 +16,7 @@ from foundation import params as P
 from ...compare import Index, ScenarioComparison
 from ..base import Scenario, numeric_items
 from .metrics import FIGURE_KEYS, NAME
+from .parameters import UncertainLengthParameters, UncertainLengthRun, build_uncertain_length_parameters
 
 
 def _comparison_figures(summaries, dirs, out: Path) -> list[Path]:
@@ -46,13 +47,23 @@ class UncertainLengthScenario(Scenario):
     ssp_file = "uncertain_length.ssp"
     comparison = COMPARISON
 
-    def stop_time_s(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> float:
-        return float(stop_time_s if stop_time_s is not None else params["simulation"]["stop_time_s"])
+    def build_parameters(self, values: dict[str, Any], source: str) -> UncertainLengthParameters:
+        return build_uncertain_length_parameters(values, source)
 
-    def check_run(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> None:
-        """Force sensing needs a squeeze, d_hat(0) > 0, the stop time on the 9 ms grid (ParameterError)."""
-        from .system import check_run
-        check_run(params, stop_time_s)
+    def choices(self, key: str) -> tuple[str, ...] | None:
+        from controller.adaptive_length import AdaptiveLengthParameters
+        from foundation.typed import choices_of
+        fields = {"sensing.mode": (AdaptiveLengthParameters, "sensing_mode"),
+                  "cosimulation.feedthrough": (UncertainLengthRun, "feedthrough")}
+        return choices_of(*fields[key]) if key in fields else None
+
+    def stop_time_s(self, params: UncertainLengthParameters, stop_time_s: float | None = None) -> float:
+        return float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
+
+    def check_run(self, params: UncertainLengthParameters, stop_time_s: float | None = None) -> None:
+        """The run must be a whole number of steps from t0 (ParameterError naming the keys)."""
+        from .reference import step_count
+        step_count(params, stop_time_s)
 
     def system(self, params: Mapping[str, Any], fmu_dir: Path, stop_time_s: float | None = None):
         from .system import uncertain_length_system
@@ -79,9 +90,9 @@ class UncertainLengthScenario(Scenario):
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
                       progress: Callable[[int, int], None] | None = None):
         from .reference import run
-        if params["cosimulation"]["feedthrough"] != "resolve":
+        if params.run.feedthrough != "resolve":
             # its reference is the resolved system only; a delayed one would be a different model
-            raise P.ParameterError(f"cosimulation.feedthrough = {params['cosimulation']['feedthrough']!r}: the "
+            raise P.ParameterError(f"cosimulation.feedthrough = {params.run.feedthrough!r}: the "
                                    "uncertain-length reference computes the resolved system only (co-simulate "
                                    "the delayed one with coopfmu run uncertain-length --feedthrough delay)")
         return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress)

@@ -5,13 +5,15 @@ The same function serves the in-process reference and the co-simulation, because
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
 
-from foundation.params import active_squeeze_force_N
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
+
+if TYPE_CHECKING:
+    from .parameters import UncertainLengthParameters
 
 #: the scenario's one spelling (CLI word, ``summary["scenario"]``)
 NAME = "uncertain-length"
@@ -21,23 +23,20 @@ SUMMARY_TIMES_S = (10.0, 20.0, 40.0, 60.0)
 FIGURE_KEYS = ("length_estimate_final_m", "max_angle_error_deg", "max_internal_force_n", "final_grasp_distance_m")
 
 
-def compressed_grasp_length_m(params: Mapping[str, Any]) -> float:
+def compressed_grasp_length_m(params: "UncertainLengthParameters") -> float:
     """``d - 2 F_sq / k_g``: the end-effector distance at which both grasp springs carry the squeeze."""
-    return float(params["object"]["true_length_m"]) - 2.0 * active_squeeze_force_N(params) / float(
-        params["object"]["grasp_stiffness_N_per_m"])
+    return params.object.length_m - 2.0 * params.squeeze_force_N / params.object.grasp_stiffness_N_per_m
 
 
-def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
+def scenario_keys(params: "UncertainLengthParameters", kind: str) -> dict[str, Any]:
     """What every summary of a run carries, also of a failed one: the scenario, the kind of run and its
     inputs."""
-    return {"scenario": NAME, "kind": kind, "sensing": params["sensing"]["mode"],
-            "true_length_m": float(params["object"]["true_length_m"]),
-            "initial_length_m": float(params["task"]["initial_length_m"]),
-            "squeeze_force_n": active_squeeze_force_N(params),
-            "compressed_grasp_length_m": compressed_grasp_length_m(params)}
+    return {"scenario": NAME, "kind": kind, "sensing": params.controller.sensing_mode,
+            "true_length_m": params.object.length_m, "initial_length_m": params.controller.initial_length_m,
+            "squeeze_force_n": params.squeeze_force_N, "compressed_grasp_length_m": compressed_grasp_length_m(params)}
 
 
-def scenario_summary(params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
+def scenario_summary(params: "UncertainLengthParameters", columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """The scenario's figures from the recorded columns.
 
     Keys: ``length_estimate_final_m``, ``length_estimate_at_s`` ({"10", "20", "40", "60"}: d_hat at the grid
@@ -46,7 +45,7 @@ def scenario_summary(params: Mapping[str, Any], columns: Mapping[str, np.ndarray
     """
     t = np.asarray(columns["time"], float)
     d_hat = np.asarray(columns[column(CTRL, "eh_dhat")], float)
-    h = float(params["simulation"]["sample_time_s"])
+    h = params.run.sample_time_s
     at: dict[str, float | None] = {}
     for ts in SUMMARY_TIMES_S:
         k = int(round((ts - t[0]) / h))

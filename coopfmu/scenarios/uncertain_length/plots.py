@@ -7,7 +7,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from foundation.params import active_squeeze_force_N
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 
@@ -23,7 +22,7 @@ def _label(params_or_summary: Mapping[str, Any]) -> str:
     s = params_or_summary
     if "initial_length_m" in s:
         return f"d_hat(0) = {s['initial_length_m']:g} m, {s.get('sensing', '?')} sensing"
-    return (f"d_hat(0) = {s['task']['initial_length_m']:g} m, {s['sensing']['mode']} sensing")
+    return f"d_hat(0) = {s.controller.initial_length_m:g} m, {s.controller.sensing_mode} sensing"
 
 
 def _finish(fig, ax, ylabel: str, title: str, path: Path) -> Path:
@@ -48,13 +47,13 @@ def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
         columns = read_csv(out_dir / "results.csv")
     t = np.asarray(columns["time"], float)
     title = _label(params)
-    d_true = float(params["object"]["true_length_m"])
+    d_true = params.object.length_m
     paths = []
 
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(t, columns[column(CTRL, "eh_dhat")], color="tab:blue", label="estimate d_hat")
     ax.axhline(d_true, color="k", ls="--", lw=1, label=f"true length d = {d_true:g} m")
-    if active_squeeze_force_N(params) > 0.0:
+    if params.squeeze_force_N > 0.0:
         dc = compressed_grasp_length_m(params)
         ax.axhline(dc, color="tab:red", ls=":", lw=1.2, label=f"compressed grasp length d - 2F_sq/k_g = {dc:.4g} m")
     paths.append(_finish(fig, ax, "length [m]", f"Object length estimate — {title}", out_dir / FIGURES[0]))

@@ -33,97 +33,41 @@ Usage::
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthParameters
+from controller.adaptive_length import AdaptiveLengthController
 from foundation import params as params_mod
-from foundation.params import active_squeeze_force_N
-from foundation.signals import column
+from foundation.signals import column, names, row as signal_row
 from foundation.signals import uncertain_length as sig
-from foundation.signals.uncertain_length import AXES, CTRL, OBJECT, PLANT, ROBOTS
-from plant import planar_object
-from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters
+from foundation.signals.uncertain_length import CTRL, OBJECT, PLANT
+from plant.planar_object import PlanarGraspedObject
 from plant.velocity_effector import VelocityEffectors
 
 from ...results import CsvRecorder, recorded_run, write_json_atomic
 from .metrics import scenario_keys, scenario_summary
-
-#: the parameter file (``foundation/data/uncertain_length.toml``)
-PARAMETER_FILE = "uncertain_length"
+from .parameters import UncertainLengthParameters
 
 
-def object_parameters(params: Mapping[str, Any]) -> PlanarObjectParameters:
-    """Object parameters from the scenario parameters (inertia by ``object.inertia_rule``)."""
-    return PlanarObjectParameters.from_scenario(params)
-
-
-def squeeze_force_N(params: Mapping[str, Any]) -> float:
-    """The active squeeze ``F_sq`` (N) of the selected sensing mode (``f^d = -F_sq``)."""
-    return active_squeeze_force_N(params)
-
-
-def controller_parameters(params: Mapping[str, Any]) -> AdaptiveLengthParameters:
-    """Controller + adaptation parameters from the scenario parameters."""
-    return AdaptiveLengthParameters.from_scenario(params)
-
-
-def initial_effector_positions_m(params: Mapping[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Initial end-effector points (m, W): the grasp points moved inwards by ``F_sq / k_g`` each.
-
-    Then the springs carry exactly the desired internal force at t = 0 with the object at rest
-    (static equilibrium), so the run starts grasped and force sensing has a direction at once.
-    These are the EH_Plant "initial grasp points" parameters.
-    """
-    return planar_object.initial_effector_positions_m(params, squeeze_force_N(params))
-
-
-def check_parameters(params: Mapping[str, Any]) -> None:
-    """Reject, before time zero, parameters that would make the run meaningless, naming the key.
-
-    ``foundation.params.load`` already checks ranges (e.g. ``task.initial_length_m > 0``); this adds the
-    cross-field rules of the models: force sensing needs a squeeze (the force direction is undefined
-    at zero force), and the object and controller parameters must build.
-
-    Raises:
-        foundation.params.ParameterError: naming the dotted key.
-    """
-    sensing = params["sensing"]
-    if sensing["mode"] == "force" and not float(sensing["force"]["squeeze_force_N"]) > 0.0:
-        raise params_mod.ParameterError(
-            f"sensing.force.squeeze_force_N = {sensing['force']['squeeze_force_N']!r} N: force sensing needs a "
-            "squeeze > 0 N (at zero internal force the force direction, hence the angular error, is undefined)")
-    if not float(params["task"]["initial_length_m"]) > 0.0:
-        raise params_mod.ParameterError(
-            f"task.initial_length_m = {params['task']['initial_length_m']!r} m: the initial length estimate "
-            "must be > 0 m (delta_hat = 1/d_hat)")
-    for build, what in ((object_parameters, "object"), (controller_parameters, "controller/task/sensing")):
-        try:
-            build(params)
-        except ValueError as exc:
-            raise params_mod.ParameterError(f"{what} parameters: {exc}") from None
-
-
-def step_count(params: Mapping[str, Any], stop_time_s: float | None = None) -> int:
+def step_count(params: UncertainLengthParameters, stop_time_s: float | None = None) -> int:
     """Number of communication steps from ``simulation.start_time_s`` to ``stop_time_s`` (default
     ``simulation.stop_time_s``); the run length must be a positive whole multiple of the sample time.
 
     Raises:
         foundation.params.ParameterError: naming the keys, with the nearest valid stop time.
     """
-    sim = params["simulation"]
-    stop = float(stop_time_s if stop_time_s is not None else sim["stop_time_s"])
-    t0_s, h_s = float(sim["start_time_s"]), float(sim["sample_time_s"])
+    run = params.run
+    stop = float(stop_time_s if stop_time_s is not None else run.stop_time_s)
+    t0_s, h_s = run.start_time_s, run.sample_time_s
     span = (stop - t0_s) / h_s
     if not (math.isfinite(span) and round(span) >= 1 and abs(span - round(span)) <= 1e-6):
         raise params_mod.ParameterError(
             f"stop time {stop!r} s (simulation.stop_time_s or the run's stop time): the run from "
-            f"simulation.start_time_s = {sim['start_time_s']!r} s must be a positive whole multiple of "
-            f"simulation.sample_time_s = {sim['sample_time_s']!r} s (spec §0.3; e.g. "
+            f"simulation.start_time_s = {run.start_time_s!r} s must be a positive whole multiple of "
+            f"simulation.sample_time_s = {run.sample_time_s!r} s (spec §0.3; e.g. "
             f"{t0_s + max(1, round(span)) * h_s:.6g} s)")
     return int(round(span))
 
@@ -140,28 +84,22 @@ class UncertainLengthResult:
     summary: dict[str, Any]
 
 
+_TABLES = ((PLANT, sig.PLANT_OUTPUTS), (OBJECT, sig.OBJECT_OUTPUTS), (CTRL, sig.CTRL_OUTPUTS))
+
+
 def recorded_columns() -> list[str]:
     """The recorded columns (without ``time``), in the co-simulation's order: every output of EH_Plant,
     EH_Object and EH_Ctrl."""
-    plant = [f(i, a) for f in (sig.position, sig.velocity) for i in ROBOTS for a in AXES]
-    obj = [sig.force(i, a) for i in ROBOTS for a in AXES] + ["eh_phio", "eh_dist", "eh_fint"]
-    ctrl = [sig.reference_velocity(i, a) for i in ROBOTS for a in AXES] + [
-        "eh_phihat1", "eh_phihat2", "eh_eps1", "eh_eps2", "eh_delta_hat", "eh_dhat", "eh_psi", "eh_fint_model",
-        "eh_rate_d"]
-    return ([column(PLANT, v) for v in plant] + [column(OBJECT, v) for v in obj]
-            + [column(CTRL, v) for v in ctrl])
+    return [column(component, n) for component, table in _TABLES for n in names(table)]
 
 
-def _simulate(params: Mapping[str, Any], n_steps: int, recorder: CsvRecorder | None,
+def _simulate(params: UncertainLengthParameters, n_steps: int, recorder: CsvRecorder | None,
               progress: Callable[[int, int], None] | None) -> tuple[np.ndarray, np.ndarray]:
     """The exchange of the module docstring for ``n_steps`` steps; (time [s], rows in recorded_columns order)."""
-    sim = params["simulation"]
-    t0_s, h_s = float(sim["start_time_s"]), float(sim["sample_time_s"])
-    grasp1, grasp2 = initial_effector_positions_m(params)
-    effectors = VelocityEffectors([grasp1, grasp2], params["effectors"]["velocity_lag_s"])
-    obj = PlanarGraspedObject(object_parameters(params), params["object"]["centre_initial_m"],
-                              params["object"]["angle_initial_rad"])
-    ctrl = AdaptiveLengthController(controller_parameters(params))
+    t0_s, h_s = params.run.start_time_s, params.run.sample_time_s
+    effectors = VelocityEffectors.of(params.effectors)
+    obj = PlanarGraspedObject(params.object)
+    ctrl = AdaptiveLengthController(params.controller)
     # initialization exchange: the end effectors start at rest
     obj.set_effectors(effectors.position_m(0), effectors.velocity_m_s(0),
                       effectors.position_m(1), effectors.velocity_m_s(1))
@@ -181,10 +119,8 @@ def _simulate(params: Mapping[str, Any], n_steps: int, recorder: CsvRecorder | N
         # 4. plant -> object: the velocities held over the coming step
         v1, v2 = effectors.velocity_m_s(0), effectors.velocity_m_s(1)
         obj.set_effector_velocities(v1, v2)
-        row = [*x1, *x2, *v1, *v2, *o.force1_N, *o.force2_N, o.angle_rad, o.grasp_distance_m, o.internal_force_N,
-               *c.reference_velocity1_m_s, *c.reference_velocity2_m_s, *c.angle_estimates_rad, *c.angle_errors_rad,
-               c.delta_hat_per_m, c.length_estimate_m, c.psi_m_s, c.interaction_force_N, c.rotation_rate_rad_s]
-        rows.append([float(v) for v in row])
+        rows.append(signal_row(sig.PLANT_OUTPUTS, {"x1": x1, "x2": x2, "v1": v1, "v2": v2})
+                    + signal_row(sig.OBJECT_OUTPUTS, o.signals()) + signal_row(sig.CTRL_OUTPUTS, c.signals()))
         if recorder is not None:
             recorder.write(t_s, rows[-1])
         if progress is not None:
@@ -197,14 +133,14 @@ def _simulate(params: Mapping[str, Any], n_steps: int, recorder: CsvRecorder | N
     return t0_s + h_s * np.arange(n_steps + 1), np.array(rows, float)
 
 
-def run(params: Mapping[str, Any] | None = None,
+def run(params: UncertainLengthParameters | None = None,
         overrides: Mapping[str, Any] | Iterable[str] | None = None, stop_time_s: float | None = None,
         out_dir: Path | None = None,
         progress: Callable[[int, int], None] | None = None) -> UncertainLengthResult:
     """Simulate model (b) in-process.
 
     Args:
-        params: already loaded scenario parameters (``foundation.params.load``); loaded when None.
+        params: already loaded scenario parameters (the scenario's ``load_params``); loaded when None.
         overrides: applied when ``params`` is None, e.g. ``{"sensing.mode": "force"}``.
         stop_time_s: end of the run (default ``simulation.stop_time_s``), a whole number of steps.
         out_dir: where to write ``results.csv`` (flushed as it goes) and ``summary.json``; no files when None.
@@ -217,13 +153,12 @@ def run(params: Mapping[str, Any] | None = None,
         foundation.params.ParameterError: before any file is written, naming the key.
     """
     if params is None:
-        params = params_mod.load(PARAMETER_FILE, overrides)
+        from . import SCENARIO
+        params = SCENARIO.load_params(overrides)
     elif overrides:
         raise ValueError("give either loaded params or overrides, not both")
-    check_parameters(params)
     n_steps = step_count(params, stop_time_s)
-    base = {**scenario_keys(params, "monolithic-reference"),
-            "sample_time_s": float(params["simulation"]["sample_time_s"])}
+    base = {**scenario_keys(params, "monolithic-reference"), "sample_time_s": params.run.sample_time_s}
     (time_s, data), wall = recorded_run(out_dir, recorded_columns(), base,
                                         lambda recorder: _simulate(params, n_steps, recorder, progress))
     series = {"time": time_s, **{name: data[:, k] for k, name in enumerate(recorded_columns())}}

@@ -36,37 +36,30 @@ Usage::
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
 
 from foundation.signals import uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, CTRL, OBJECT, PLANT, ROBOTS
-from master import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp
+from master import ComponentSpec, ConnectionSpec, SystemSpec, write_ssp
 
-from ...bindings import adapter_bindings
-from .reference import check_parameters, initial_effector_positions_m, step_count
+from ...bindings import parameter_values
+from .parameters import UncertainLengthParameters
+from .reference import step_count
 
 PLANT_FMU, OBJECT_FMU, CTRL_FMU = "EH_Plant.fmu", "EH_Object.fmu", "EH_Ctrl.fmu"
 
 
-def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
+def uncertain_length_system(params: UncertainLengthParameters, fmu_dir: Path,
                             stop_time_s: float | None = None) -> SystemSpec:
     """The three-FMU system with every parameter bound from ``params`` (not yet written)."""
-    from fmus.eh_ctrl_fmu import EhCtrlAdapter
-    from fmus.eh_object_fmu import EhObjectAdapter
-    from fmus.eh_plant_fmu import EhPlantAdapter
-
     fmu_dir = Path(fmu_dir)
-    sim = params["simulation"]
-    h = float(sim["sample_time_s"])
-    start = initial_effector_positions_m(params)
-    plant_values = adapter_bindings(EhPlantAdapter, params) + [
-        ParameterValue(sig.position_start(i, a), "Real", float(start[i - 1][k]),
-                       origin="grasp points moved inwards by F_sq/k_g (plant.planar_object.initial_effector_positions_m)")
-        for i in ROBOTS for k, a in enumerate(AXES)]
+    run, h = params.run, params.run.sample_time_s
     components = [
-        ComponentSpec(PLANT, str(fmu_dir / PLANT_FMU), parameters=plant_values, step_size=h),
-        ComponentSpec(OBJECT, str(fmu_dir / OBJECT_FMU), parameters=adapter_bindings(EhObjectAdapter, params), step_size=h),
-        ComponentSpec(CTRL, str(fmu_dir / CTRL_FMU), parameters=adapter_bindings(EhCtrlAdapter, params), step_size=h),
+        ComponentSpec(PLANT, str(fmu_dir / PLANT_FMU), parameters=parameter_values(params.effectors, params.source),
+                      step_size=h),
+        ComponentSpec(OBJECT, str(fmu_dir / OBJECT_FMU), parameters=parameter_values(params.object, params.source),
+                      step_size=h),
+        ComponentSpec(CTRL, str(fmu_dir / CTRL_FMU), parameters=parameter_values(params.controller, params.source),
+                      step_size=h),
     ]
     connections: list[ConnectionSpec] = []
     for i in ROBOTS:
@@ -76,28 +69,17 @@ def uncertain_length_system(params: Mapping[str, Any], fmu_dir: Path,
                             ConnectionSpec(OBJECT, sig.force(i, a), CTRL, sig.force(i, a)),
                             ConnectionSpec(CTRL, sig.reference_velocity(i, a), PLANT, sig.reference_velocity(i, a))]
     connections.append(ConnectionSpec(OBJECT, "eh_phio", CTRL, "eh_phio"))
-    stop = float(stop_time_s if stop_time_s is not None else sim["stop_time_s"])
-    return SystemSpec(name=f"uncertain_length_{params['sensing']['mode']}", components=components,
-                      connections=connections, start_time=float(sim["start_time_s"]), stop_time=stop, step_size=h,
-                      algorithm=str(params["cosimulation"]["algorithm"]),
-                      feedthrough=str(params["cosimulation"]["feedthrough"]))
+    stop = float(stop_time_s if stop_time_s is not None else run.stop_time_s)
+    return SystemSpec(name=f"uncertain_length_{params.controller.sensing_mode}", components=components,
+                      connections=connections, start_time=run.start_time_s, stop_time=stop, step_size=h,
+                      algorithm=run.algorithm, feedthrough=run.feedthrough)
 
 
-def export_uncertain_length_ssp(params: Mapping[str, Any], out_path: Path, fmu_dir: Path,
+def export_uncertain_length_ssp(params: UncertainLengthParameters, out_path: Path, fmu_dir: Path,
                                 stop_time_s: float | None = None) -> Path:
     """Write the system with its FMUs and every parameter bound as an ``.ssp`` archive.
 
-    The parameters are checked first (:func:`check_run`), so an archive that cannot run is never written.
+    The stop time is checked first (:func:`reference.step_count`), so an archive that cannot run is never written.
     """
-    check_run(params, stop_time_s)
-    return write_ssp(out_path, uncertain_length_system(params, fmu_dir, stop_time_s))
-
-
-def check_run(params: Mapping[str, Any], stop_time_s: float | None = None) -> None:
-    """Reject, before anything is built or run, parameters and a stop time the run cannot use.
-
-    Raises:
-        foundation.params.ParameterError: naming the key (see :func:`reference.check_parameters`).
-    """
-    check_parameters(params)
     step_count(params, stop_time_s)
+    return write_ssp(out_path, uncertain_length_system(params, fmu_dir, stop_time_s))
