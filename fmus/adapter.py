@@ -60,15 +60,17 @@ class BlockInterface:
     dependencies: dict[str, list[str]]
 
 
-def output_ports(table: Any) -> list[PortSpec]:
-    """The output ports of a block's output table (:class:`foundation.signals.Output`), in order."""
-    return [PortSpec(name, output.unit, text) for output in table
-            for name, text in zip(output.names, output.descriptions)]
+def ports(table: Any) -> list[PortSpec]:
+    """The ports of a block's port table (:class:`foundation.signals.Output`), in order."""
+    return [PortSpec(name, port.unit, text) for port in table for name, text in zip(port.names, port.descriptions)]
 
 
 def output_values(table: Any, values: Mapping[str, Any]) -> dict[str, float]:
     """``{port: value}`` of a block's output table from the block's values keyed by output key."""
     return named(table, values)
+
+
+_VARIABLE_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
 
 
 class ValueReferenceError(LookupError):
@@ -80,6 +82,9 @@ class Adapter:
 
     #: the block's typed parameters with its own defaults (the FMU's start values)
     parameters: Typed
+    #: the block's input and output tables (:mod:`foundation.signals`), in the order of the FMU's variables
+    inputs_table: tuple = ()
+    outputs_table: tuple = ()
     #: the FMU's DefaultExperiment, the block's own
     default_experiment: DefaultExperiment
 
@@ -126,15 +131,21 @@ class Adapter:
 
     @classmethod
     def input_ports(cls) -> list[PortSpec]:
-        return []
+        return ports(cls.inputs_table)
 
     @classmethod
     def output_ports(cls) -> list[PortSpec]:
-        return []
+        return ports(cls.outputs_table)
 
     def input_start(self, name: str) -> float:
-        """Start value of an input (the value used until the importer sets one)."""
-        return 0.0
+        """Start value of an input (the value used until the importer sets one): :meth:`input_starts`, else 0."""
+        if "_input_starts" not in self.__dict__:
+            self._input_starts = self.input_starts()
+        return float(self._input_starts.get(name, 0.0))
+
+    def input_starts(self) -> dict[str, float]:
+        """Start values of the inputs by name, from the block's own parameters (missing ones are 0)."""
+        return {}
 
     def make_block(self, params: Any) -> Any:
         """The block built from its typed parameters (an instance of the type of :attr:`parameters`)."""
@@ -153,36 +164,36 @@ class Adapter:
         self.block.set_state(state)
 
     # --- FMI variable registration ------------------------------------------------------------
-    def _register_parameter(self, spec: ScalarSpec) -> None:
-        name = spec.name
-
+    def _register_value(self, kind: str, name: str, causality: Fmi2Causality, store: str, description: str | None,
+                        changed: Callable[[], None], **kwargs: Any) -> None:
+        """Register ``name`` read from and written to the dict attribute ``store`` (looked up at each call: a
+        state restore replaces the dict); ``changed`` runs after each write."""
         def get() -> Any:
-            return self.parameter_values[name]
+            return getattr(self, store)[name]
 
         def set_(value: Any) -> None:
-            self.parameter_values[name] = value
-            self.block = None  # rebuilt from the new values
-            self._outputs = None
+            getattr(self, store)[name] = value
+            changed()
 
-        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}[spec.kind]
-        self.slave.register_variable(cls(name, causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
-                                         description=spec.description or None, getter=get, setter=set_))
+        self.slave.register_variable(_VARIABLE_TYPES[kind](name, causality=causality, description=description,
+                                                           getter=get, setter=set_, **kwargs))
+
+    def _register_parameter(self, spec: ScalarSpec) -> None:
+        self._register_value(spec.kind, spec.name, Fmi2Causality.parameter, "parameter_values",
+                             spec.description or None, self._parameters_changed, variability=Fmi2Variability.fixed)
+
+    def _parameters_changed(self) -> None:
+        self.block = None  # rebuilt from the new values
+        self._outputs = None
 
     def _register_input(self, port: PortSpec) -> None:
-        name = port.name
-
-        def get() -> Any:
-            return self.inputs[name]
-
-        def set_(value: Any) -> None:
-            self.inputs[name] = value
-            self._inputs_changed = True
-            self._outputs = None
-
-        cls = {"Real": Real, "Integer": Integer, "Boolean": Boolean}[port.kind]
         kwargs = {} if port.kind == "Real" else {"variability": Fmi2Variability.discrete}
-        self.slave.register_variable(cls(name, causality=Fmi2Causality.input, description=port.description,
-                                         getter=get, setter=set_, **kwargs))
+        self._register_value(port.kind, port.name, Fmi2Causality.input, "inputs", port.description,
+                             self._inputs_set, **kwargs)
+
+    def _inputs_set(self) -> None:
+        self._inputs_changed = True
+        self._outputs = None
 
     def _register_output(self, port: PortSpec) -> None:
         name = port.name
@@ -372,6 +383,13 @@ class Adapter:
         self._grid_step_s = state["grid_step_s"]
         self._inputs_changed = state.get("inputs_changed", True)
         self._outputs = None
+
+
+class Seed002Adapter(Adapter):
+    """An adapter of a seed-002 block (EH_Plant, EH_Object, EH_Ctrl): exchanged at the seed's 9 ms, its
+    DefaultExperiment one run of the scenario."""
+
+    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
 
 
 def state_to_bytes(state: Any) -> bytes:

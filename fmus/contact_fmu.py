@@ -10,47 +10,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from foundation.signals import circle as sig
+from foundation.signals import circle as sig, named, names
 from plant.contact import ContactModel, ObjectContact, ObjectContactParams
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Adapter, DefaultExperiment, output_values, ports
 
-_TIP_INPUTS = {i: sig.axes(sig.contact_port(i, "ee")) + [sig.contact_port(i, f"ee_v{a}") for a in sig.AXES]
-               for i in (1, 2)}
+_TIP_INPUTS = {i: names(sig.tool_tip_inputs(i)) for i in (1, 2)}   # positions, then velocities
 
 
 class ContactAdapter(Adapter):
     description = "The grasped box (3 DOF) and its two compliant contacts with Coulomb limit and force sensors"
-    parameters = ObjectContactParams()
+    parameters, inputs_table, outputs_table = ObjectContactParams(), sig.CONTACT_INPUTS, sig.CONTACT_OUTPUTS
     #: exchanged with the plants at its internal step (spec §8.3)
     default_experiment = DefaultExperiment(step_size_s=ObjectContactParams().internal_step_s, stop_time_s=13.005)
 
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        ports = []
-        for i in (1, 2):
-            names = _TIP_INPUTS[i]
-            ports += [PortSpec(n, "m", f"tool tip {i} position, world {a}") for n, a in zip(names[:3], sig.AXES)]
-            ports += [PortSpec(n, "m/s", f"tool tip {i} velocity, world {a}") for n, a in zip(names[3:], sig.AXES)]
-        return ports
-
-    def input_start(self, name: str) -> float:
-        # the grasp equilibrium of the block's own object, so that the outputs before the first exchange are
-        # the preload
-        for i in (1, 2):
-            if name in _TIP_INPUTS[i][:3]:
-                tips = ContactModel(self.parameters.object).initial_state()[1]
-                return float(tips[i - 1][_TIP_INPUTS[i].index(name)])
-        return 0.0
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.CONTACT_OUTPUTS)
+    def input_starts(self) -> dict[str, float]:
+        # the tool tips at the grasp equilibrium of the block's own object, at rest: the outputs before the
+        # first exchange are the preload
+        tips = ContactModel(self.parameters.object).initial_state()[1]
+        return named(sig.CONTACT_INPUTS, {"x1": tips[0], "x2": tips[1], "v1": (0.0,) * 3, "v2": (0.0,) * 3})
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:
         # contact i's force, sensed force, penetration and slip depend on its own tool tip (and the state)
-        deps = {p.name: _TIP_INPUTS[i] for i in (1, 2) for p in output_ports(sig.contact_force_outputs(i))}
+        deps = {p.name: _TIP_INPUTS[i] for i in (1, 2) for p in ports(sig.contact_force_outputs(i))}
         deps.update({p.name: [] for p in cls.output_ports() if p.name.startswith("obj_")})
         return deps
 

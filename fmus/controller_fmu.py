@@ -10,43 +10,25 @@ from __future__ import annotations
 import numpy as np
 
 from controller.hybrid import HybridController, HybridControllerParams
-from foundation.signals import circle as sig
+from foundation.signals import circle as sig, named, names
 from plant.robot import MID_RANGE_POSE_RAD
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Adapter, DefaultExperiment, output_values
 
-_STATE_INPUTS = sig.joints("q") + ["lambda"] + sig.joints("qhat") + sig.joints("qhatdot") + sig.joints("qodot")
+_STATE_INPUTS = names(sig.CONTROLLER_INPUTS)   # every output of the law depends on all of them
 
 
 class ControllerAdapter(Adapter):
     description = "Hybrid force/position controller of one arm (orthogonalization, observer-based; baseline or tanh)"
-    parameters = HybridControllerParams()
+    parameters, inputs_table, outputs_table = HybridControllerParams(), sig.CONTROLLER_INPUTS, sig.CONTROLLER_OUTPUTS
     #: runs at its sample (spec: 9 ms)
     default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=13.005)
 
-    def input_start(self, name: str) -> float:
-        # the blocks' common default pose, squeezing with lambda_d: outputs evaluated before the first
-        # exchange are valid (at q = 0 the arm cannot move along the face normal: J_phi = 0)
-        if name == "lambda":
-            return self.parameters.task.squeeze_force_N
-        for vector in ("q", "qhat"):
-            if name in sig.joints(vector):
-                return MID_RANGE_POSE_RAD[sig.joints(vector).index(name)]
-        return 0.0
-
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return ([PortSpec(n, "rad", f"encoder reading of joint {j + 1}") for j, n in enumerate(sig.joints("q"))]
-                + [PortSpec("lambda", "N", "measured normal force (> 0 squeezing)")]
-                + [PortSpec(n, "rad", f"observer estimate of joint {j + 1}") for j, n in enumerate(sig.joints("qhat"))]
-                + [PortSpec(n, "rad/s", f"observer velocity estimate of joint {j + 1}")
-                   for j, n in enumerate(sig.joints("qhatdot"))]
-                + [PortSpec(n, "rad/s", f"observer signal q_o_dot of joint {j + 1}")
-                   for j, n in enumerate(sig.joints("qodot"))])
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.CONTROLLER_OUTPUTS)
+    def input_starts(self) -> dict[str, float]:
+        # at rest in the blocks' common default pose, squeezing with lambda_d: outputs evaluated before the
+        # first exchange are valid (at q = 0 the arm cannot move along the face normal: J_phi = 0)
+        return named(sig.CONTROLLER_INPUTS, {"q": MID_RANGE_POSE_RAD, "qhat": MID_RANGE_POSE_RAD, "qhatdot": (0.0,) * 3,
+                                             "qodot": (0.0,) * 3, "lambda": self.parameters.task.squeeze_force_N})
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

@@ -36,11 +36,11 @@ from __future__ import annotations
 import math
 
 from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters
-from foundation.signals import uncertain_length as sig
+from foundation.signals import named, uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 from plant.planar_object import squeeze_equilibrium_forces_N
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Seed002Adapter, output_values
 
 FORCE_INPUTS = [f(i, a) for i in ROBOTS for a in AXES]
 SENSING_INPUTS = ["eh_phio"] + FORCE_INPUTS
@@ -65,31 +65,17 @@ class _Outputs(dict):
         return super().__getitem__(name)
 
 
-class EhCtrlAdapter(Adapter):
+class EhCtrlAdapter(Seed002Adapter):
     description = ("EH_Ctrl: Erhart-Hirche force/velocity laws of both robots with the central adaptive "
                    "estimation of delta = 1/d (merged: psi needs both angular errors)")
-    parameters = AdaptiveLengthParameters()
-    #: a sampled controller at the seed's 9 ms, over one run of the seed-002 scenario
-    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
+    parameters, inputs_table, outputs_table = AdaptiveLengthParameters(), sig.CTRL_INPUTS, sig.CTRL_OUTPUTS
 
-    def input_start(self, name: str) -> float:
+    def input_starts(self) -> dict[str, float]:
         # the squeeze equilibrium at the robots' initial angle estimate, so outputs before the first exchange
         # are valid (force sensing needs a force)
         phi = self.parameters.initial_angle_estimates_rad[0]
-        if name == "eh_phio":
-            return phi
-        forces = squeeze_equilibrium_forces_N(self.parameters.squeeze_force_N, phi)
-        return float(forces[int(name[4]) - 1][AXES.index(name[-1])])
-
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return ([PortSpec(f(i, a), "N", f"measured force on end effector {i} from the object, world {a}")
-                 for i in ROBOTS for a in AXES]
-                + [PortSpec("eh_phio", "rad", "object angle phi_o (used with sensing_mode = oracle only)")])
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.CTRL_OUTPUTS)
+        f1, f2 = squeeze_equilibrium_forces_N(self.parameters.squeeze_force_N, phi)
+        return named(sig.CTRL_INPUTS, {"f1": f1, "f2": f2, "eh_phio": phi})
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

@@ -29,37 +29,22 @@ from __future__ import annotations
 
 from typing import Any
 
-from foundation.signals import uncertain_length as sig
+from foundation.signals import named, uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, position as x, velocity as v, force as f
 from plant.planar_object import PlanarGraspedObject, PlanarObjectParameters, initial_grasp_points_m
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Seed002Adapter, output_values
 
 
-class EhObjectAdapter(Adapter):
+class EhObjectAdapter(Seed002Adapter):
     description = ("EH_Object: planar rigid object held at two grasp points by isotropic spring-dampers "
                    "(RK4 sub-steps), Erhart-Hirche scenario")
-    parameters = PlanarObjectParameters()
-    #: exchanged at the seed's 9 ms (it sub-steps itself at internal_step_s), over one seed-002 run
-    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
+    parameters, inputs_table, outputs_table = PlanarObjectParameters(), sig.OBJECT_INPUTS, sig.OBJECT_OUTPUTS
 
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return ([PortSpec(x(i, a), "m", f"position of end effector {i}, world {a}") for i in ROBOTS for a in AXES]
-                + [PortSpec(v(i, a), "m/s", f"velocity of end effector {i}, world {a}, held over the coming step")
-                   for i in ROBOTS for a in AXES])
-
-    def input_start(self, name: str) -> float:
+    def input_starts(self) -> dict[str, float]:
         # the end effectors at rest on the grasp points, so outputs before the first exchange are valid
-        for i, point in zip(ROBOTS, initial_grasp_points_m(self.parameters)):
-            for k, a in enumerate(AXES):
-                if name == x(i, a):
-                    return float(point[k])
-        return 0.0
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.OBJECT_OUTPUTS)
+        p1, p2 = initial_grasp_points_m(self.parameters)
+        return named(sig.OBJECT_INPUTS, {"x1": p1, "x2": p2, "v1": (0.0, 0.0), "v2": (0.0, 0.0)})
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

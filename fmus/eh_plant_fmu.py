@@ -23,24 +23,13 @@ from foundation.signals import uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, position as x, velocity as v
 from plant.velocity_effector import VelocityEffectorParams, VelocityEffectors
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Seed002Adapter, output_values
 
 
-class EhPlantAdapter(Adapter):
+class EhPlantAdapter(Seed002Adapter):
     description = ("EH_Plant: two velocity-controlled planar end effectors (dx/dt = v^r, optional first-order "
                    "lag), Erhart-Hirche scenario")
-    parameters = VelocityEffectorParams()
-    #: exchanged at the seed's 9 ms (its step is exact for any step size), over one seed-002 run
-    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
-
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return [PortSpec(vr(i, a), "m/s", f"reference velocity v_{i}^r of end effector {i}, world {a}, held "
-                         "over the step") for i in ROBOTS for a in AXES]
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.PLANT_OUTPUTS)
+    parameters, inputs_table, outputs_table = VelocityEffectorParams(), sig.PLANT_INPUTS, sig.PLANT_OUTPUTS
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

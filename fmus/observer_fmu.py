@@ -8,32 +8,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from foundation.signals import circle as sig
+from foundation.signals import circle as sig, named
 from observer.velocity import ObserverParams, VelocityObserver
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Adapter, DefaultExperiment, output_values
 
 
 class ObserverAdapter(Adapter):
     description = "Velocity observer of one arm (no tachometers): joint-velocity estimate from the encoders"
-    parameters = ObserverParams()
+    parameters, inputs_table, outputs_table = ObserverParams(), sig.OBSERVER_INPUTS, sig.OBSERVER_OUTPUTS
     #: runs at the sample time it is discretized for
     default_experiment = DefaultExperiment(step_size_s=ObserverParams().sample_time_s, stop_time_s=13.005)
 
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return ([PortSpec(n, "rad", f"encoder reading of joint {j + 1}") for j, n in enumerate(sig.joints("q"))]
-                + [PortSpec(n, "rad/s2", f"nominal acceleration q_r_ddot of joint {j + 1}, from the controller")
-                   for j, n in enumerate(sig.joints("qrdd"))])
-
-    def input_start(self, name: str) -> float:
+    def input_starts(self) -> dict[str, float]:
         # the encoder at the initial estimate: a zero innovation before the first exchange
-        q = sig.joints("q")
-        return float(self.parameters.qhat_start_rad[q.index(name)]) if name in q else 0.0
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.OBSERVER_OUTPUTS)
+        return named(sig.OBSERVER_INPUTS, {"q": self.parameters.qhat_start_rad, "qrdd": (0.0,) * 3})
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

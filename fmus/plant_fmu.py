@@ -13,25 +13,16 @@ import numpy as np
 from foundation.signals import circle as sig
 from plant.arm import ArmPlant, ArmPlantParams
 
-from .adapter import Adapter, DefaultExperiment, PortSpec, output_ports, output_values
+from .adapter import Adapter, DefaultExperiment, output_values
 
 _U, _FC = sig.joints("u"), sig.axes("Fc")
 
 
 class PlantAdapter(Adapter):
     description = "One CRS arm (joints 1-3): Pinocchio rigid-body dynamics, DC motors behind gears, encoders"
-    parameters = ArmPlantParams()
+    parameters, inputs_table, outputs_table = ArmPlantParams(), sig.PLANT_INPUTS, sig.PLANT_OUTPUTS
     #: exchanged with a contact at its internal step (the contact mode lies above a 9 ms Nyquist rate, spec §8.3)
     default_experiment = DefaultExperiment(step_size_s=ArmPlantParams().internal_step_s, stop_time_s=13.005)
-
-    @classmethod
-    def input_ports(cls) -> list[PortSpec]:
-        return ([PortSpec(n, "V", f"amplifier command of joint {j + 1}, held over the step") for j, n in enumerate(_U)]
-                + [PortSpec(n, "N", f"contact force on the tool tip, world {a}") for n, a in zip(_FC, sig.AXES)])
-
-    @classmethod
-    def output_ports(cls) -> list[PortSpec]:
-        return output_ports(sig.PLANT_OUTPUTS)
 
     @classmethod
     def dependencies(cls) -> dict[str, list[str]]:

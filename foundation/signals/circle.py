@@ -50,6 +50,10 @@ def _axes(key: str, unit: str, description: str, names: list[str] | None = None)
     return Output.vector(key, names or axes(key), AXES, unit, description)
 
 
+#: the arm's inputs: the amplifier command (held over a step) and the contact force on its tool tip
+PLANT_INPUTS = (_joints("u", "V", "amplifier command of joint {}, held over the step"),
+                _axes("Fc", "N", "contact force on the tool tip, world {}"))
+
 #: the arm's outputs (plant.arm.ArmPlant.outputs), all state only
 PLANT_OUTPUTS = (
     _joints("q", "rad", "encoder reading of joint {}"),
@@ -60,12 +64,23 @@ PLANT_OUTPUTS = (
     _joints("tau", "N.m", "motor torque at joint {}"),
 )
 
+#: the velocity observer's inputs: the encoder reading and the controller's nominal acceleration
+OBSERVER_INPUTS = (_joints("q", "rad", "encoder reading of joint {}"),
+                   _joints("qrdd", "rad/s2", "nominal acceleration q_r_ddot of joint {}, from the controller"))
+
 #: the velocity observer's outputs (observer.velocity.VelocityObserver.outputs)
 OBSERVER_OUTPUTS = (
     _joints("qhat", "rad", "estimated angle of joint {}"),
     _joints("qhatdot", "rad/s", "estimated velocity of joint {}"),
     _joints("qodot", "rad/s", "velocity-like signal q_o_dot of joint {} used by the control law"),
 )
+
+#: the controller's inputs: encoder, force sensor and the observer's outputs
+CONTROLLER_INPUTS = (_joints("q", "rad", "encoder reading of joint {}"),
+                     Output.scalar("lambda", "N", "measured normal force (> 0 squeezing)"),
+                     _joints("qhat", "rad", "observer estimate of joint {}"),
+                     _joints("qhatdot", "rad/s", "observer velocity estimate of joint {}"),
+                     _joints("qodot", "rad/s", "observer signal q_o_dot of joint {}"))
 
 #: the controller's outputs (controller.hybrid.ControllerOutput)
 CONTROLLER_OUTPUTS = (
@@ -77,6 +92,18 @@ CONTROLLER_OUTPUTS = (
     _joints("tau_cmd", "N.m", "commanded torque of joint {}"),
     _joints("usat", "1", "1 while the command of joint {} is saturated"),
 )
+
+
+def tool_tip_inputs(i: int) -> tuple[Output, Output]:
+    """The contact block's inputs from robot ``i``'s tool tip: position and velocity, world frame."""
+    return (Output.vector(f"x{i}", [contact_port(i, f"ee_{a}") for a in AXES], AXES, "m",
+                          f"tool tip {i} position, world {{}}"),
+            Output.vector(f"v{i}", [contact_port(i, f"ee_v{a}") for a in AXES], AXES, "m/s",
+                          f"tool tip {i} velocity, world {{}}"))
+
+
+#: the object/contact block's inputs
+CONTACT_INPUTS = (*tool_tip_inputs(1), *tool_tip_inputs(2))
 
 
 def contact_force_outputs(i: int) -> tuple[Output, ...]:

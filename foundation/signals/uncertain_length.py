@@ -38,6 +38,16 @@ def _per_robot(key: str, name, unit: str, description: str) -> tuple[Output, ...
                                description.replace("{i}", str(i))) for i in ROBOTS)
 
 
+#: EH_Plant's inputs: the reference velocities, held over the step
+PLANT_INPUTS = _per_robot("vr", reference_velocity, "m/s", "reference velocity v_{i}^r of end effector {i}, world {}, "
+                                                          "held over the step")
+#: EH_Object's inputs: the end effectors' positions and the velocities held over the coming step
+OBJECT_INPUTS = (*_per_robot("x", position, "m", "position of end effector {i}, world {}"),
+                 *_per_robot("v", velocity, "m/s", "velocity of end effector {i}, world {}, held over the coming step"))
+#: EH_Ctrl's inputs: the measured forces and, with oracle sensing, the object angle
+CTRL_INPUTS = (*_per_robot("f", force, "N", "measured force on end effector {i} from the object, world {}"),
+               Output.scalar("eh_phio", "rad", "object angle phi_o (used with sensing_mode = oracle only)"))
+
 #: EH_Plant's outputs (plant.velocity_effector.VelocityEffectors)
 PLANT_OUTPUTS = (*_per_robot("x", position, "m", "position of end effector {i}, world {}"),
                  *_per_robot("v", velocity, "m/s", "velocity of end effector {i}, world {} (no lag: the reference "
