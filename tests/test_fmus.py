@@ -115,6 +115,15 @@ def rows(out: dict[str, Any], id_: str, nth: int = 0) -> tuple[list[str], np.nda
     return r["outputs"], np.array(r["rows"], float)
 
 
+def run_alone(fmu: Path, seq: list[dict[str, float]], h: float, t0: float = 0.0):
+    """One instance of ``fmu`` (bound as the circle binds the A465's) run over ``seq``: (output names, rows,
+    {name: column})."""
+    out = drive([{"op": "load", "id": "x", "fmu": str(fmu)}, {"op": "init", "id": "x", "start": t0},
+                 {"op": "run", "id": "x", "t0": t0, "h": h, "inputs": seq}])
+    names, values = rows(out, "x")
+    return names, values, {name: values[:, c] for c, name in enumerate(names)}
+
+
 # --- the pure models, stepped as an FMI master steps the FMUs ---------------------------------------------
 def grid(t0: float, h: float, k: int) -> float:
     """t_k on the communication grid, formed as the driver forms it."""
@@ -463,14 +472,11 @@ def test_declared_feedthrough_matches_behaviour(built_fmus, params, h):
 def test_plant_fmu_matches_pure_model_over_a_trajectory(built_fmus, params, h):
     n = 100
     seq = plant_inputs(params, "A465", n, h)
-    out = drive([{"op": "load", "id": "p", "fmu": str(built_fmus[PLANT])}, {"op": "init", "id": "p"},
-                 {"op": "run", "id": "p", "h": h, "inputs": seq}])
-    names, fmu = rows(out, "p")
+    names, fmu, col = run_alone(built_fmus[PLANT], seq, h)
     pure = pure_plant_rows(params, "A465", q_start(params, "A465"), seq, h, names)
     assert_rows_close(fmu, pure, names, "plant")
 
     # physics of the outputs (spec §1.2, §2.1): tool tip from the forward kinematics, joint torque from the current
-    col = {name: fmu[:, c] for c, name in enumerate(names)}
     model = params.robot("A465").plant.rigid_body_model()
     m = params.robot("A465").plant.motor
     for k in range(0, n + 1, 10):
@@ -490,10 +496,7 @@ def test_plant_fmu_rests_at_the_gravity_equilibrium(built_fmus, params, h):
     q0 = q_start(params, "A465")
     u_eq = balancing_command(params, "A465", q0)
     seq = [{f"u[{j + 1}]": float(u_eq[j]) for j in range(3)} for _ in range(30)]
-    out = drive([{"op": "load", "id": "p", "fmu": str(built_fmus[PLANT])}, {"op": "init", "id": "p"},
-                 {"op": "run", "id": "p", "h": h, "inputs": seq}])
-    names, fmu = rows(out, "p")
-    col = {name: fmu[:, c] for c, name in enumerate(names)}
+    _, _, col = run_alone(built_fmus[PLANT], seq, h)
     for j in (1, 2, 3):
         np.testing.assert_allclose(col[f"q[{j}]"], q0[j - 1], atol=1e-9)
         np.testing.assert_allclose(col[f"qdot_true[{j}]"], 0.0, atol=1e-9)
@@ -504,12 +507,8 @@ def test_plant_fmu_rests_at_the_gravity_equilibrium(built_fmus, params, h):
 def test_contact_fmu_matches_pure_model_with_moving_tool_tips(built_fmus, params, h):
     n = 100
     seq = contact_inputs(params, n, h)
-    out = drive([{"op": "load", "id": "c", "fmu": str(built_fmus[CONTACT])}, {"op": "init", "id": "c"},
-                 {"op": "run", "id": "c", "h": h, "inputs": seq}])
-    names, fmu = rows(out, "c")
+    names, fmu, col = run_alone(built_fmus[CONTACT], seq, h)
     assert_rows_close(fmu, pure_contact_rows(params, seq, h, names), names, "object/contact")
-
-    col = {name: fmu[:, c] for c, name in enumerate(names)}
     o = params["object"]
     lam_d, m_o, g0, L = params["task"]["squeeze_force_N"], o["mass_kg"], params["cell"]["gravity_m_per_s2"], o["grasp_length_m"]
     # t = 0, grasp equilibrium (spec §3.6): the preload on both faces, the weight shared by the tangential forces
@@ -536,12 +535,8 @@ def test_contact_fmu_matches_pure_model_with_moving_tool_tips(built_fmus, params
 def test_observer_fmu_matches_pure_model(built_fmus, params, h):
     n = 60
     seq = observer_inputs(params, n, h)
-    out = drive([{"op": "load", "id": "o", "fmu": str(built_fmus[OBSERVER])}, {"op": "init", "id": "o"},
-                 {"op": "run", "id": "o", "h": h, "inputs": seq}])
-    names, fmu = rows(out, "o")
-    assert_rows_close(fmu, pure_observer_rows(params, q_start(params, "A465"), seq, names), names,
-                      "observer")
-    col = {name: fmu[:, c] for c, name in enumerate(names)}
+    names, fmu, col = run_alone(built_fmus[OBSERVER], seq, h)
+    assert_rows_close(fmu, pure_observer_rows(params, q_start(params, "A465"), seq, names), names, "observer")
     lambda_z = params["robots"]["A465"]["gains"]["Lambda_z_per_s"]
     for k in range(n):
         for j in (1, 2, 3):
@@ -557,11 +552,8 @@ def test_controller_fmu_matches_pure_model(built_fmus, params, h):
     n = 12
     t0 = CONTROLLER_T0
     seq = controller_inputs(params, n, t0, h)
-    out = drive([{"op": "load", "id": "k", "fmu": str(built_fmus[CONTROLLER])}, {"op": "init", "id": "k", "start": t0},
-                 {"op": "run", "id": "k", "t0": t0, "h": h, "inputs": seq}])
-    names, fmu = rows(out, "k")
+    names, fmu, col = run_alone(built_fmus[CONTROLLER], seq, h, t0)
     assert_rows_close(fmu, pure_controller_rows(params, seq, t0, h, names), names, "controller")
-    col = {name: fmu[:, c] for c, name in enumerate(names)}
     task = params["task"]
     lam_d = task["squeeze_force_N"]
     centre = np.array(params["object"]["centre_initial_m"]) - task["circle_radius_m"] * np.array([0.0, 1.0, 0.0])

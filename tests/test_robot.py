@@ -102,24 +102,25 @@ def test_pinocchio_matches_closed_form(arm):
         np.testing.assert_allclose(model.kinetic_energy(q, v), 0.5 * v @ H @ v, atol=MODEL_TOL)
 
 
+def along(f, q: np.ndarray, v: np.ndarray, eps: float = 1e-6):
+    """Central difference of ``f`` at ``q`` along ``v``: (f(q + eps v) - f(q - eps v)) / (2 eps)."""
+    return (np.asarray(f(q + eps * v)) - np.asarray(f(q - eps * v))) / (2 * eps)
+
+
 def test_jacobians_match_finite_differences(arm):
     _, model, _ = arm
-    eps = 1e-6
     rng = np.random.default_rng(3)
     for q in random_configurations(model, 10, seed=2):
         v = rng.normal(size=3)
-        J_fd = np.column_stack([(model.fk(q + eps * e) - model.fk(q - eps * e)) / (2 * eps) for e in np.eye(3)])
-        np.testing.assert_allclose(model.jacobian(q), J_fd, atol=1e-8)
-        Jdot_fd = (model.jacobian(q + eps * v) - model.jacobian(q - eps * v)) / (2 * eps)
-        np.testing.assert_allclose(model.jacobian_dot(q, v), Jdot_fd, atol=1e-8)
+        np.testing.assert_allclose(model.jacobian(q), np.column_stack([along(model.fk, q, e) for e in np.eye(3)]),
+                                   atol=1e-8)
+        np.testing.assert_allclose(model.jacobian_dot(q, v), along(model.jacobian, q, v), atol=1e-8)
 
 
 def test_gravity_is_gradient_of_potential_energy(arm):
     _, model, _ = arm
-    eps = 1e-6
     for q in random_configurations(model, 5, seed=4):
-        grad = [(model.potential_energy(q + eps * e) - model.potential_energy(q - eps * e)) / (2 * eps)
-                for e in np.eye(3)]
+        grad = [along(model.potential_energy, q, e) for e in np.eye(3)]
         np.testing.assert_allclose(model.gravity(q), grad, atol=1e-7)
 
 
@@ -158,12 +159,10 @@ def test_ik_rejects_joint_limit_violation(arm):
 
 def test_hdot_minus_2c_is_skew_symmetric(arm):
     _, model, _ = arm
-    eps = 1e-6
     rng = np.random.default_rng(8)
     for q in random_configurations(model, 10, seed=6):
         v = rng.normal(size=3)
-        H_dot = (model.mass_matrix(q + eps * v) - model.mass_matrix(q - eps * v)) / (2 * eps)
-        N = H_dot - 2.0 * model.coriolis_matrix(q, v)
+        N = along(model.mass_matrix, q, v) - 2.0 * model.coriolis_matrix(q, v)
         np.testing.assert_allclose(N + N.T, np.zeros((3, 3)), atol=1e-8)
         # Hence the Coriolis forces do no work: v^T (Hdot/2 - C) v = 0.
         assert abs(v @ N @ v) < 1e-8

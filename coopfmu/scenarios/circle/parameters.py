@@ -82,10 +82,11 @@ class CircleParameters(ScenarioParameters):
         return [r.name for r in self.robots]
 
     def robot(self, name: str) -> CircleRobot:
-        for r in self.robots:
-            if r.name == name:
-                return r
-        raise KeyError(f"unknown robot {name!r} (known: {self.robot_names})")
+        """The robot ``name`` (KeyError naming the known ones)."""
+        by_name = {r.name: r for r in self.robots}
+        if name not in by_name:
+            raise KeyError(f"unknown robot {name!r} (known: {self.robot_names})")
+        return by_name[name]
 
     def circle_task(self) -> CircleTask:
         """The task of both robots, on the kinematic models built with these parameters."""

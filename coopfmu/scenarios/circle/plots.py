@@ -158,12 +158,18 @@ def _radial_deviation(x_m: np.ndarray, task: CircleTask) -> np.ndarray:
     return np.hypot(d[:, 0], d[:, 1]) - task.circle_radius_m
 
 
+def _robot_columns(series: Mapping[str, np.ndarray], params: CircleParameters, rows: int, height_in: float,
+                   **share: bool):
+    """(time, robots, figure, axes[row, robot]): one column of ``rows`` panels per robot."""
+    robots = params.robot_names
+    fig, axes = plt.subplots(rows, len(robots), figsize=(6.2 * len(robots), height_in), squeeze=False, **share)
+    return _time(series), robots, fig, axes
+
+
 def plot_normal_force(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                       run_title: str | None = None) -> Path:
     """Per robot: desired and actual normal (squeeze) force, and the force error lambda - lambda_d."""
-    t = _time(series)
-    robots = params.robot_names
-    fig, axes = plt.subplots(2, len(robots), figsize=(6.2 * len(robots), 6.5), sharex=True, squeeze=False)
+    t, robots, fig, axes = _robot_columns(series, params, 2, 6.5, sharex=True)
     for k, r in enumerate(robots):
         index = params.robot(r).index
         lam = _col(series, sig.CONTACT_COMPONENT, sig.contact_port(index, "lambda"))
@@ -189,9 +195,7 @@ def plot_normal_force(series: Mapping[str, np.ndarray], params: CircleParameters
 def plot_position_error(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                         run_title: str | None = None) -> Path:
     """Per robot: tool-tip position error x - x_d along world x, y, z in mm."""
-    t = _time(series)
-    robots = params.robot_names
-    fig, axes = plt.subplots(1, len(robots), figsize=(6.2 * len(robots), 4.6), sharey=True, squeeze=False)
+    t, robots, fig, axes = _robot_columns(series, params, 1, 4.6, sharey=True)
     for k, r in enumerate(robots):
         ee = _vec(series, sig.plant_component(r), sig.axes("ee"))
         xd = _vec(series, sig.controller_component(r), sig.axes("xd"))
@@ -211,9 +215,7 @@ def plot_position_error(series: Mapping[str, np.ndarray], params: CircleParamete
 def plot_joint_velocity(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
                         run_title: str | None = None) -> Path:
     """Per robot and joint: true and observed joint velocity; last row: the observer error."""
-    t = _time(series)
-    robots = params.robot_names
-    fig, axes = plt.subplots(4, len(robots), figsize=(6.2 * len(robots), 9.0), sharex=True, squeeze=False)
+    t, robots, fig, axes = _robot_columns(series, params, 4, 9.0, sharex=True)
     for k, r in enumerate(robots):
         qdot = _vec(series, sig.plant_component(r), sig.joints("qdot_true"))
         qhatdot = _vec(series, sig.observer_component(r), sig.joints("qhatdot"))
