@@ -151,46 +151,17 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
         different scenarios, or a scenario that cannot be compared yet.
     """
     dirs = [Path(d) for d in dirs]
-    if not dirs:
-        raise ComparisonError("no run folders to compare")
-    summaries = [load_summary(d) for d in dirs]
-    paths = [d if d.suffix == ".json" else d / "summary.json" for d in dirs]
-
-    scenarios = {s["scenario"] for s in summaries}
-    if len(scenarios) > 1:
-        listing = ", ".join(f"{p}: {s['scenario']}" for p, s in zip(paths, summaries))
-        raise ComparisonError(f"cannot compare runs of different scenarios ({listing})")
-    scenario = scenarios.pop()
-    spec = comparison_of(scenario, paths[0])
-    for p, s in zip(paths, summaries):
-        _check(s, spec, p)
-
+    summaries, paths, spec = _load_runs(dirs)
     labels = list(labels) if labels is not None else _labels(dirs, summaries)
     if len(labels) != len(dirs) or len(set(labels)) != len(labels):
         raise ComparisonError(f"labels {labels} must name each of the {len(dirs)} runs once")
     by_label = dict(zip(labels, summaries))
-    # a scenario without per-robot figures compares the top level of the summaries as one row group
-    groups = {lab: (s["robots"] if spec.per_robot else {"run": s}) for lab, s in by_label.items()}
-    robots = list(groups[labels[0]])
-    for p, lab in zip(paths, labels):
-        if list(groups[lab]) != robots:
-            raise ComparisonError(f"{p}: robots {list(groups[lab])} differ from those of {paths[0]} {robots}")
-
-    ref = labels[0]
-    indices: dict[str, dict[str, dict[str, Any]]] = {}
-    changes: dict[str, dict[str, dict[str, float | None]]] = {}
-    for robot in robots:
-        indices[robot] = {i.key: {lab: groups[lab][robot].get(i.key) for lab in labels}
-                          for i in spec.indices}
-        changes[robot] = {i.key: {lab: relative_change_pct(indices[robot][i.key][lab], indices[robot][i.key][ref])
-                                  for lab in labels[1:]}
-                          for i in spec.indices if i.relative}
-
+    indices, changes = _tables(by_label, spec, paths)
     out = Path(out) if out is not None else dirs[0].resolve().parent
     out.mkdir(parents=True, exist_ok=True)
     comparison: dict[str, Any] = {
         "scenario": summaries[0]["scenario"],
-        "reference": ref,
+        "reference": labels[0],
         "runs": [{"label": lab, "dir": str(d), "controller": s.get("controller"), "status": s.get("status"),
                   "simulated_time_s": s.get("simulated_time_s")}
                  for lab, d, s in zip(labels, dirs, summaries)],
@@ -205,6 +176,43 @@ def compare_runs(dirs: list[Path], out: Path | None = None, *, print_table: bool
     if print_table:
         print(format_table(comparison, spec))
     return comparison
+
+
+def _load_runs(dirs: Sequence[Path]) -> tuple[list[dict[str, Any]], list[Path], ScenarioComparison]:
+    """(summaries, their paths, the comparison of their one scenario), each summary checked against it."""
+    if not dirs:
+        raise ComparisonError("no run folders to compare")
+    summaries = [load_summary(d) for d in dirs]
+    paths = [d if d.suffix == ".json" else d / "summary.json" for d in dirs]
+    scenarios = {s["scenario"] for s in summaries}
+    if len(scenarios) > 1:
+        listing = ", ".join(f"{p}: {s['scenario']}" for p, s in zip(paths, summaries))
+        raise ComparisonError(f"cannot compare runs of different scenarios ({listing})")
+    spec = comparison_of(scenarios.pop(), paths[0])
+    for p, s in zip(paths, summaries):
+        _check(s, spec, p)
+    return summaries, paths, spec
+
+
+def _tables(by_label: Mapping[str, Mapping[str, Any]], spec: ScenarioComparison, paths: Sequence[Path]):
+    """(indices {robot: {key: {label: value}}}, relative changes {robot: {key: {label: pct}}} against the
+    first run) of the runs ``by_label``."""
+    labels = list(by_label)
+    # a scenario without per-robot figures compares the top level of the summaries as one row group
+    groups = {lab: (s["robots"] if spec.per_robot else {"run": s}) for lab, s in by_label.items()}
+    robots = list(groups[labels[0]])
+    for p, lab in zip(paths, labels):
+        if list(groups[lab]) != robots:
+            raise ComparisonError(f"{p}: robots {list(groups[lab])} differ from those of {paths[0]} {robots}")
+    ref = labels[0]
+    indices: dict[str, dict[str, dict[str, Any]]] = {}
+    changes: dict[str, dict[str, dict[str, float | None]]] = {}
+    for robot in robots:
+        indices[robot] = {i.key: {lab: groups[lab][robot].get(i.key) for lab in labels} for i in spec.indices}
+        changes[robot] = {i.key: {lab: relative_change_pct(indices[robot][i.key][lab], indices[robot][i.key][ref])
+                                  for lab in labels[1:]}
+                          for i in spec.indices if i.relative}
+    return indices, changes
 
 
 def _warnings(labels: Sequence[str], summaries: Sequence[Mapping[str, Any]]) -> list[str]:

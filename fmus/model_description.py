@@ -190,19 +190,26 @@ def patch_model_description(
     if units:
         _set_units(root, svs, index, units, base_units or {}, fmu)
     if dependencies or initial_dependencies:
-        structure = root.find("ModelStructure")
-        if structure is None:
-            structure = etree.Element("ModelStructure")
-            _insert_in_order(root, structure, _MD_CHILD_ORDER)
-        if dependencies:
-            _set_unknowns(structure, "Outputs", dependencies, svs, index, fmu, create_missing=False)
-        if initial_dependencies:
-            _set_unknowns(structure, "InitialUnknowns", initial_dependencies, svs, index, fmu, create_missing=True)
+        _set_model_structure(root, svs, index, dependencies, initial_dependencies, fmu)
     if drop_exact_initial_unknowns:
         _drop_exact_initial_unknowns(root, svs)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     _replace_model_description(fmu_path, target, xml)
     return target
+
+
+def _set_model_structure(root: etree._Element, svs: list, index: Mapping[str, int],
+                         dependencies: Mapping[str, Sequence[str]] | None,
+                         initial_dependencies: Mapping[str, Sequence[str]] | None, fmu: str) -> None:
+    """The declared dependencies of the outputs and of the initial unknowns in ``ModelStructure``."""
+    structure = root.find("ModelStructure")
+    if structure is None:
+        structure = etree.Element("ModelStructure")
+        _insert_in_order(root, structure, _MD_CHILD_ORDER)
+    if dependencies:
+        _set_unknowns(structure, "Outputs", dependencies, svs, index, fmu, create_missing=False)
+    if initial_dependencies:
+        _set_unknowns(structure, "InitialUnknowns", initial_dependencies, svs, index, fmu, create_missing=True)
 
 
 def _set_units(root: etree._Element, svs: list, index: Mapping[str, int], units: Mapping[str, str],

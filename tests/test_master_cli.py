@@ -31,6 +31,42 @@ def test_no_function_in_master_is_longer_than_80_lines():
     assert not too_long, too_long
 
 
+#: issue 18: the functions of fmus/ and coopfmu/ read at once, too
+MAX_APP_FUNCTION_LINES = 60
+#: (file, function) allowed over that, and why; an entry that is no longer over is an error (the list stays true)
+LONG_FUNCTION_EXEMPTIONS = {
+    ("coopfmu/cli.py", "build_parser"): "a flat list of argparse declarations, one statement per option; its "
+                                        "options are being checked and changed concurrently (issue 17 item 8)",
+    ("coopfmu/campaign/execute.py", "execute"): "the campaign loop; --resume is being reworked concurrently "
+                                                "(issue 17 item 7)",
+    ("coopfmu/libcosim_run.py", "simulate"): "the libcosim runner; its results writer is being replaced by the "
+                                             "master's concurrently (issue 18 item 3)",
+}
+
+
+def long_functions(folders: tuple[str, ...], limit: int) -> dict[tuple[str, str], int]:
+    """``{(file, function): lines}`` of the functions over ``limit`` lines (docstring and nested functions
+    included) in the Python files below ``folders``."""
+    found = {}
+    for folder in folders:
+        for path in sorted((REPO / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    n = node.end_lineno - node.lineno + 1
+                    if n > limit:
+                        found[(path.relative_to(REPO).as_posix(), node.name)] = n
+    return found
+
+
+def test_no_function_in_fmus_or_coopfmu_is_longer_than_60_lines():
+    too_long = long_functions(("fmus", "coopfmu"), MAX_APP_FUNCTION_LINES)
+    unexplained = {f"{file}: {name} ({n} lines)" for (file, name), n in too_long.items()
+                   if (file, name) not in LONG_FUNCTION_EXEMPTIONS}
+    assert not unexplained, sorted(unexplained)
+    stale = set(LONG_FUNCTION_EXEMPTIONS) - set(too_long)
+    assert not stale, f"no longer over {MAX_APP_FUNCTION_LINES} lines, drop the exemption: {sorted(stale)}"
+
+
 @pytest.fixture(scope="module")
 def chain_ssp(tmp_path_factory):
     """ramp -> hold with cf:Algorithm jacobi: the hold shows the ramp one step late under Jacobi, on time
