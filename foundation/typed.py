@@ -295,6 +295,28 @@ class ParameterReader:
         except FieldError as exc:
             raise ParameterError(self.message(exc, names, raw)) from None
 
+    def replace(self, template: Typed, section: str) -> Any:
+        """``template`` (e.g. a block's own defaults) with every leaf of the file's ``section`` applied: a key
+        ``<section>.<path>`` sets the field ``<path>`` (nested: ``<section>.motor.gear_ratio``); a key that is
+        no field of ``template`` is an error."""
+        leaves_ = {path: self.value(f"{section}.{path}") for path in self._section_leaves(section)}
+        known = {info.path for info in describe(template)}
+        unknown = sorted(set(leaves_) - known)
+        if unknown:
+            raise ParameterError(f"{self.source}: {section}.{unknown[0]} is not a parameter of "
+                                 f"{type(template).__name__} (its parameters: {', '.join(sorted(known))})")
+        try:
+            return rebuild(template, leaves_)
+        except FieldError as exc:
+            raise ParameterError(f"{self.source}: {section}.{exc}") from None
+
+    def _section_leaves(self, section: str) -> list[str]:
+        node = self.value(section)
+        self.read_keys.discard(section)
+        if not isinstance(node, Mapping):
+            raise ParameterError(f"{self.source}: {section} is not a section")
+        return [k for k in _walk(node, "")]
+
     def checked(self, cls: type, field: str, key: str) -> Any:
         """The value of ``key`` checked as field ``field`` of typed class ``cls`` would check it (for a key
         that feeds the field only in some configurations, e.g. the squeeze of a sensing mode not chosen)."""
@@ -316,11 +338,13 @@ class ParameterReader:
 
     def unread(self, ignore: tuple[str, ...] = ()) -> list[str]:
         """The leaves of the values that no :meth:`value`/:meth:`take` read (besides the ``ignore`` keys)."""
-        def walk(node: Mapping[str, Any], prefix: str) -> Iterator[str]:
-            for k, v in node.items():
-                if isinstance(v, Mapping):
-                    yield from walk(v, f"{prefix}{k}.")
-                else:
-                    yield f"{prefix}{k}"
+        return [k for k in _walk(self.values, "") if k not in self.read_keys and k not in ignore]
 
-        return [k for k in walk(self.values, "") if k not in self.read_keys and k not in ignore]
+
+def _walk(node: Mapping[str, Any], prefix: str) -> Iterator[str]:
+    """The dotted keys of the leaves below ``node``."""
+    for k, v in node.items():
+        if isinstance(v, Mapping):
+            yield from _walk(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}"

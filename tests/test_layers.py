@@ -7,6 +7,7 @@ Every ``import``/``from ... import`` of every module (at any depth, also inside 
 from __future__ import annotations
 
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -27,17 +28,18 @@ FORBIDDEN = {
 MASTER_MAY_IMPORT = {"foundation.values"}
 
 
-def imported_packages(path: Path) -> set[str]:
-    """The top-level packages of ours that ``path`` imports."""
+def imported_packages(path: Path, allowed: bool = False) -> set[str]:
+    """The top-level packages of ours that ``path`` imports (with ``allowed``, also the generic foundation
+    modules the master may use)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     package = path.relative_to(REPO).parts[0]
+    exempt = set() if allowed or package != "master" else MASTER_MAY_IMPORT
     found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(alias.name.split(".")[0] for alias in node.names
-                         if not (package == "master" and alias.name in MASTER_MAY_IMPORT))
+            found.update(alias.name.split(".")[0] for alias in node.names if alias.name not in exempt)
         elif isinstance(node, ast.ImportFrom):
-            if package == "master" and not node.level and node.module in MASTER_MAY_IMPORT:
+            if not node.level and node.module in exempt:
                 continue
             found.add(package if node.level else (node.module or "").split(".")[0])
     return found & set(OURS)
@@ -63,3 +65,21 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     (fake / "fine.py").write_text("from .adapter import Adapter\nfrom foundation import params\n", encoding="utf-8")
     monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
     assert violations("fmus") == ["fmus/bad.py imports coopfmu", "fmus/worse.py imports coopfmu"]
+
+
+def readme_import_graph() -> dict[str, set[str]]:
+    """The README's import-graph table: package -> the packages of ours it imports."""
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    table = text.split("<!-- import-graph -->", 1)[1].split("<!-- /import-graph -->", 1)[0]
+    graph = {}
+    for line in [line for line in table.splitlines() if line.startswith("|")][2:]:   # after header and rule
+        package, imports = (cell.strip() for cell in line.strip().strip("|").split("|"))
+        graph[package.strip("`")] = {name for name in re.findall(r"`(\w+)`", imports)} - {package.strip("`")}
+    return graph
+
+
+def test_the_readme_draws_the_import_graph_as_it_is():
+    """README "Architecture": each package's line lists exactly the packages of ours it imports."""
+    observed = {package: set().union(*(imported_packages(p, allowed=True) for p in (REPO / package).rglob("*.py")))
+                - {package} for package in OURS}
+    assert readme_import_graph() == observed

@@ -1,12 +1,14 @@
-"""The scenario registry: every scenario is one folder here and one line in :data:`SCENARIOS`.
+"""The scenario registry: the scenarios of this package, those other packages register, and their protocol.
 
-A scenario is data (its parameter file in ``foundation/data/``) plus one small :class:`Scenario` object
-that the code which runs, compares or sweeps scenarios uses without branching on names. Its protocol::
+A scenario is data (its parameter file) plus one small :class:`Scenario` object that the code which runs,
+compares or sweeps scenarios uses without branching on names. Its protocol::
 
     sc = get_scenario("circle")          # or "uncertain-length"; scenario_names() lists them
     sc.name                              # the one spelling: CLI word, summary["scenario"]
     sc.options                           # CLI option -> parameter key, e.g. {"controller": "controller.variant"}
-    params = sc.load_params(["controller=baseline", "cell.stop_time_s=1.008"])   # or a mapping
+    params = sc.load_params(["controller=baseline", "cell.stop_time_s=1.008"])   # or a mapping: the file read
+                                         # once, its blocks' typed parameters built once (a ScenarioParameters)
+    sc.choices(key)                      # the choices of a string parameter (the CLI option's choices)
     sc.fmu_models                        # the FMUs it needs (model names, fmus.build.BLOCKS)
     sc.check_run(params, stop_time_s)    # ParameterError before anything is built or run
     sc.system(params, fmu_dir, stop_time_s=None)  # -> master.SystemSpec (written by run_cosim)
@@ -20,23 +22,30 @@ that the code which runs, compares or sweeps scenarios uses without branching on
 
 :func:`coopfmu.cosim.run_cosim` co-simulates any registered scenario through this protocol.
 
-Adding a scenario: a folder ``coopfmu/scenarios/<name>/`` whose ``__init__.py`` defines ``SCENARIO``
-(a :class:`Scenario` subclass instance), its parameter file ``foundation/data/<file>.toml``, and a line in
-:data:`SCENARIOS`.
+Where scenarios come from (README "Adding a scenario"): :data:`SCENARIOS` (this package's); the entry points
+of group ``coopfmu.scenarios`` of every installed distribution (``name = "module"`` or ``"module:ATTR"``, the
+module's ``SCENARIO`` by default: every process that imports coopfmu sees them, campaign workers too); and
+:func:`register_scenario` (this process only). A name is registered once.
 """
 from __future__ import annotations
 
+import functools
 import importlib
+from importlib.metadata import entry_points
 
-from .base import Scenario
+from .base import Scenario, ScenarioParameters
 
-__all__ = ["SCENARIOS", "Scenario", "UnknownScenarioError", "get_scenario", "scenario_names"]
+__all__ = ["SCENARIOS", "ENTRY_POINT_GROUP", "Scenario", "ScenarioParameters", "UnknownScenarioError",
+           "get_scenario", "register_scenario", "scenario_names"]
 
 #: scenario name -> the module whose ``SCENARIO`` implements it (imported on first use)
 SCENARIOS: dict[str, str] = {
     "circle": "coopfmu.scenarios.circle",
     "uncertain-length": "coopfmu.scenarios.uncertain_length",
 }
+#: the entry-point group through which an installed package registers its scenarios
+ENTRY_POINT_GROUP = "coopfmu.scenarios"
+_REGISTERED: dict[str, str] = {}
 
 
 class UnknownScenarioError(KeyError):
@@ -46,9 +55,37 @@ class UnknownScenarioError(KeyError):
         return str(self.args[0])
 
 
+@functools.lru_cache(maxsize=1)
+def _installed() -> dict[str, str]:
+    """The ``coopfmu.scenarios`` entry points of the installed distributions (read once per process)."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _registry() -> dict[str, str]:
+    """name -> ``"module"`` or ``"module:ATTR"``: this package's, the entry points', the registered ones."""
+    names = dict(SCENARIOS)
+    for source, found in ((f"entry point of group {ENTRY_POINT_GROUP!r}", _installed()),
+                          ("register_scenario", _REGISTERED)):
+        for name, target in found.items():
+            if name in names and names[name] != target:
+                raise ValueError(f"scenario {name!r} ({source}: {target}) is already registered as {names[name]}")
+            names[name] = target
+    return names
+
+
+def register_scenario(name: str, target: str) -> None:
+    """Register scenario ``name`` for this process: ``target`` is ``"module"`` (its ``SCENARIO``) or
+    ``"module:ATTR"``. Campaign workers are other processes: register an installed package's scenarios
+    through the ``coopfmu.scenarios`` entry points instead."""
+    known = _registry()
+    if name in known and known[name] != target:
+        raise ValueError(f"scenario {name!r} is already registered as {known[name]}")
+    _REGISTERED[name] = target
+
+
 def scenario_names() -> list[str]:
-    """The registered scenario names, in registry order."""
-    return list(SCENARIOS)
+    """The registered scenario names: this package's first, in registry order."""
+    return list(_registry())
 
 
 def get_scenario(name: str) -> Scenario:
@@ -56,7 +93,14 @@ def get_scenario(name: str) -> Scenario:
 
     Raises:
         UnknownScenarioError: naming the known scenarios.
+        TypeError: the registered object is not a :class:`Scenario` of that name.
     """
-    if name not in SCENARIOS:
-        raise UnknownScenarioError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})")
-    return importlib.import_module(SCENARIOS[name]).SCENARIO
+    registry = _registry()
+    if name not in registry:
+        raise UnknownScenarioError(f"unknown scenario {name!r} (known: {', '.join(registry)})")
+    module, _, attr = registry[name].partition(":")
+    scenario = getattr(importlib.import_module(module), attr or "SCENARIO")
+    if not isinstance(scenario, Scenario) or scenario.name != name:
+        raise TypeError(f"{registry[name]} registers scenario {name!r} but is {scenario!r} (expected a "
+                        f"coopfmu.scenarios.Scenario whose name is {name!r})")
+    return scenario

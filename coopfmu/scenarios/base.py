@@ -103,8 +103,9 @@ class Scenario:
         raise NotImplementedError
 
     def run_keys(self, params: Mapping[str, Any], kind: str) -> dict[str, Any]:
-        """What every summary of a run carries, also a failed run's: scenario, kind, the chosen variant."""
-        raise NotImplementedError
+        """What every summary of a run carries, also a failed run's: scenario, kind (and a scenario's own
+        variant keys, e.g. the controller)."""
+        return {"scenario": self.name, "kind": kind}
 
     # --- results ---------------------------------------------------------------------------------
     def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
@@ -124,12 +125,13 @@ class Scenario:
                       stop_time_s: float | None = None, progress: Callable[[int, int], None] | None = None):
         """The monolithic reference; with ``out_dir`` it writes ``results.csv`` and ``summary.json``.
         The result has ``.summary`` and ``.series`` (the co-simulation's column names)."""
-        raise NotImplementedError
+        raise NotImplementedError(f"scenario {self.name!r} has no monolithic reference (coopfmu run it)")
 
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
                  columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
-        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or its ``results.csv``)."""
-        raise NotImplementedError
+        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or its ``results.csv``); none by
+        default."""
+        return []
 
     def describe(self, summary: Mapping[str, Any]) -> list[str]:
         """Lines the CLI prints after a run: the headline figures."""
