@@ -200,6 +200,10 @@ BAD_INPUTS = [
     ([f"{STIFFNESS}=1e4:5e4"], {}, "needs --samples"),
     (["controller=a:b"], {"samples": 2}, "only a number can be sampled"),
     ([f"{STIFFNESS}=-5:5"], {"samples": 2}, "out of range"),
+    # a swept key is checked by the typed field it feeds, as --set is: an efficiency is in (0, 1]
+    (["robots.A255.motor.gear_efficiency=0.9,50"], {},
+     r"robots.A255.motor.gear_efficiency = 50.0 is out of range \(expected \(0, 1\]\)"),
+    (["robots.A465.motor.gear_efficiency=0.5:1.5"], {"samples": 2}, r"expected \(0, 1\]"),
 ]
 
 
