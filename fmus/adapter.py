@@ -52,12 +52,15 @@ class DefaultExperiment:
 
 @dataclass(frozen=True)
 class BlockInterface:
-    """What an FMU declares beside pythonfmu's variables: every variable's SI unit (Real) and description, and
-    the inputs each output depends on directly (FMI ModelStructure; empty list = state only)."""
+    """What an FMU declares beside pythonfmu's variables: every variable's SI unit (Real) and description, the
+    inputs each output depends on directly (FMI ModelStructure; empty list = state only), and each bounded
+    parameter's range as ``(min, max)`` (None: unbounded; an open end is given as its bound, the FMU checks
+    the strict rule itself)."""
 
     units: dict[str, str]
     descriptions: dict[str, str]
     dependencies: dict[str, list[str]]
+    ranges: dict[str, tuple[float | None, float | None]]
 
 
 def ports(table: Any) -> list[PortSpec]:
@@ -121,7 +124,8 @@ class Adapter:
         descriptions = {s.name: s.description for s in scalars}
         for port in cls.input_ports() + cls.output_ports():
             units[port.name], descriptions[port.name] = port.unit, port.description
-        return BlockInterface(units, descriptions, cls.dependencies())
+        ranges = {s.name: (s.minimum, s.maximum) for s in scalars if (s.minimum, s.maximum) != (None, None)}
+        return BlockInterface(units, descriptions, cls.dependencies(), ranges)
 
     # --- to be provided by the block adapters (classmethods: the build reads them without an FMU) ---
     @classmethod
