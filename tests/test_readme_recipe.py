@@ -137,3 +137,18 @@ def test_the_test_that_iterates_the_registered_scenarios_still_passes(project):
     listed = subprocess.run([sys.executable, "-c", "from coopfmu.scenarios import scenario_names; "
                              "print(scenario_names())"], env=env, capture_output=True, text=True, encoding="utf-8")
     assert "arm-drop" in listed.stdout, listed.stdout + listed.stderr
+
+
+@pytest.mark.parametrize("package", ["foundation", "plant", "controller", "observer", "fmus", "coopfmu",
+                                     "coopfmu/scenarios"])
+def test_the_readme_folder_table_names_every_module(package):
+    """README "Folders": every module and sub-folder of the packages above the master is named in its row."""
+    text = README.read_text(encoding="utf-8").split("## Folders", 1)[1].split("## Architecture", 1)[0]
+    row = next(line for line in text.splitlines() if line.startswith(f"| `{package}/` |"))
+    folder = REPO / package
+    names = [p.name for p in folder.glob("*.py") if p.name != "__init__.py" or package == "coopfmu/scenarios"]
+    names += [f"{p.name}/" for p in folder.iterdir() if p.is_dir() and p.name != "__pycache__"
+              and not (package == "coopfmu" and p.name == "scenarios")]
+    missing = [n for n in names if f"`{n}`" not in row and not (n.endswith("_fmu.py") and "`*_fmu.py`" in row)
+               and not (package == "fmus" and n == "native/" and "`native/coopfmu_loader.c`" in row)]
+    assert not missing, f"README's {package}/ row does not name {missing}"
