@@ -28,7 +28,7 @@ from .params import ParameterError
 from .units import unit_from_key
 
 __all__ = ["Range", "POSITIVE", "NON_NEGATIVE", "Spec", "param", "group", "Typed", "FieldError", "FieldInfo",
-           "describe", "choices_of", "leaves", "rebuild", "ParameterReader"]
+           "describe", "choices_of", "rebuild", "ParameterReader"]
 
 _SPEC = "coopfmu.typed"
 
@@ -208,18 +208,8 @@ def choices_of(cls: type | None, field: str) -> tuple[str, ...] | None:
     return None
 
 
-def leaves(value: "Typed", prefix: str = "") -> Iterator[tuple[str, Any]]:
-    """``(dotted path, value)`` of every leaf of a typed value, in declaration order."""
-    for f in dataclasses.fields(value):
-        v = getattr(value, f.name)
-        if isinstance(v, Typed):
-            yield from leaves(v, f"{prefix}{f.name}.")
-        else:
-            yield f"{prefix}{f.name}", v
-
-
 def rebuild(template: "Typed", values: Mapping[str, Any], prefix: str = "") -> "Typed":
-    """``template`` with the leaves named in ``values`` (dotted paths as :func:`leaves` gives) replaced.
+    """``template`` with the leaves named in ``values`` (dotted paths as :func:`describe` gives) replaced.
 
     Raises:
         FieldError: with the full dotted path of the field that is wrong.
