@@ -63,6 +63,8 @@ class Adapter:
     parameter_rename: Mapping[str, str] = {}
     #: the FMU's DefaultExperiment, read from the parameter source at build time
     default_experiment_keys: ExperimentKeys | None = None
+    #: FMI variability of the outputs ("discrete": they change only at sample instants, fmus/sampled.py)
+    output_variability = "continuous"
 
     def __init__(self, slave: Any):
         self.slave = slave
@@ -195,6 +197,7 @@ class Adapter:
             return self._call("fmi2GetReal", lambda: self.outputs()[name])
 
         self.slave.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                                          variability=Fmi2Variability[self.output_variability],
                                           description=port.description, getter=get))
 
     # --- parameters -> model parameters ---------------------------------------------------------
@@ -267,20 +270,23 @@ class Adapter:
                 raise ValueError(f"communication step size must be > 0 s, got {step_size!r}")
             self.ensure_block()
             self.step_block(current_time, step_size)
-            self.step_count += 1
-            # On a uniform grid the time is t0 + n h from the step counter (no accumulated rounding), so
-            # outputs are evaluated at exactly the time the master's grid names.
-            if self._grid_step_s is None:
-                self._grid_step_s = step_size
-            if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
-                self.time_s = self._grid_time(self.step_count)
-            else:
-                self._grid_step_s = float("nan")
-                self.time_s = current_time + step_size
+            self._advance_time(current_time, step_size)
             self._outputs = None
             return True
 
         return self._call("fmi2DoStep", step, t=current_time)
+
+    def _advance_time(self, current_time: float, step_size: float) -> None:
+        """Count the step and set ``time_s`` to its end: on a uniform grid ``t0 + n h`` from the step counter
+        (no accumulated rounding), so outputs are evaluated at exactly the time the master's grid names."""
+        self.step_count += 1
+        if self._grid_step_s is None:
+            self._grid_step_s = step_size
+        if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
+            self.time_s = self._grid_time(self.step_count)
+        else:
+            self._grid_step_s = float("nan")
+            self.time_s = current_time + step_size
 
     # --- Real access by value reference (the exchange hot path) ----------------------------------
     _PARAMETER, _INPUT, _OUTPUT = 0, 1, 2

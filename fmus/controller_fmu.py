@@ -1,9 +1,9 @@
 """FMU adapter of one robot's decentralized hybrid force/position controller (controller.hybrid).
 
-Sample-at-start semantics: the outputs at t_k are computed from the inputs at t_k (direct feedthrough
-from the encoder, the force sensor and the observer outputs) and held by the plant over the step; the
-step commits the force-error integral. ``controller.variant`` selects the baseline law (5.6) or the
-proposed tanh law (5.7).
+Sampled every ``cell.sample_time_s`` whatever the master's step (fmus/sampled.py): the outputs at a sample
+instant t_k are computed from the inputs at t_k (direct feedthrough from the encoder, the force sensor and
+the observer outputs) and held until the next instant; the update at t_k commits the force-error integral.
+``controller.variant`` selects the baseline law (5.6) or the proposed tanh law (5.7).
 """
 from __future__ import annotations
 
@@ -15,19 +15,22 @@ from foundation.signals import circle as sig
 from controller.hybrid import HybridController
 from plant.grasp import initial_joint_angles
 
-from .adapter import Adapter, ExperimentKeys, PortSpec
+from .adapter import ExperimentKeys, PortSpec
+from .sampled import SampledAdapter
 
 ROBOT = "A465"
 _STATE_INPUTS = sig.joints("q") + ["lambda"] + sig.joints("qhat") + sig.joints("qhatdot") + sig.joints("qodot")
 
 
-class ControllerAdapter(Adapter):
+class ControllerAdapter(SampledAdapter):
     description = "Hybrid force/position controller of one arm (orthogonalization, observer-based; baseline or tanh)"
     #: runs at its sample
     default_experiment_keys = ExperimentKeys("cell.sample_time_s", "cell.stop_time_s")
+    sample_period_key = "cell.sample_time_s"
     parameter_keys = (f"robots.{ROBOT}", "task", "object.grasp_length_m", "object.centre_initial_m",
-                      "cell.sample_time_s", "cell.stop_time_s", "cell.gravity_m_per_s2", "controller",
-                      "simulation.amp_mode")
+                      "cell.sample_time_s", "cell.stop_time_s", "cell.gravity_m_per_s2", "controller.variant",
+                      "controller.tanh_variant", "controller.coriolis_arg", "controller.model_scale",
+                      "simulation.amp_mode")  # not the gain-set name controller.gains: the SSP binds the gains
     parameter_rename = {f"robots.{ROBOT}": "robot"}
 
     def configure(self, defaults: dict[str, Any]) -> None:

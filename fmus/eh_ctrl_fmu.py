@@ -11,9 +11,10 @@ v^r and dphi_hat); it can only be broken by feeding psi and delta_hat back one s
 controller evaluates eps_1, eps_2, psi, f and both v_i^r from the same inputs at t_k, as the
 prototype and the in-process reference do (§8.4 "Default").
 
-Sample-at-start semantics: the outputs at t_k come from the state (phi_hat_1, phi_hat_2, delta_hat)
-and the inputs at t_k and are held by the plant over the step; ``fmi2DoStep`` integrates the state
-over the step with eps and psi held (forward Euler, the sampled controller's own update).
+Sampled every ``simulation.sample_time_s`` whatever the master's step (fmus/sampled.py): the outputs at a
+sample instant t_k come from the state (phi_hat_1, phi_hat_2, delta_hat) and the inputs at t_k and are held
+until the next instant; the update at t_k integrates the state over the sample with eps and psi held
+(forward Euler, the sampled controller's own update).
 
 Ports (world frame W; robot i = 1, 2):
 
@@ -41,7 +42,10 @@ from foundation.params import active_squeeze_force_N
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 from plant.planar_object import squeeze_equilibrium_forces_N
 
-from .adapter import Adapter, ExperimentKeys, PortSpec
+from pythonfmu.enums import Fmi2Status
+
+from .adapter import ExperimentKeys, PortSpec
+from .sampled import SampledAdapter
 
 FORCE_INPUTS = [f(i, a) for i in ROBOTS for a in AXES]
 SENSING_INPUTS = ["eh_phio"] + FORCE_INPUTS
@@ -65,13 +69,14 @@ class _Outputs(dict):
         return super().__getitem__(name)
 
 
-class EhCtrlAdapter(Adapter):
+class EhCtrlAdapter(SampledAdapter):
     description = ("EH_Ctrl: Erhart-Hirche force/velocity laws of both robots with the central adaptive "
                    "estimation of delta = 1/d (merged: psi needs both angular errors)")
     scenario = "uncertain_length"
     default_experiment_keys = ExperimentKeys("simulation.sample_time_s", "simulation.stop_time_s",
                                              "simulation.start_time_s")
-    parameter_keys = ("controller.gains", "task", "sensing")
+    parameter_keys = ("controller.gains", "controller.projection", "task", "sensing", "simulation.sample_time_s")
+    sample_period_key = "simulation.sample_time_s"
 
     def configure(self, defaults: dict[str, Any]) -> None:
         # input start values: the squeeze equilibrium at phi_o(0), so outputs before the first exchange are valid

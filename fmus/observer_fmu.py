@@ -1,8 +1,9 @@
-"""FMU adapter of one robot's velocity observer (observer.velocity), sampled at the communication step.
+"""FMU adapter of one robot's velocity observer (observer.velocity), sampled every ``cell.sample_time_s``.
 
-Outputs at t_k come from the observer state and the encoder input q_k: q_hat is state only, while
-q_hat_dot and q_o_dot depend directly on q. The update over [t_k, t_k + h] holds the innovation and the
-nominal acceleration input (exact zero-order hold, spec §5.8 step 7).
+Whatever the master's step (fmus/sampled.py), outputs at a sample instant t_k come from the observer state
+and the encoder input q_k: q_hat is state only, while q_hat_dot and q_o_dot depend directly on q; they are
+held until the next instant. The update over [t_k, t_k + T_s] holds the innovation and the nominal
+acceleration input (exact zero-order hold for the sample period it is discretized for, spec §5.8 step 7).
 """
 from __future__ import annotations
 
@@ -14,17 +15,19 @@ from foundation.signals import circle as sig
 from observer.velocity import VelocityObserver
 from plant.grasp import initial_joint_angles
 
-from .adapter import Adapter, ExperimentKeys, PortSpec
+from .adapter import ExperimentKeys, PortSpec
+from .sampled import SampledAdapter
 
 ROBOT = "A465"
 
 
-class ObserverAdapter(Adapter):
+class ObserverAdapter(SampledAdapter):
     description = "Velocity observer of one arm (no tachometers): joint-velocity estimate from the encoders"
     #: runs at the controller sample
     default_experiment_keys = ExperimentKeys("cell.sample_time_s", "cell.stop_time_s")
     parameter_keys = (f"robots.{ROBOT}.gains.Lambda_z_per_s", f"robots.{ROBOT}.gains.k_d_per_s", "cell.sample_time_s")
     parameter_rename = {f"robots.{ROBOT}": "robot"}
+    sample_period_key = "cell.sample_time_s"
 
     def configure(self, defaults: dict[str, Any]) -> None:
         self._q0 = initial_joint_angles(defaults, ROBOT)
@@ -68,8 +71,5 @@ class ObserverAdapter(Adapter):
         return values
 
     def step_block(self, t: float, h: float) -> None:
-        observer = self.block
-        if abs(h - observer.step_size_s) > 1e-12:
-            raise ValueError(f"the observer is discretized for the sample time {observer.step_size_s} s "
-                             f"(parameter cell.sample_time_s); the master called doStep with {h:.12g} s")
-        observer.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))
+        # one sample: the ZOH matrices are those of cell.sample_time_s, the period the sample clock counts
+        self.block.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))

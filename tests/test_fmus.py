@@ -836,8 +836,72 @@ def test_a_non_positive_communication_step_is_an_error(built_fmus, model, step):
     assert "fmi2DoStep" in log and "communication step size must be > 0 s" in log and repr(step) in log, log
 
 
-def test_the_observer_rejects_a_step_other_than_its_sample_time(built_fmus, h):
-    out = drive([{"op": "load", "id": "o", "fmu": str(built_fmus[OBSERVER])}, {"op": "init", "id": "o"},
-                 {"op": "step", "id": "o", "t": 0.0, "h": h / 9}], expect_ok=False)
-    _, log = _expect_failure(out, "step")
-    assert "cell.sample_time_s" in log, log
+# =============================================================================================================
+# Sampled blocks keep their own clock (fmus/sampled.py), whatever the master's communication step
+# =============================================================================================================
+EH_CTRL = "EH_Ctrl"
+SAMPLED = (OBSERVER, CONTROLLER, EH_CTRL)
+
+
+def sampled_inputs(model: str, params, n: int, step_s: float) -> list[dict[str, float]]:
+    """Inputs changing at every communication point of a master stepping ``step_s``."""
+    if model == EH_CTRL:  # the object angle (oracle sensing) swinging by 10 mrad; forces at their start values
+        return [{"eh_phio": 0.01 * math.sin(2 * math.pi * k * step_s / 0.05)} for k in range(n)]
+    if model == OBSERVER:
+        return observer_inputs(params, n, step_s)
+    return controller_inputs(params, n, start_time(model), step_s)
+
+
+def sampled_run(built_fmus, model: str, step_s: float, inputs: list[dict[str, float]], key: str) -> dict:
+    return [{"op": "load", "id": key, "fmu": str(built_fmus[model])},
+            {"op": "init", "id": key, "start": start_time(model)},
+            {"op": "run", "id": key, "t0": start_time(model), "h": step_s, "inputs": inputs}]
+
+
+@pytest.mark.parametrize("model", SAMPLED)
+def test_a_sampled_block_updates_at_its_instants_and_holds_between_them(built_fmus, params, h, model):
+    """A 1 ms master (nine steps per sample, inputs changing at every step) sees at each sample instant exactly
+    what a master stepping at the sample sees, and in between the outputs of the last instant however its
+    inputs change; a step of two samples samples both instants it covers with the inputs held over it."""
+    samples, fine = 4, 9
+    fast = sampled_inputs(model, params, samples * fine, h / fine)
+    at_instants = fast[::fine]
+    held = [step for step in at_instants[::2] for _ in range(2)]  # what a 2 h step holds: its start value, twice
+    out = drive(sampled_run(built_fmus, model, h / fine, fast, "fine") + sampled_run(built_fmus, model, h, at_instants, "h")
+                + sampled_run(built_fmus, model, 2 * h, at_instants[::2], "2h")
+                + sampled_run(built_fmus, model, h, held, "h_held"))
+    names, fine_rows = rows(out, "fine")
+    _, sample_rows = rows(out, "h")
+    for k in range(samples):  # (the last rows differ: each run keeps its own last inputs)
+        assert np.allclose(fine_rows[fine * k], sample_rows[k], rtol=1e-12, atol=1e-12), (model, k)
+        for m in range(fine * k + 1, fine * k + fine):
+            assert np.array_equal(fine_rows[m], fine_rows[fine * k]), f"{model}: outputs changed between instants"
+    assert np.ptp(sample_rows, axis=0).max() > 0.0, f"{model}: the run tested nothing"
+    _, long_rows = rows(out, "2h")
+    _, held_rows = rows(out, "h_held")
+    assert np.allclose(long_rows, held_rows[::2], rtol=1e-12, atol=1e-12), model
+
+
+def test_a_restored_state_between_instants_continues_identically(built_fmus, params, h):
+    """getFMUstate between two instants keeps the sample clock and the held outputs."""
+    fast = sampled_inputs(CONTROLLER, params, 30, h / 9)
+    t0 = start_time(CONTROLLER)
+    calls = [{"op": "load", "id": "k", "fmu": str(built_fmus[CONTROLLER])}, {"op": "init", "id": "k", "start": t0},
+             {"op": "run", "id": "k", "t0": t0, "h": h / 9, "inputs": fast[:13]}, {"op": "get_state", "id": "k", "key": "s"},
+             {"op": "run", "id": "k", "t0": t0, "h": h / 9, "k0": 13, "inputs": fast[13:]},
+             {"op": "set_state", "id": "k", "key": "s"},
+             {"op": "run", "id": "k", "t0": t0, "h": h / 9, "k0": 13, "inputs": fast[13:]}]
+    out = drive(calls)
+    _, first = rows(out, "k", 1)
+    _, again = rows(out, "k", 2)
+    assert np.array_equal(first, again)
+
+
+def test_capability_flags_and_variabilities_say_the_truth(built_fmus):
+    """Every FMU takes any communication step; the sampled blocks' outputs change only at sample instants."""
+    for model, path in built_fmus.items():
+        md = read_model_description(str(path))
+        assert md.coSimulation.canHandleVariableCommunicationStepSize, model
+        outputs = [v for v in md.modelVariables if v.causality == "output"]
+        expected = "discrete" if model in SAMPLED else "continuous"
+        assert {v.variability for v in outputs} == {expected}, model
