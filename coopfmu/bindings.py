@@ -16,6 +16,7 @@ def adapter_bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | 
     states) are the caller's to add.
     """
     from fmus.adapter import MetadataProbe
+    from fmus.ports import choice_index
 
     adapter = adapter_cls(MetadataProbe())
     values: list[ParameterValue] = []
@@ -28,5 +29,7 @@ def adapter_bindings(adapter_cls: type, params: Mapping[str, Any], robot: str | 
         value = P.get_by_key(params, key)
         if spec.element is not None:
             value = value[spec.element]
+        if spec.choices is not None:  # the FMU takes the choice as an Integer (fmus/ports.py)
+            value = choice_index(spec, value)
         values.append(ParameterValue(spec.name, infer_type(value), value, origin=f"parameter {key}"))
     return values

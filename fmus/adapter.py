@@ -26,7 +26,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from foundation import params as P
 
-from .ports import ScalarSpec, parameter_scalars, toml_comments
+from .ports import ScalarSpec, choice_value, parameter_scalars, toml_comments
 
 
 @dataclass(frozen=True)
@@ -208,6 +208,11 @@ class Adapter:
             if not spec.key:
                 continue
             value = self.parameter_values[spec.name]
+            if spec.choices is not None:
+                try:
+                    value = choice_value(spec, value)
+                except ValueError as exc:
+                    raise P.ParameterError(str(exc)) from None
             if spec.element is None:
                 P.set_by_key(params, spec.key, value, source=f"FMU parameter {spec.name}")
             else:

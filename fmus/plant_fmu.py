@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from foundation.params import robot_names
 from foundation.signals import circle as sig
 from plant.arm import ArmPlant
 from plant.grasp import initial_joint_angles
@@ -17,7 +18,6 @@ from plant.grasp import initial_joint_angles
 from .adapter import Adapter, ExperimentKeys, PortSpec
 
 ROBOT = "A465"  # the robot whose values are the start values
-LABEL = "label"  # String parameter: the robot's name as bound to this instance, for messages
 _U, _FC = sig.joints("u"), sig.axes("Fc")
 _OUTPUT_NAMES = (("q", sig.joints("q")), ("qdot_true", sig.joints("qdot_true")), ("ee", sig.axes("ee")),
                  ("ee_v", [f"ee_v{a}" for a in sig.AXES]), ("current", sig.joints("current")),
@@ -30,6 +30,11 @@ def _robot_keys(params: dict[str, Any]) -> tuple[str, ...]:
     keys = [f"robots.{ROBOT}.{k}" for k in robot if k not in ("gains", "sensors")]
     keys.append(f"robots.{ROBOT}.sensors.encoder_counts_per_motor_rev")
     return tuple(keys)
+
+
+def _robot_named(defaults: dict[str, Any], index: int) -> str:
+    """The robot of the parameter file with this ``index`` (its name in this instance's messages)."""
+    return next((name for name in robot_names(defaults) if defaults["robots"][name]["index"] == index), f"robot {index}")
 
 
 class PlantAdapter(Adapter):
@@ -45,10 +50,8 @@ class PlantAdapter(Adapter):
         self._q_start_default = initial_joint_angles(defaults, ROBOT)
 
     def extra_parameters(self) -> list[tuple[PortSpec, Any]]:
-        label = (PortSpec(LABEL, "", "name of the robot in this instance's messages (the SSP binds it per instance)",
-                          kind="String"), ROBOT)
-        return [label] + [(PortSpec(n, "rad", f"initial joint angle q{j + 1}(0), at rest, currents balancing gravity"),
-                           float(self._q_start_default[j])) for j, n in enumerate(sig.joints("q_start"))]
+        return [(PortSpec(n, "rad", f"initial joint angle q{j + 1}(0), at rest, currents balancing gravity"),
+                 float(self._q_start_default[j])) for j, n in enumerate(sig.joints("q_start"))]
 
     def input_ports(self) -> list[PortSpec]:
         return ([PortSpec(n, "V", f"amplifier command of joint {j + 1}, held over the step")
@@ -70,7 +73,7 @@ class PlantAdapter(Adapter):
         return {p.name: [] for p in self.output_ports()}
 
     def make_block(self, params: dict[str, Any]) -> ArmPlant:
-        plant = ArmPlant(params, ROBOT, label=self.parameter_values[LABEL])
+        plant = ArmPlant(params, ROBOT, label=_robot_named(self._defaults, params["robots"][ROBOT]["index"]))
         q0 = np.array([self.parameter_values[n] for n in sig.joints("q_start")])
         plant.state = plant.dynamics.gravity_balanced_state(q0)
         return plant

@@ -3,7 +3,9 @@
 Parameter keys carry their unit as a suffix of unit tokens, ``per`` separating numerator and
 denominator: ``d1_m`` -> "m", ``I2_kg_m2`` -> "kg.m2", ``K_R_N_m_s_per_rad`` -> "N.m.s/rad",
 ``mu_T_per_N_s`` -> "1/(N.s)", ``gear_ratio`` -> "1". Descriptions are the comments written beside
-the keys in the TOML file, so the FMU, the docs and the loader read one source.
+the keys in the TOML file, so the FMU, the docs and the loader read one source. A string parameter with a
+fixed set of values (``foundation.params.choices``) becomes an Integer parameter whose description lists
+the values (``1 = baseline, 2 = proposed``).
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from foundation import params as P
 from foundation.values import infer_type
 
 UNIT_TOKENS = {"m", "m2", "s", "s2", "kg", "N", "rad", "A", "V", "ohm", "H"}
@@ -99,6 +102,37 @@ class ScalarSpec:
     start: Any
     unit: str
     description: str
+    #: a choice among strings (``controller.variant``) as an Integer: value k is ``choices[k - 1]``
+    choices: tuple[str, ...] | None = None
+
+
+def choice_index(spec: ScalarSpec, value: str) -> int:
+    """The Integer value of the choice ``value`` (1-based: ``choices[k - 1]``)."""
+    if value not in spec.choices:
+        raise ValueError(f"{spec.name}: {value!r} is not one of {spec.choices}")
+    return spec.choices.index(value) + 1
+
+
+def choice_value(spec: ScalarSpec, index: Any) -> str:
+    """The string an Integer choice ``index`` stands for; ValueError naming the documented values otherwise."""
+    if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= len(spec.choices):
+        raise ValueError(f"FMU parameter {spec.name} = {index!r}: expected {_documented(spec.choices)}")
+    return spec.choices[index - 1]
+
+
+def _documented(choices: tuple[str, ...]) -> str:
+    return ", ".join(f"{k} = {c}" for k, c in enumerate(choices, start=1))
+
+
+def _as_choice(spec: ScalarSpec) -> ScalarSpec:
+    """A String parameter with a fixed set of values as an Integer one (SSP engines such as OMSimulator take
+    no String parameters); its description documents the values."""
+    choices = P.choices(spec.key)
+    if spec.kind != "String" or choices is None:
+        return spec
+    description = f"{spec.description} ({_documented(choices)})" if spec.description else _documented(choices)
+    return ScalarSpec(spec.name, spec.key, spec.element, "Integer", choices.index(spec.start) + 1, "", description,
+                      choices)
 
 
 def parameter_scalars(params: Mapping[str, Any], keys: Iterable[str], comments: Mapping[str, str],
@@ -139,4 +173,4 @@ def parameter_scalars(params: Mapping[str, Any], keys: Iterable[str], comments: 
         for part in key.split("."):
             node = node[part]
         walk(node, key)
-    return specs
+    return [_as_choice(spec) for spec in specs]

@@ -303,10 +303,10 @@ def test_second_ctrl_c_aborts_inside_the_fmu(fmus, tmp_path):
 
 def test_plant_failure_names_the_component_and_its_robot(built_fmus, tmp_path):
     """The second robot's plant instance is the A465-default FMU bound to the A255: its own message must say
-    A255 (the label is bound per instance), the master's the SSP component."""
+    A255 (the robot with the bound robot.index = 2 in the FMU's parameter file), the master's the SSP component."""
     spec = SystemSpec(components=[ComponentSpec(
         "plant_A255", str(built_fmus["CoopfmuPlant"]), use_start_values="all",
-        parameters=[ParameterValue("label", "String", "A255"), ParameterValue("Fc_x", "Real", float("nan"))])],
+        parameters=[ParameterValue("robot.index", "Integer", 2), ParameterValue("Fc_x", "Real", float("nan"))])],
         stop_time=0.009, step_size=0.001)
     ssp = write_ssp(tmp_path / "plant.ssp", spec)
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],

@@ -25,8 +25,7 @@ CONTROLLER_FMU = "CoopfmuHybridController.fmu"
 
 
 def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str) -> list[ParameterValue]:
-    """The adapter's file-backed parameters for ``robot``, plus its initial joint angles (grasp equilibrium)
-    and, where the block has one, its label."""
+    """The adapter's file-backed parameters for ``robot``, plus its initial joint angles (grasp equilibrium)."""
     from fmus.adapter import MetadataProbe
     from plant.grasp import initial_joint_angles
 
@@ -37,8 +36,6 @@ def _bindings(adapter_cls: type, params: Mapping[str, Any], robot: str) -> list[
         if start_name in names:
             values += [ParameterValue(n, "Real", float(q0[j]), origin="grasp equilibrium (spec §3.6)")
                        for j, n in enumerate(sig.joints(start_name))]
-    if "label" in names:  # the block names its own robot in its messages
-        values.append(ParameterValue("label", "String", robot, origin="robot name"))
     return values
 
 
