@@ -50,7 +50,7 @@ MIN_FORCE_FOR_DIRECTION_N = 1e-9
 
 
 class AdaptiveLengthError(RuntimeError):
-    """The adaptive law cannot continue (undefined direction, singular force, d_hat <= 0)."""
+    """The adaptive law cannot continue (undefined force direction, singular force)."""
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -178,6 +178,8 @@ class AdaptiveLengthParameters:
         initial_angle_estimates_rad: ``(phi_hat_1(0), phi_hat_2(0))``.
         sensing_mode: ``"oracle"`` or ``"force"``.
         squeeze_force_N: ``F_sq >= 0``; ``f^d = -F_sq``. Must be > 0 in force mode.
+        length_bounds_m: ``(d_min, d_max)`` (m), the physical interval the projection keeps ``d_hat`` in
+            (``delta_hat`` in ``[1/d_max, 1/d_min]``); it must hold ``d_hat(0)``.
         force_direction: ``"per_robot"`` or ``"combined"`` (force mode only).
     """
 
@@ -192,6 +194,7 @@ class AdaptiveLengthParameters:
     sensing_mode: str = "oracle"
     squeeze_force_N: float = 0.0
     force_direction: str = "per_robot"
+    length_bounds_m: tuple[float, float] = (0.1, 1.5)
 
     def __post_init__(self) -> None:
         def finite(name: str, value: float) -> None:
@@ -223,18 +226,28 @@ class AdaptiveLengthParameters:
             raise ValueError(f"sensing_mode must be one of {SENSING_MODES}, got {self.sensing_mode!r}")
         if self.force_direction not in FORCE_DIRECTIONS:
             raise ValueError(f"force_direction must be one of {FORCE_DIRECTIONS}, got {self.force_direction!r}")
+        if len(self.length_bounds_m) != 2:
+            raise ValueError(f"length_bounds_m needs (d_min, d_max), got {self.length_bounds_m!r}")
+        lo, hi = (float(v) for v in self.length_bounds_m)
+        object.__setattr__(self, "length_bounds_m", (lo, hi))
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+            raise ValueError(f"length_bounds_m must be 0 < d_min < d_max (m), got {self.length_bounds_m!r}")
+        if not lo <= self.initial_length_m <= hi:
+            raise ValueError(f"initial_length_m = {self.initial_length_m!r} m lies outside the projection interval "
+                             f"length_bounds_m = [{lo}, {hi}] m")
         if self.sensing_mode == "force" and self.squeeze_force_N == 0.0:
             raise ValueError("squeeze_force_N must be > 0 N with sensing_mode 'force': at zero internal force "
                              "the force direction, hence the angular error, is undefined")
 
     @classmethod
     def from_scenario(cls, params: Mapping[str, Any]) -> "AdaptiveLengthParameters":
-        """From the scenario parameters (``controller.gains``, ``task``, ``sensing``).
+        """From the scenario parameters (``controller.gains``, ``controller.projection``, ``task``, ``sensing``).
 
         Raises:
             ValueError: naming the field (e.g. ``squeeze_force_N`` with force sensing at zero squeeze).
         """
         gains, task, sensing = params["controller"]["gains"], params["task"], params["sensing"]
+        projection = params["controller"]["projection"]
         return cls(
             k_p_m_per_N_s=tuple(gains["k_p_m_per_N_s"]), k_eps_per_s=tuple(gains["k_eps_per_s"]),
             gamma_per_rad_m2=gains["gamma_per_rad_m2"],
@@ -243,7 +256,8 @@ class AdaptiveLengthParameters:
             translation_speed_m_per_s=task["translation_speed_m_per_s"],
             initial_angle_estimates_rad=tuple(task["initial_angle_estimates_rad"]),
             sensing_mode=sensing["mode"], squeeze_force_N=active_squeeze_force_N(params),
-            force_direction=sensing["force"]["direction"])
+            force_direction=sensing["force"]["direction"],
+            length_bounds_m=(projection["min_length_m"], projection["max_length_m"]))
 
     @property
     def desired_force_N(self) -> float:
@@ -281,6 +295,14 @@ class AdaptiveLengthController:
     integrates ``dphi_hat_i/dt = delta_hat psi - k_eps,i eps_i`` and
     ``ddelta_hat/dt = -gamma (eps_1 + eps_2) psi`` over the sample with ``eps`` and ``psi``
     held (forward Euler: a sampled controller knows the signals only at the samples).
+
+    Parameter projection: the updated ``delta_hat`` is projected onto ``[1/d_max, 1/d_min]``
+    (``length_bounds_m``), the standard remedy that keeps an adaptive estimate physical when the
+    excitation or the inputs do not (Ioannou & Sun, *Robust Adaptive Control*, 1996, the projection
+    modification; Goodwin & Sin, *Adaptive Filtering, Prediction and Control*, 1984). The interval holds the
+    true delta, so the projection never increases the parameter error |delta_hat - delta| of §7.4's
+    Lyapunov function; inside the interval the law is unchanged. :attr:`projected` says whether the last
+    step was projected. (The reduced model (a), :func:`simulate_reduced_model`, has no projection.)
     """
 
     def __init__(self, parameters: AdaptiveLengthParameters) -> None:
@@ -291,6 +313,10 @@ class AdaptiveLengthController:
         self._force2_N = (0.0, 0.0)
         self._object_angle_rad: float | None = None
         self._cache: tuple[float, ControllerOutputs] | None = None
+        lo, hi = parameters.length_bounds_m
+        self._delta_bounds = (1.0 / hi, 1.0 / lo)
+        #: whether the last :meth:`step` projected delta_hat onto the interval's bound
+        self.projected = False
 
     def set_inputs(self, force1_N: Sequence[float], force2_N: Sequence[float],
                    object_angle_rad: float | None = None) -> None:
@@ -344,9 +370,10 @@ class AdaptiveLengthController:
         t_end = t_s + dt_s
         if not all(math.isfinite(v) for v in new_state):
             raise FloatingPointError(f"adaptive controller: state not finite at t = {t_end:.6f} s: {new_state!r}")
-        if new_state[2] <= 0.0:
-            raise AdaptiveLengthError(f"adaptive controller: delta_hat = {new_state[2]!r} 1/m <= 0 at t = {t_end:.6f} s "
-                                      "(d_hat = 1/delta_hat undefined: the adaptation diverged)")
+        lo, hi = self._delta_bounds
+        projected = min(max(new_state[2], lo), hi)
+        self.projected = projected != new_state[2]
+        new_state[2] = projected
         self._state = new_state
         self._cache = None
 

@@ -115,6 +115,11 @@ class EhCtrlAdapter(SampledAdapter):
         deps.update({n: [] for n in ("eh_phihat1", "eh_phihat2", "eh_delta_hat", "eh_dhat", "eh_rate_d")})
         return deps
 
+    def output_bounds(self, params: dict[str, Any]) -> dict[str, tuple[float | None, float | None]]:
+        projection = params["controller"]["projection"]  # the interval the projection keeps the estimate in
+        lo, hi = float(projection["min_length_m"]), float(projection["max_length_m"])
+        return {"eh_dhat": (lo, hi), "eh_delta_hat": (1.0 / hi, 1.0 / lo)}
+
     def make_block(self, params: dict[str, Any]) -> AdaptiveLengthController:
         return AdaptiveLengthController(AdaptiveLengthParameters.from_scenario(params))
 
@@ -144,4 +149,11 @@ class EhCtrlAdapter(SampledAdapter):
 
     def step_block(self, t: float, h: float) -> None:
         self._set_inputs()
+        was_projected = self.block.projected
         self.block.step(t, h)
+        if self.block.projected and not was_projected:  # once per episode: the estimate reached a bound
+            lo, hi = self.block.parameters.length_bounds_m
+            self.slave.log(f"EH_Ctrl at t = {t + h:.6g} s: the length estimate was driven out of "
+                           f"[{lo:g}, {hi:g}] m (controller.projection); projected onto the bound, d_hat = "
+                           f"{1.0 / float(self.block.get_state()[2]):.6g} m, until the adaptation turns back",
+                           Fmi2Status.warning)

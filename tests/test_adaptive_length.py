@@ -375,9 +375,6 @@ def test_runtime_failures_raise_naming_the_time():
     ctrl.set_inputs((0.0, 0.0), (5.0, 0.0))
     with pytest.raises(AdaptiveLengthError, match=r"end effector 1 .* t = 1\.234000 s"):
         ctrl.outputs(1.234)
-    # an adaptation gain far too large for the 9 ms sample diverges: an error, never a NaN run
-    with pytest.raises((AdaptiveLengthError, FloatingPointError), match=r"t = \d+\.\d+ s"):
-        scenario.run(overrides={"controller.gains.gamma_per_rad_m2": 1e6, "simulation.stop_time_s": 9.0})
     # an object sub-step far too long for its stiffness
     par = PlanarObjectParameters(0.48, 2.0, 0.0384, 5e7, 0.0, internal_step_s=0.009)
     obj = PlanarGraspedObject(par)
@@ -385,6 +382,61 @@ def test_runtime_failures_raise_naming_the_time():
     with pytest.raises(FloatingPointError, match=r"t = \d+\.\d+ s"):
         for k in range(200):
             obj.step(k * 0.009, 0.009)
+
+
+def _projection_bounds_m(params) -> tuple[float, float]:
+    projection = params["controller"]["projection"]
+    return projection["min_length_m"], projection["max_length_m"]
+
+
+def test_projection_keeps_a_diverging_estimate_in_its_physical_interval():
+    """An adaptation gain far too large for the 9 ms sample drives delta_hat across zero within a second without
+    the projection (the sampled law overshoots); with it the estimate stays in [d_min, d_max], sits on a bound
+    while the law pushes outwards, and every value stays finite."""
+    params = _params(controller__gains__gamma_per_rad_m2=1e6, simulation__stop_time_s=9.0)
+    lo, hi = _projection_bounds_m(params)
+    d_hat = scenario.run(params).series[column(CTRL, "eh_dhat")]
+    assert np.all(np.isfinite(d_hat))
+    assert d_hat.min() >= lo and d_hat.max() <= hi
+    assert np.isclose(d_hat, lo, rtol=1e-12).any() or np.isclose(d_hat, hi, rtol=1e-12).any()
+
+
+def test_projection_acts_only_on_the_bound_and_holds_it():
+    """One sample of the law from delta_hat on the lower bound 1/d_max with eps and psi pushing it further down:
+    the update is projected (delta_hat stays 1/d_max, ``projected``); pushing it up, the plain Euler update of
+    §7.4 follows (not projected); the angle estimates are updated either way."""
+    par = _ctrl_params(0.7)
+    lo, hi = par.length_bounds_m
+    h = 0.009
+    for sign in (1.0, -1.0):  # eps_1 + eps_2 > 0 with psi > 0: delta_hat decreases
+        ctrl = AdaptiveLengthController(par)
+        ctrl.set_state([0.0, 0.0, 1.0 / hi])
+        ctrl.set_inputs((0.0, 0.0), (0.0, 0.0), -sign * 0.01)  # oracle: eps_i = phi_hat_i - phi_o = sign * 0.01
+        out = ctrl.outputs(5.0)
+        eps1, eps2 = out.angle_errors_rad
+        ctrl.step(5.0, h)
+        unprojected = 1.0 / hi - h * par.gamma_per_rad_m2 * (eps1 + eps2) * out.psi_m_s
+        assert out.psi_m_s > 0.0 and (unprojected < 1.0 / hi) == (sign > 0)
+        assert ctrl.projected == (sign > 0)
+        assert ctrl.get_state()[2] == (1.0 / hi if sign > 0 else unprojected)
+        assert ctrl.get_state()[0] == h * ((1.0 / hi) * out.psi_m_s - par.k_eps_per_s[0] * eps1)
+
+
+def test_projection_interval_must_hold_the_initial_estimate():
+    with pytest.raises(ValueError, match="outside the projection interval"):
+        _ctrl_params(0.7, length_bounds_m=(0.1, 0.5))
+    with pytest.raises(ValueError, match="0 < d_min < d_max"):
+        _ctrl_params(0.7, length_bounds_m=(0.8, 0.2))
+
+
+def test_seed_runs_never_reach_the_projection_bounds():
+    """The seed-002 runs (both initial guesses, both sensing modes) stay strictly inside the interval: the
+    projection leaves their results unchanged."""
+    for mode in ("oracle", "force"):
+        for d0 in (0.7, 0.2):
+            lo, hi = _projection_bounds_m(_params())
+            d_hat = _compliant_run(mode, d0).series[column(CTRL, "eh_dhat")]
+            assert lo < d_hat.min() and d_hat.max() < hi, (mode, d0, d_hat.min(), d_hat.max())
 
 
 def test_initial_effector_positions_hold_the_squeeze_equilibrium():
