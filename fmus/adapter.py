@@ -146,6 +146,10 @@ class Adapter:
     def make_block(self, params: dict[str, Any]) -> Any:
         raise NotImplementedError
 
+    def output_bounds(self, params: dict[str, Any]) -> dict[str, tuple[float | None, float | None]]:
+        """``{output: (min, max)}`` the physics bounds for these parameters (a saturation, a projection)."""
+        return {}
+
     def compute_outputs(self) -> dict[str, float]:
         raise NotImplementedError
 
@@ -231,10 +235,30 @@ class Adapter:
             message = message.replace(prefix + ".", new + ".")
         return message
 
+    def declared_bounds(self) -> dict[str, tuple[float | None, float | None]]:
+        """The ``min``/``max`` the modelDescription declares: the outputs' bounds for the parameter file's values
+        and the documented values ``1..n`` of every choice parameter."""
+        bounds = {s.name: (1, len(s.choices)) for s in self.parameter_specs if s.choices is not None}
+        bounds.update(self.output_bounds(self._defaults))
+        return bounds
+
+    def _check_bounds(self, params: dict[str, Any]) -> None:
+        """Parameters that would let an output leave its declared ``min``/``max`` are refused (the importer
+        trusts the modelDescription), naming the output and the declared bound."""
+        declared = self.output_bounds(self._defaults)
+        for name, (low, high) in self.output_bounds(params).items():
+            d_low, d_high = declared[name]
+            if (d_low is not None and (low is None or low < d_low)) or (d_high is not None and (high is None or high > d_high)):
+                raise P.ParameterError(f"these parameters let output {name} range over [{low}, {high}], wider than the "
+                                       f"[{d_low}, {d_high}] this FMU's modelDescription declares (from the parameter "
+                                       "file it was built with); rebuild the FMUs with the wider values in the file")
+
     # --- lifecycle ------------------------------------------------------------------------------
     def ensure_block(self) -> Any:
         if self.block is None:
-            self.block = self.make_block(self.model_parameters())
+            params = self.model_parameters()
+            self._check_bounds(params)
+            self.block = self.make_block(params)
             self._block_parameters = copy.deepcopy(self.parameter_values)
             self._inputs_changed = True  # a new block has not seen the inputs yet
             self._outputs = None

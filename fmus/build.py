@@ -1,12 +1,14 @@
 """Build every coopfmu block as an FMI 2.0 co-simulation FMU with pythonfmu (``coopfmu build``).
 
-Each FMU carries our own packages whole inside it (``resources/coopfmu_<hash>/``: foundation with the
-parameter source, plant, controller, observer and fmus) under a **project-unique module name** that
-includes a hash of the sources, and its FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share
-one interpreter and one ``sys.modules``, so two FMUs built from different sources can then never pick up
-each other's code, nor the host's installed ``plant``/``controller`` packages; FMUs built from the same
-sources share the (identical) modules, and all state lives on the instances. Only third-party packages
-(numpy, scipy, pin) must be on the host, in the Python the importer runs pythonfmu with.
+Each FMU carries the part of our packages its block runs (``resources/coopfmu_<hash>/``: the modules its
+adapter imports, directly or through our other modules, and its scenario's parameter file;
+:mod:`fmus.shipping`) under a **project-unique module name** that includes a hash of the sources, and its
+FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share one interpreter and
+one ``sys.modules``, so two FMUs built from different sources can then never pick up each other's code, nor
+the host's installed ``plant``/``controller`` packages; FMUs built from the same sources share the
+(identical) modules, each FMU's folder coming first on the packages' paths for the modules it ships, and
+all state lives on the instances. Only third-party packages (numpy, scipy, pin) must be on the host, in the
+Python the importer runs pythonfmu with.
 
 After pythonfmu has written the archive, its ``modelDescription.xml`` is completed with a description and
 an SI unit on every Real variable (``UnitDefinitions``) and the true output dependencies.
@@ -26,14 +28,18 @@ from pathlib import Path
 from typing import Iterable
 
 from . import native_build
+from .shipping import shipped_files
 
 
 class NativeLoaderUnavailable(UserWarning):
     """The FMUs are built with pythonfmu's binary: this machine cannot compile the native loader."""
 
 
-#: The packages every FMU ships whole: the foundations and everything the adapters import (all below the app).
+#: Our packages an FMU's modules come from (each FMU ships only the modules its block imports, fmus/shipping.py).
 REPO_PACKAGES = ("foundation", "plant", "controller", "observer", "fmus")
+#: what every FMU says of its origin (modelDescription ``copyright`` and ``license``; pyproject.toml's license)
+COPYRIGHT = "coopfmu contributors"
+LICENSE = "MIT"
 _ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -99,6 +105,7 @@ class {model_name}(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.copyright, self.license = {copyright!r}, {license!r}
         _use_shipped_packages(self.resources)  # this module may have been imported from another instance
         self._adapter = _Adapter(self)
 
@@ -214,12 +221,18 @@ def _rewrite_imports(text: str, vendor: str, path: Path) -> str:
     return "".join(out)
 
 
-def _vendor(dest: Path, vendor: str) -> None:
+def block_files(adapter_cls: type) -> list[Path]:
+    """What the FMU of ``adapter_cls`` ships: the modules its adapter imports and its scenario's parameter file."""
+    from foundation import params as P
+    return shipped_files(_ROOT, [adapter_cls.__module__], REPO_PACKAGES, [P.scenario_file(adapter_cls.scenario)])
+
+
+def _vendor(dest: Path, vendor: str, files: Iterable[Path]) -> None:
     root = dest / vendor
     root.mkdir(parents=True)
     (root / "__init__.py").write_text('"""coopfmu packages shipped inside an FMU (relocated imports)."""\n',
                                      encoding="utf-8")
-    for path in _source_files():
+    for path in files:
         rel = path.relative_to(_ROOT)
         target = root / rel
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -260,12 +273,13 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
     target = out_dir / f"{block.model_name}.fmu"
     with tempfile.TemporaryDirectory(prefix="coopfmu_build_") as tmp:
         src = Path(tmp) / "src"
-        _vendor(src, vendor)
         adapter_cls = getattr(importlib.import_module(block.adapter_module), block.adapter_class)
+        _vendor(src, vendor, block_files(adapter_cls))
         script = src / f"coopfmu_{block.script_stem}_{digest}.py"
         script.write_text(_SCRIPT.format(description=adapter_cls.description, adapter_module=block.adapter_module,
                                          adapter_class=block.adapter_class, vendor=vendor,
-                                         model_name=block.model_name, version=digest,
+                                         model_name=block.model_name, version=digest, copyright=COPYRIGHT,
+                                         license=LICENSE,
                                          default_experiment=default_experiment_arguments(adapter_cls)),
                           encoding="utf-8")
         staging = Path(tmp) / "out"
@@ -286,7 +300,8 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
         adapter = adapter_cls(MetadataProbe())
         patch_model_description(built, dependencies=adapter.dependencies(), units=adapter.units,
                                 base_units={u: base_unit(u) for u in set(adapter.units.values())},
-                                descriptions={k: v for k, v in adapter.descriptions.items() if v})
+                                descriptions={k: v for k, v in adapter.descriptions.items() if v},
+                                bounds=adapter.declared_bounds())
         if native is not None:  # our loader as the linux64 binary (fmus/native_build.py)
             native.install(built, block.model_name)
         tmp_target = target.with_suffix(".fmu.tmp")

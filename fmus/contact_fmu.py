@@ -77,6 +77,9 @@ class ContactAdapter(Adapter):
         deps.update({p.name: [] for p in self.output_ports() if p.name.startswith("obj_")})
         return deps
 
+    def output_bounds(self, params: dict[str, Any]) -> dict[str, tuple[float | None, float | None]]:
+        return {sig.contact_port(i, "slip"): (0.0, 1.0) for i in (1, 2)}  # a flag
+
     def make_block(self, params: dict[str, Any]) -> ObjectContact:
         return ObjectContact(ContactParams.from_params(params), params["simulation"]["internal_step_s"],
                              extrapolate=bool(self.parameter_values["extrapolate_inputs"]),

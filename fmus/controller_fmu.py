@@ -73,6 +73,12 @@ class ControllerAdapter(SampledAdapter):
         deps.update({n: [] for n in sig.axes("xd") + ["lambda_d", "dF"]})
         return deps
 
+    def output_bounds(self, params: dict[str, Any]) -> dict[str, tuple[float | None, float | None]]:
+        u_max = float(params["robots"][ROBOT]["motor"]["command_max_V"])  # the amplifier command's range (§2.1)
+        bounds: dict[str, tuple[float | None, float | None]] = {n: (-u_max, u_max) for n in sig.joints("u")}
+        bounds.update({n: (0.0, 1.0) for n in sig.joints("usat")})
+        return bounds
+
     def make_block(self, params: dict[str, Any]) -> HybridController:
         return HybridController(params, ROBOT)
 

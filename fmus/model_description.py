@@ -148,6 +148,7 @@ def patch_model_description(
     output_path: str | os.PathLike | None = None,
     base_units: Mapping[str, Mapping[str, float]] | None = None,
     drop_exact_initial_unknowns: bool = False,
+    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
 ) -> Path:
     """Add feedthrough dependencies, units and descriptions to an FMU's XML.
 
@@ -170,6 +171,8 @@ def patch_model_description(
             factor, offset).
         drop_exact_initial_unknowns: remove from ``InitialUnknowns`` the outputs with ``initial="exact"``,
             which FMI 2.0 does not allow there (fmucontainer lists every output), and the section if empty.
+        bounds: ``{variable_name: (min, max)}`` for Real or Integer variables (``None``: that side unbounded);
+            written as the type element's ``min``/``max``.
 
     Returns:
         The path of the written FMU.
@@ -189,6 +192,8 @@ def patch_model_description(
         svs[index[name] - 1].set("description", text)
     if units:
         _set_units(root, svs, index, units, base_units or {}, fmu)
+    for name, (low, high) in (bounds or {}).items():
+        _set_bounds(svs, index, name, low, high, fmu)
     if dependencies or initial_dependencies:
         structure = root.find("ModelStructure")
         if structure is None:
@@ -230,6 +235,24 @@ def _set_units(root: etree._Element, svs: list, index: Mapping[str, int], units:
                                  {k: (str(int(v)) if float(v).is_integer() else repr(float(v)))
                                   for k, v in exponents.items() if v})
             known.add(unit)
+
+
+def _set_bounds(svs: list, index: Mapping[str, int], name: str, low: float | None, high: float | None,
+                fmu: str) -> None:
+    """``min``/``max`` on the Real or Integer element of variable ``name``."""
+    if name not in index:
+        raise KeyError(f"{fmu}: bounds given for unknown variable {name!r}; variables are {sorted(index)}")
+    sv = svs[index[name] - 1]
+    element = sv.find("Real")
+    kind = "Real"
+    if element is None:
+        element, kind = sv.find("Integer"), "Integer"
+    if element is None:
+        raise ValueError(f"{fmu}: variable {name!r} is neither Real nor Integer; FMI 2.0 bounds only those")
+    text = (lambda v: repr(float(v))) if kind == "Real" else (lambda v: str(int(v)))
+    for attribute, value in (("min", low), ("max", high)):
+        if value is not None:
+            element.set(attribute, text(value))
 
 
 def _replace_model_description(fmu_path: Path, target: Path, xml: bytes) -> None:

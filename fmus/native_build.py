@@ -14,7 +14,6 @@ binary is pythonfmu's, unchanged.
 """
 from __future__ import annotations
 
-import ast
 import functools
 import hashlib
 import json
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Iterable
 
 from .c_build import CBuildError, CompilerMissing, find_c_compiler, fmi2_include_dir
+from .shipping import import_closure
 
 LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "coopfmu_loader.c"
 CONFIG_NAME = "coopfmu_python.cfg"
@@ -102,43 +102,10 @@ def toolchain() -> Toolchain:
     return Toolchain(compiler, python_include, fmi_include, libpython, tuple(problems))
 
 
-def _module_file(root: Path, module: str) -> Path | None:
-    base = root.joinpath(*module.split("."))
-    for path in (base.with_suffix(".py"), base / "__init__.py"):
-        if path.is_file():
-            return path
-    return None
-
-
 def third_party_modules(root: Path, entry_modules: Iterable[str], own_packages: Iterable[str]) -> list[str]:
     """Top-level modules outside the standard library that ``entry_modules`` (our dotted module names under
     ``root``) import, directly or through our other modules: what an FMU needs installed in its Python."""
-    own = set(own_packages)
-    todo, seen, found = list(entry_modules), set(), set()
-    while todo:
-        module = todo.pop()
-        path = _module_file(root, module)
-        if module in seen or path is None:
-            continue
-        seen.add(module)
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
-            if isinstance(node, ast.Import):
-                names = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 1:
-                package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-                names = [f"{package}.{node.module}" if node.module else package]
-                names += [f"{names[0]}.{alias.name}" for alias in node.names]
-            else:
-                continue
-            for name in names:
-                top = name.split(".")[0]
-                if top in own:
-                    todo.append(name)
-                elif top not in sys.stdlib_module_names and top != "__future__":
-                    found.add(top)
-    return sorted(found)
+    return sorted(import_closure(root, entry_modules, own_packages)[1])
 
 
 @functools.lru_cache(maxsize=None)
