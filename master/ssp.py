@@ -64,9 +64,32 @@ keep their FMU start value::
 and, in ``ssd:DefaultExperiment``, the algorithm and the feedthrough semantics the system is meant for
 (used when the caller names none)::
 
-    <ssc:Annotation type="org.coopfmu.master"><cf:Algorithm name="jacobi"/><cf:Feedthrough mode="delay"/></ssc:Annotation>
+    <ssc:Annotation type="org.coopfmu.master">
+      <cf:Master><cf:Algorithm name="jacobi"/><cf:Feedthrough mode="delay"/></cf:Master>
+    </ssc:Annotation>
 
-with ``xmlns:cf="urn:coopfmu:master:ssp-annotations:1"``.
+with ``xmlns:cf="urn:coopfmu:master:ssp-annotations:1"``.  SSP 1.0 allows one element per
+``ssc:Annotation``, hence the ``cf:Master`` wrapper; files of earlier versions, with ``cf:Algorithm`` and
+``cf:Feedthrough`` directly in the annotation, are read as well.
+
+OMSimulator (OpenModelica) reads neither: it needs its own system annotation, the *first* annotation of
+``ssd:System`` (``Model::getSystemType`` looks at no other), which :func:`write_ssp` writes with the base
+step whenever there is one::
+
+    <ssd:System name="...">
+      ...
+      <ssd:Annotations>
+        <ssc:Annotation type="org.openmodelica">
+          <oms:Annotations><oms:SimulationInformation>
+            <oms:FixedStepMaster description="oms-ma" stepSize="0.001" relativeTolerance="0.0001"/>
+          </oms:SimulationInformation></oms:Annotations>
+        </ssc:Annotation>
+      </ssd:Annotations>
+    </ssd:System>
+
+with ``xmlns:oms="https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"``.
+OMSimulator gives every component that one step and rejects component annotations: a component whose
+step is the base step gets no ``osp:StepSizeHint`` (libcosim's default is the base step too).
 """
 
 from __future__ import annotations
@@ -107,9 +130,11 @@ NS = {
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
     "cf": "urn:coopfmu:master:ssp-annotations:1",
+    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
 }
 OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 COOPFMU_ANNOTATION_TYPE = "org.coopfmu.master"
+OMS_ANNOTATION_TYPE = "org.openmodelica"
 SSD_NAME = "SystemStructure.ssd"
 TYPES = FMI_TYPES
 KINDS = ("input", "output", "parameter", "calculatedParameter", "inout")
@@ -481,7 +506,7 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                     spec.step_size = _float_attr(alg, "baseStepSize", label, report)
                 else:
                     report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
-    for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
+    for el in _coopfmu_master_annotations(de):
         for tag, (attribute, field_name, allowed) in _experiment_choices().items():
             if el.tag == _q("cf", tag):
                 value = el.get(attribute)
@@ -490,6 +515,15 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                                _where(label, el))
                 else:
                     setattr(spec, field_name, value)
+
+
+def _coopfmu_master_annotations(de: etree._Element) -> list[etree._Element]:
+    """The ``cf:`` elements of ``ssd:DefaultExperiment``: the children of ``cf:Master``, or (files written before
+    it existed) the elements directly in the annotation."""
+    out: list[etree._Element] = []
+    for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
+        out += [c for c in el if isinstance(c.tag, str)] if el.tag == _q("cf", "Master") else [el]
+    return out
 
 
 def _experiment_choices() -> dict[str, tuple[str, str, tuple[str, ...]]]:
@@ -638,7 +672,7 @@ def write_ssp(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     copies = _resource_names(system.components)
-    nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "cf")}
+    nsmap = {k: NS[k] for k in ("ssd", "ssc", "ssv", "osp", "cf", "oms")}
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap)
     root.set("version", "1.0")
     root.set("name", system.name)
@@ -648,9 +682,11 @@ def write_ssp(
     elements = etree.SubElement(sysel, _q("ssd", "Elements"))
     variables = {src: _fmu_variables(src) for src in copies}  # components sharing an FMU read it once
     for comp in system.components:
-        _write_component(elements, comp, copies, variables, connectors)
+        _write_component(elements, comp, copies, variables, connectors, system.step_size)
     if system.connections:
         _write_connections(sysel, system.connections)
+    if system.step_size is not None:
+        _write_omsimulator_annotation(sysel, system.step_size)
     _write_default_experiment(root, system)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -712,8 +748,10 @@ def _write_connectors(cel: etree._Element, conns: list[ConnectorSpec], variables
 
 
 def _write_component(elements: etree._Element, comp: ComponentSpec, copies: dict[Path, str],
-                     fmu_variables: Mapping[Path, dict[str, tuple[str, str, str | None]]], connectors: str) -> None:
-    """One ``ssd:Component``: connectors, bindings, ``osp:StepSizeHint``, ``cf:UseStartValues``."""
+                     fmu_variables: Mapping[Path, dict[str, tuple[str, str, str | None]]], connectors: str,
+                     base_step: float | None) -> None:
+    """One ``ssd:Component``: connectors, bindings, ``osp:StepSizeHint`` (unless it steps at ``base_step``),
+    ``cf:UseStartValues``."""
     src = Path(comp.fmu_path or comp.source).resolve()
     variables = fmu_variables[src]
     cel = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=copies[src])
@@ -724,7 +762,7 @@ def _write_component(elements: etree._Element, comp: ComponentSpec, copies: dict
     if comp.parameters:
         _write_bindings(cel, _param_list(comp.parameters), variables)
     ann = []
-    if comp.step_size is not None:
+    if comp.step_size is not None and comp.step_size != base_step:
         ann.append((OSP_ANNOTATION_TYPE, _q("osp", "StepSizeHint"), {"value": _fmt(comp.step_size)}))
     if comp.use_start_values is not None:
         attrs = {} if comp.use_start_values == "all" else {"inputs": " ".join(sorted(comp.use_start_values))}
@@ -756,6 +794,16 @@ def _write_connections(sysel: etree._Element, connections: Iterable[ConnectionSp
             )
 
 
+def _write_omsimulator_annotation(sysel: etree._Element, step_size: float) -> None:
+    """OMSimulator's fixed-step master with the base step, as the first annotation of ``ssd:System``."""
+    anns = etree.SubElement(sysel, _q("ssd", "Annotations"))
+    a = etree.SubElement(anns, _q("ssc", "Annotation"), type=OMS_ANNOTATION_TYPE)
+    info = etree.SubElement(etree.SubElement(a, _q("oms", "Annotations")), _q("oms", "SimulationInformation"))
+    # the tolerance is not used by the fixed-step master; OMSimulator reads the attribute and writes it back
+    etree.SubElement(info, _q("oms", "FixedStepMaster"), description="oms-ma", stepSize=_fmt(step_size),
+                     relativeTolerance="0.0001")
+
+
 def _write_default_experiment(root: etree._Element, system: SystemSpec) -> None:
     """Start/stop time, ``osp:FixedStepAlgorithm`` base step, ``cf:Algorithm`` and ``cf:Feedthrough``."""
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(system.start_time))
@@ -768,11 +816,12 @@ def _write_default_experiment(root: etree._Element, system: SystemSpec) -> None:
             alg = etree.SubElement(a, _q("osp", "Algorithm"))
             etree.SubElement(alg, _q("osp", "FixedStepAlgorithm"), baseStepSize=_fmt(system.step_size))
         if system.algorithm is not None or system.feedthrough is not None:
-            a = etree.SubElement(anns, _q("ssc", "Annotation"), type=COOPFMU_ANNOTATION_TYPE)
+            master = etree.SubElement(etree.SubElement(anns, _q("ssc", "Annotation"), type=COOPFMU_ANNOTATION_TYPE),
+                                      _q("cf", "Master"))
             if system.algorithm is not None:
-                etree.SubElement(a, _q("cf", "Algorithm"), name=system.algorithm)
+                etree.SubElement(master, _q("cf", "Algorithm"), name=system.algorithm)
             if system.feedthrough is not None:
-                etree.SubElement(a, _q("cf", "Feedthrough"), mode=system.feedthrough)
+                etree.SubElement(master, _q("cf", "Feedthrough"), mode=system.feedthrough)
 
 
 def _param_list(values: Iterable[ParameterValue] | Mapping[str, Any]) -> list[ParameterValue]:
