@@ -67,6 +67,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "cosimulation.algorithm": ("gauss-seidel", "jacobi"),
     "cosimulation.feedthrough": ("resolve", "delay"),
     "cosimulation.mechanics": ("separate", "container"),
+    "cosimulation.rate": ("multi", "uniform"),
     # uncertain_length scenario
     "sensing.mode": SENSING_MODES,
     "sensing.force.direction": FORCE_DIRECTIONS,

@@ -51,7 +51,8 @@ class CircleScenario(Scenario):
     name = NAME
     parameter_file = "circle"
     options = {"controller": "controller.variant", "gains": "controller.gains",
-               "feedthrough": "cosimulation.feedthrough", "mechanics": "cosimulation.mechanics"}
+               "feedthrough": "cosimulation.feedthrough", "mechanics": "cosimulation.mechanics",
+               "rate": "cosimulation.rate"}
     fmu_models = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver", "CoopfmuHybridController")
     ssp_file = "circle.ssp"
     comparison = COMPARISON

@@ -21,9 +21,11 @@ NAME = "circle"
 
 def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """What every summary of a run carries, also a failed one's: the scenario, the kind of run and its
-    variant (controller, gains, feedthrough; a co-simulation also its plant-contact step and mechanics)."""
+    variant (controller, gains, feedthrough, rate; a co-simulation also its plant-contact step and mechanics).
+    The rate changes the reference only with delayed feedthrough (:func:`.reference.read_delay_s`)."""
     keys = {"scenario": NAME, "kind": kind, "controller": params["controller"]["variant"],
-            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"]}
+            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"],
+            "rate": params["cosimulation"]["rate"]}
     if kind == "co-simulation":
         keys["plant_contact_step_s"] = float(params["cosimulation"]["plant_contact_step_s"])
         keys["mechanics"] = params["cosimulation"]["mechanics"]

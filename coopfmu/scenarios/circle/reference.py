@@ -13,7 +13,11 @@ reads outputs only after ``doStep`` computes it (libcosim): each sampled block's
 at t_k use the inputs it held during the step before, y_{k-1} (y_0 at k = 0, where initialization resolves
 them); its state update over [t_k, t_k+1] still uses the inputs at t_k. The command therefore acts one sample
 late and the observer velocities reach it two samples late (docs/libcosim.md derives this from the
-adapters). The plant-object coupling stays exact in both.
+adapters). With ``cosimulation.rate = "uniform"`` (every component at the 1 ms base step, the sampled blocks
+keeping their 9 ms clock) such a master reads the outputs at t_k one base step b after the inputs were set:
+the command over [t_k, t_k + b] uses q(t_k - b), lambda(t_k - b) and the observer outputs of the previous
+sample, the one over [t_k + b, t_k+1] the inputs at t_k (:meth:`CircleReference._observe_and_command`).
+The plant-object coupling stays exact in all.
 
 Signals are logged at every sample under the names the co-simulation records (:mod:`foundation.signals.circle`).
 """
@@ -39,6 +43,19 @@ from foundation.signals import circle as sig
 
 from ...results import CsvRecorder, recorded_run, write_json_atomic
 from .metrics import circle_summary, scenario_keys
+
+
+def read_delay_s(params: Mapping[str, Any]) -> float | None:
+    """How late a master that reads outputs only after ``doStep`` hands on the sampled blocks' direct-feedthrough
+    outputs [s]: None under ``cosimulation.feedthrough = "resolve"``; else the step the controllers and
+    observers communicate at: one base step ``plant_contact_step_s`` in the uniform system of separate
+    mechanics, one sample ``cell.sample_time_s`` otherwise (multi-rate system, container)."""
+    cosim = params["cosimulation"]
+    if cosim["feedthrough"] == "resolve":
+        return None
+    if cosim["rate"] == "uniform" and cosim["mechanics"] == "separate":
+        return float(cosim["plant_contact_step_s"])
+    return float(params["cell"]["sample_time_s"])
 
 
 class SimulationError(RuntimeError):
@@ -95,10 +112,15 @@ class CircleReference:
         self.state = np.concatenate([*arm_states, obj_state])
         self.observers = [VelocityObserver.from_params(params, r, self.encoders[k].read(arm_states[k][0:3]))
                           for k, r in enumerate(self.robots)]
-        self.delay_feedthrough = params["cosimulation"]["feedthrough"] == "delay"
-        # per robot: the inputs each sampled block held during the last step (delayed feedthrough only)
+        #: how late a read-after-step master hands on a sampled block's direct-feedthrough outputs [s]:
+        #: None (resolved), one sample (multi-rate or container system) or one base step (uniform system)
+        self.read_delay_s = read_delay_s(params)
+        # per robot: the inputs each sampled block held during the last step (one-sample delay only)
         self._held_observer_q: list[np.ndarray | None] = [None] * len(self.robots)
         self._held_controller_inputs: list[tuple | None] = [None] * len(self.robots)
+        # per robot, base-step delay: the controller's inputs one base step before the next sample
+        self._stale_inputs: list[tuple | None] = [None] * len(self.robots)
+        self._held_observer_outputs: list[tuple | None] = [None] * len(self.robots)
         self._arm_slices = [slice(k * ARM_STATE, (k + 1) * ARM_STATE) for k in range(len(self.robots))]
         self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
 
@@ -148,11 +170,8 @@ class CircleReference:
             xs, xsl = x[sl], xl[sl]
             q_meas = self.encoders[k].read(xs[0:3])
             lam_meas = self.force_sensors[k].read(lam[k])
-            qhat, qhatdot, qodot = self.observers[k].outputs(self._feedthrough_input(self._held_observer_q, k, q_meas))
-            controller_inputs = (q_meas, lam_meas, qhat, qhatdot, qodot)
-            out = self.controllers[k].outputs(t, *self._feedthrough_input(self._held_controller_inputs, k,
-                                                                         controller_inputs))
-            commands.append(out.u_V)
+            (qhat, qhatdot, qodot), out, later = self._observe_and_command(k, t, q_meas, lam_meas)
+            commands.append((out.u_V, later.u_V if later is not None else out.u_V))
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
             tip_x, tip_v, _ = tips[k]
@@ -168,14 +187,67 @@ class CircleReference:
         row += obj[0:6]
         return row, commands, lam_meas_all
 
+    def _observe_and_command(self, k: int, t: float, q_meas: np.ndarray, lam_meas: float):
+        """Robot ``k``'s observer outputs and command at sample ``t`` as the master hands them on:
+        ``(observer outputs, controller outputs, controller outputs from one base step on or None)``.
+
+        Resolved: both from the inputs at ``t``. One-sample delay: each from the inputs it held during the step
+        before. Base-step delay (uniform system, sampled blocks keeping their clock, fmus/sampled.py): read at
+        ``t`` right after the step that ended there, the outputs use the inputs set one base step ``b`` before,
+        q(t - b), lambda(t - b) and the observer outputs held then (those of the previous sample); the
+        step from ``t`` samples the inputs set at ``t`` (q(t), lambda(t), the observer outputs just read) and
+        the command computed from them acts from ``t + b`` on. The updates use the inputs at ``t``.
+        """
+        observer, controller = self.observers[k], self.controllers[k]
+        if self.read_delay_s is None or self.read_delay_s == self.h:
+            o = observer.outputs(self._feedthrough_input(self._held_observer_q, k, q_meas))
+            inputs = self._feedthrough_input(self._held_controller_inputs, k, (q_meas, lam_meas, *o))
+            return o, controller.outputs(t, *inputs), None
+        q_before, lam_before, o_before = self._stale_inputs[k] or (q_meas, lam_meas, observer.outputs(q_meas))
+        o_read = observer.outputs(q_before)
+        first = controller.outputs(t, q_before, lam_before, *o_before)
+        later = controller.outputs(t, q_meas, lam_meas, *o_read)
+        self._held_observer_outputs[k] = observer.outputs(q_meas)  # what it shows until the next sample
+        return o_read, first, later
+
+    def _sense_before_sample(self, x: np.ndarray) -> None:
+        """Base-step delay: the controllers' inputs one base step before the coming sample (state ``x``)."""
+        xl = x.tolist()
+        tips = [arm.tip_floats(x[sl.start:sl.start + 3], xl[sl.start + 3:sl.start + 6])
+                for arm, sl in zip(self.arms, self._arm_slices)]
+        _, _, lam, _, _ = self.contact.evaluate_floats(xl[self._obj_slice], tips[0][0] + tips[1][0],
+                                                       tips[0][1] + tips[1][1])
+        for k, sl in enumerate(self._arm_slices):
+            self._stale_inputs[k] = (self.encoders[k].read(x[sl][0:3]), self.force_sensors[k].read(lam[k]),
+                                     self._held_observer_outputs[k])
+
     def _feedthrough_input(self, held: list, k: int, current: Any) -> Any:
         """The input a block's outputs use at this sample: ``current`` (resolved), or under delayed feedthrough
         the one it held during the previous step (``current`` at the first sample); ``current`` is then held."""
-        if not self.delay_feedthrough:
+        if self.read_delay_s is None:
             return current
         used = current if held[k] is None else held[k]
         held[k] = current
         return used
+
+    def _integrate_sample(self, t: float, commands: list[tuple[np.ndarray, np.ndarray]], n_sub: int) -> np.ndarray:
+        """The state at ``t + h`` from ``self.state`` at ``t``: the first command of each robot over the first base
+        step, the second one after it (the same command unless the feedthrough is delayed by one base step)."""
+        h, x = self.h, self.state
+        pieces = [(0.0, h, 1)]
+        if self.read_delay_s is not None and self.read_delay_s < h:
+            b = self.read_delay_s  # [t, t+b] first command; [t+b, t+h-b] and [t+h-b, t+h] the second one
+            pieces = [(start, end, which) for start, end, which in ((0.0, b, 0), (b, h - b, 1), (h - b, h, 1))
+                      if end > start]
+        for start, end, which in pieces:
+            f = self._rhs([arm.motors.held_input(commands[k][which]) for k, arm in enumerate(self.arms)])
+            n = n_sub if len(pieces) == 1 else substep_count(end - start, self.internal_step_s, "reference")
+            dt = (end - start) / n
+            for m in range(n):
+                x = rk4_step(f, t + start + m * dt, x, dt)
+            if len(pieces) > 1 and end == h - self.read_delay_s:
+                self._sense_before_sample(x)
+        return x
 
     def sample_count(self, stop_time_s: float) -> int:
         """Number of samples (steps of h) to ``stop_time_s``; raises ValueError unless it is a whole number."""
@@ -190,7 +262,6 @@ class CircleReference:
         h = self.h
         n_steps = self.sample_count(stop_time_s)
         n_sub = substep_count(h, self.internal_step_s, "reference")
-        dt = h / n_sub
         rows = []
         for n in range(n_steps + 1):
             t = n * h  # t0 + n h on the integer grid, never accumulated
@@ -208,11 +279,7 @@ class CircleReference:
             for k, (q_meas, qrdd, lam_meas) in enumerate(self._pending_updates):
                 self.observers[k].update(q_meas, qrdd)
                 self.controllers[k].update(h, lam_meas)
-            held = [arm.motors.held_input(commands[k]) for k, arm in enumerate(self.arms)]
-            f = self._rhs(held)
-            x = self.state
-            for m in range(n_sub):
-                x = rk4_step(f, t + m * dt, x, dt)
+            x = self._integrate_sample(t, commands, n_sub)
             if not np.isfinite(x).all():
                 raise SimulationError(f"state became non-finite between t = {t:.6f} s and {t + h:.6f} s")
             self.state = x

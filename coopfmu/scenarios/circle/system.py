@@ -6,6 +6,12 @@ to each robot's values), ``contact`` (object and both contacts), ``observer_<rob
 (a multiple of the 9 ms controller step divides it), because the object's contact mode (316 rad/s at
 k_n = 2e4 N/m) lies above the 9 ms Nyquist frequency (spec §8.3, §8.5); controllers and observers run at
 the 9 ms sample. The step sizes travel in the SSP as libcosim's ``osp:StepSizeHint`` annotations.
+
+``cosimulation.rate = "uniform"`` writes the single-rate system for engines that give every component one
+step (OMSimulator): every component at ``plant_contact_step_s`` and no component annotation. The controllers
+and observers then get 1 ms steps and keep their own 9 ms sample clock (:mod:`fmus.sampled`): a master that
+resolves feedthrough computes the same system as on the multi-rate one, a master that reads outputs only
+after ``doStep`` acts one base step (1 ms) late instead of one sample.
 """
 from __future__ import annotations
 
@@ -86,7 +92,11 @@ def circle_system(params: Mapping[str, Any], fmu_dir: Path) -> SystemSpec:
                       feedthrough=str(params["cosimulation"]["feedthrough"]))
     if params["cosimulation"]["mechanics"] == "container":
         from .mechanics import container_system
-        # fmucontainer's build log holds only its "loop of links" warnings for the plant-contact feedback
+        # fmucontainer's build log holds only its "loop of links" warnings for the plant-contact feedback;
+        # the container system is single-rate already (every component at cell.sample_time_s)
         spec, _build_log = container_system(spec, params, fmu_dir)
+    elif params["cosimulation"]["rate"] == "uniform":
+        for component in spec.components:  # every component at the base step; the sampled blocks keep 9 ms
+            component.step_size = None
     return spec
 

@@ -41,7 +41,7 @@ class UncertainLengthScenario(Scenario):
     name = NAME
     parameter_file = "uncertain_length"
     options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode",
-               "feedthrough": "cosimulation.feedthrough"}
+               "feedthrough": "cosimulation.feedthrough", "rate": "cosimulation.rate"}
     fmu_models = ("EH_Plant", "EH_Object", "EH_Ctrl")
     ssp_file = "uncertain_length.ssp"
     comparison = COMPARISON
