@@ -21,25 +21,20 @@ clock (integer nanoseconds) is checked against it.
 """
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import subprocess
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-
-from .results import CsvRecorder, read_csv, write_json_atomic
+from .engines import EngineError, EngineRun, Recording, engine_main, recorded_run, run_in_child
 
 NS_PER_S = 1_000_000_000
-_PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+#: what :func:`run_libcosim` returns (the child's ``summary.json`` and the columns of its ``results.csv``)
+LibcosimRun = EngineRun
 
 
-class LibcosimError(RuntimeError):
+class LibcosimError(EngineError):
     """libcosim refused the system or a step failed; names the file, the step and libcosim's message."""
 
 
@@ -52,17 +47,8 @@ def libcosim_missing_reason() -> str | None:
     return None
 
 
-@dataclass
-class LibcosimRun:
-    """What :func:`run_libcosim` returns: the child's ``summary.json`` and the columns of its ``results.csv``."""
-
-    summary: dict[str, Any]
-    columns: dict[str, np.ndarray]
-    out_dir: Path
-
-
 def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
-                 timeout_s: float | None = None) -> LibcosimRun:
+                 timeout_s: float | None = None) -> EngineRun:
     """Co-simulate ``ssp_path`` in libcosim in a child process; ``results.csv``/``summary.json`` in ``out_dir``.
 
     Raises:
@@ -72,25 +58,12 @@ def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_t
     reason = libcosim_missing_reason()
     if reason is not None:
         raise LibcosimError(reason)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, "-m", "coopfmu.libcosim_run", str(Path(ssp_path).resolve()), "--out", str(out.resolve())]
-    if stop_time_s is not None:
-        command += ["--stop-time", repr(float(stop_time_s))]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
-               PYTHONUTF8="1")
-    proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
-                          cwd=str(_PACKAGE_ROOT))
-    summary_path = out / "summary.json"
-    if not summary_path.is_file():
-        raise LibcosimError(f"libcosim run of {ssp_path} wrote no {summary_path} (exit code {proc.returncode}):\n"
-                            f"{proc.stderr[-4000:]}")
-    with open(summary_path, encoding="utf-8") as f:
-        summary = json.load(f)
-    if summary.get("status") != "completed":
-        raise LibcosimError(f"libcosim run of {ssp_path} {summary.get('status')}: {summary.get('error')}\n"
-                            f"{proc.stderr[-4000:]}")
-    return LibcosimRun(summary=summary, columns=read_csv(out / "results.csv"), out_dir=out)
+    try:
+        return run_in_child("coopfmu.libcosim_run", "libcosim", ssp_path, out_dir, stop_time_s, timeout_s)
+    except LibcosimError:
+        raise
+    except EngineError as exc:
+        raise LibcosimError(str(exc)) from None
 
 
 # ----------------------------------------------------------------------------
@@ -177,96 +150,51 @@ def _last_error() -> str:
 
 
 def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None) -> dict[str, Any]:
-    """Run ``ssp_path`` in libcosim in *this* process; write ``results.csv`` and ``summary.json``.
+    """Run ``ssp_path`` in libcosim in *this* process; write ``results.csv`` and ``summary.json``
+    (:func:`coopfmu.engines.recorded_run`)."""
+    return recorded_run("libcosim", ssp_path, out_dir, stop_time_s,
+                        lambda recording, system: _run(ssp_path, recording, system))
 
-    The system is first checked and resolved by our own loader (:func:`master.system.load_system`), which
-    gives the record list, the macro step and the number of steps; libcosim then loads the same file.
-    """
+
+def _run(ssp_path: Path, recording: Recording, system: Any) -> None:
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    from master.ssp import read_ssp
-    from master.system import load_system
-
-    wall0 = time.perf_counter()
-    summary: dict[str, Any] = {"engine": "libcosim", "ssp": str(ssp_path), "status": "failed", "error": None,
-                               "steps": 0, "simulated_time_s": 0.0}
+    log_output_level(CosimLogLevel.WARNING)
     try:
-        spec = read_ssp(ssp_path)
-        try:
-            system = load_system(spec, stop_time=stop_time_s)
-        finally:
-            spec.cleanup()
-    except Exception as exc:  # SystemCheckError: every problem before time zero, nothing simulated
-        summary.update(error=f"{type(exc).__name__}: {exc}", wall_time_s=time.perf_counter() - wall0)
-        write_json_atomic(out_dir / "summary.json", summary)
-        return summary
-    summary.update(system=spec.name, start_time=system.start_time, stop_time=system.stop_time,
-                   step_size=system.macro_step, base_step_size=system.base_step, steps_planned=system.n_steps)
-    recorder = None
-    try:
-        log_output_level(CosimLogLevel.WARNING)
-        try:
-            execution = CosimExecution.from_ssp_file(str(ssp_path))
-        except AssertionError as exc:
-            raise LibcosimError(f"libcosim cannot load {ssp_path}: {_last_error()}") from exc
-        recorded = _recorded_outputs(execution, system.record, ssp_path)
-        groups = _groups(recorded)
-        last = CosimObserver.create_last_value()
-        series = CosimObserver.create_time_series()
-        execution.add_observer(last)
-        execution.add_observer(series)
-        for r in recorded:
-            series.start_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
-        recorder = CsvRecorder(out_dir / "results.csv", [r.column for r in recorded], flush_every=1)
-        base_ticks = round(system.macro_step / system.base_step)
-        for k in range(1, system.n_steps + 1):
-            if not execution.step(base_ticks):
-                raise LibcosimError(f"libcosim step {k} (to t = {system.time_at(k * base_ticks)} s) of {ssp_path} "
-                                    f"failed: {_last_error()}")
-            if k == 1:
-                recorder.write(system.start_time, _initial_values(series, recorded))
-                for r in recorded:  # one sample was all it was for
-                    series.stop_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
-            t = system.time_at(k * base_ticks)
-            engine_ns = execution.status().current_time
-            if engine_ns != round(t * NS_PER_S):
-                raise LibcosimError(f"libcosim is at {engine_ns} ns after macro step {k}, expected t = {t} s: "
-                                    "its base step differs from the SSP's baseStepSize")
-            recorder.write(t, _last_values(last, groups, len(recorded)))
-            summary["steps"] = k
-        summary["status"] = "completed"
-    except Exception as exc:
-        summary["error"] = f"{type(exc).__name__}: {exc}"
-    finally:
-        if recorder is not None:
-            recorder.close()
-        summary["simulated_time_s"] = summary["steps"] * system.macro_step
-        summary["wall_time_s"] = time.perf_counter() - wall0
-        summary["columns"] = ["time"] + [f"{c}.{v.name}" for c, v in system.record]
-        write_json_atomic(out_dir / "summary.json", summary)
-    return summary
+        execution = CosimExecution.from_ssp_file(str(ssp_path))
+    except AssertionError as exc:
+        raise LibcosimError(f"libcosim cannot load {ssp_path}: {_last_error()}") from exc
+    recorded = _recorded_outputs(execution, system.record, ssp_path)
+    groups = _groups(recorded)
+    last = CosimObserver.create_last_value()
+    series = CosimObserver.create_time_series()
+    execution.add_observer(last)
+    execution.add_observer(series)
+    for r in recorded:
+        series.start_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
+    base_ticks = system.macro_decimation
+    for k in range(1, system.n_steps + 1):
+        if not execution.step(base_ticks):
+            raise LibcosimError(f"libcosim step {k} (to t = {system.time_at(k * base_ticks)} s) of {ssp_path} "
+                                f"failed: {_last_error()}")
+        if k == 1:
+            recording.write(0, _initial_values(series, recorded))
+            for r in recorded:  # one sample was all it was for
+                series.stop_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
+        t = system.time_at(k * base_ticks)
+        engine_ns = execution.status().current_time
+        if engine_ns != round(t * NS_PER_S):
+            raise LibcosimError(f"libcosim is at {engine_ns} ns after macro step {k}, expected t = {t} s: "
+                                "its base step differs from the SSP's baseStepSize")
+        recording.write(k, _last_values(last, groups, len(recorded)))
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m coopfmu.libcosim_run",
-                                     description="co-simulate an SSP system in libcosim, recording like coopfmu run")
-    parser.add_argument("ssp", help=".ssp archive (or folder with SystemStructure.ssd)")
-    parser.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
-    parser.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default: the SSP's)")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = simulate(Path(args.ssp), out, args.stop_time)
-    print(json.dumps({k: summary.get(k) for k in ("engine", "system", "status", "error", "steps",
-                                                  "simulated_time_s", "wall_time_s")}))
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # The FMUs' embedded Python (pinocchio, scipy) can crash while the interpreter finalizes (see BRIEF):
-    # everything is written and flushed, so leave without finalizing.
-    os._exit(0 if summary["status"] == "completed" else 1)
+def main(argv: Sequence[str] | None = None) -> None:
+    engine_main("python -m coopfmu.libcosim_run",
+                "co-simulate an SSP system in libcosim, recording like coopfmu run", simulate, argv)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,179 @@
+"""What the runners of other co-simulation engines share: record what our master records, the same way.
+
+Each engine runner (:mod:`coopfmu.libcosim_run`, :mod:`coopfmu.ecos_run`, :mod:`coopfmu.omsimulator_run`)
+co-simulates an SSP archive in its engine and writes ``results.csv`` and ``summary.json`` into a folder, with
+the columns, rows and number format of :func:`master.run.run_system`: ``time`` and every output
+``component.variable`` in the order our master records them, one row per macro step (the least common
+multiple of the component steps) including the start time, at ``t0 + k*H`` from the integer counter ``k``.
+So a run of any engine compares column by column with our master's and with the monolithic references.
+
+Our own loader (:func:`master.system.load_system`) checks and resolves the system first (:func:`plan_run`):
+it gives the record list, the macro step and the number of steps; the engine then loads the same file.
+
+Engines that run the FMUs in the calling process (libcosim, ecos) run in a child Python
+(:func:`run_in_child`): every pythonfmu FMU of a process shares one interpreter and ``sys.modules``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .results import CsvRecorder, read_csv, write_json_atomic
+
+_PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+
+class EngineError(RuntimeError):
+    """An engine refused the system or a step failed; names the file, the step and the engine's message."""
+
+
+@dataclass
+class EngineRun:
+    """A finished engine run: its ``summary.json`` and the columns of its ``results.csv``."""
+
+    summary: dict[str, Any]
+    columns: dict[str, np.ndarray]
+    out_dir: Path
+
+
+def plan_run(ssp_path: Path, stop_time_s: float | None) -> tuple[str, Any]:
+    """``(system name, master.system.System)`` of ``ssp_path``: record list, base and macro step, step count.
+
+    Raises:
+        master.errors.SystemCheckError: every problem found before time zero.
+    """
+    from master.ssp import read_ssp
+    from master.system import load_system
+
+    spec = read_ssp(ssp_path)
+    try:
+        return spec.name, load_system(spec, stop_time=stop_time_s)
+    finally:
+        spec.cleanup()
+
+
+class Recording:
+    """``results.csv`` and ``summary.json`` of one engine run in ``out_dir``: :meth:`start` once the system is
+    planned, :meth:`write` one row per macro step, :meth:`finish` always (also after a failure: the summary
+    then says so and the rows written so far stay)."""
+
+    def __init__(self, engine: str, ssp_path: Path, out_dir: Path):
+        self.out_dir = Path(out_dir)
+        self.wall0 = time.perf_counter()
+        self.summary: dict[str, Any] = {"engine": engine, "ssp": str(ssp_path), "status": "failed", "error": None,
+                                        "steps": 0, "simulated_time_s": 0.0}
+        self.system: Any = None
+        self._recorder: CsvRecorder | None = None
+
+    @property
+    def columns(self) -> list[str]:
+        """The recorded outputs ``component.variable``, in our master's order."""
+        return [f"{component}.{var.name}" for component, var in self.system.record]
+
+    def start(self, name: str, system: Any) -> None:
+        self.system = system
+        self.summary.update(system=name, start_time=system.start_time, stop_time=system.stop_time,
+                            step_size=system.macro_step, base_step_size=system.base_step,
+                            steps_planned=system.n_steps)
+        self._recorder = CsvRecorder(self.out_dir / "results.csv", self.columns, flush_every=1)
+
+    def write(self, step: int, values: Sequence[float]) -> None:
+        """The row of macro step ``step`` (0 = the start time)."""
+        self._recorder.write(self.system.time_at(step * self.system.macro_decimation), values)
+        self.summary["steps"] = step
+
+    def fail(self, exc: BaseException) -> None:
+        self.summary["error"] = f"{type(exc).__name__}: {exc}"
+
+    def finish(self, **extra: Any) -> dict[str, Any]:
+        if self._recorder is not None:
+            self._recorder.close()
+        if self.system is not None:
+            self.summary["simulated_time_s"] = self.summary["steps"] * self.system.macro_step
+            self.summary["columns"] = ["time"] + self.columns
+        self.summary["wall_time_s"] = time.perf_counter() - self.wall0
+        self.summary.update(extra)
+        write_json_atomic(self.out_dir / "summary.json", self.summary)
+        return self.summary
+
+
+def recorded_run(engine: str, ssp_path: Path, out_dir: Path, stop_time_s: float | None,
+                 body: Callable[[Recording, Any], dict[str, Any] | None]) -> dict[str, Any]:
+    """Plan the run, then ``body(recording, system)`` runs the engine and writes the rows; the summary says
+    ``completed`` when it returns (its dict, if any, is added to the summary) and carries the error otherwise."""
+    recording = Recording(engine, ssp_path, out_dir)
+    try:
+        name, system = plan_run(ssp_path, stop_time_s)
+    except Exception as exc:  # SystemCheckError: every problem before time zero, nothing simulated
+        recording.fail(exc)
+        return recording.finish()
+    try:
+        recording.start(name, system)
+        recording.summary.update(body(recording, system) or {})
+        recording.summary["status"] = "completed"
+    except Exception as exc:
+        recording.fail(exc)
+    return recording.finish()
+
+
+def read_run(ssp_path: str | os.PathLike, out: Path, engine: str, stderr: str = "") -> EngineRun:
+    """The run an engine left in ``out``; EngineError unless it completed (with the engine's error)."""
+    summary_path = out / "summary.json"
+    if not summary_path.is_file():
+        raise EngineError(f"{engine} run of {ssp_path} wrote no {summary_path}:\n{stderr[-4000:]}")
+    with open(summary_path, encoding="utf-8") as f:
+        summary = json.load(f)
+    if summary.get("status") != "completed":
+        raise EngineError(f"{engine} run of {ssp_path} {summary.get('status')}: {summary.get('error')}\n"
+                          f"{stderr[-4000:]}")
+    return EngineRun(summary=summary, columns=read_csv(out / "results.csv"), out_dir=out)
+
+
+def run_in_child(module: str, engine: str, ssp_path: str | os.PathLike, out_dir: str | os.PathLike,
+                 stop_time_s: float | None = None, timeout_s: float | None = None,
+                 extra_args: Sequence[str] = ()) -> EngineRun:
+    """``python -m <module> SSP --out OUT [--stop-time T]`` in a child process; its run (:func:`read_run`)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, "-m", module, str(Path(ssp_path).resolve()), "--out", str(out.resolve()), *extra_args]
+    if stop_time_s is not None:
+        command += ["--stop-time", repr(float(stop_time_s))]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
+               PYTHONUTF8="1")
+    proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
+                          cwd=str(_PACKAGE_ROOT))
+    return read_run(ssp_path, out, engine, proc.stderr)
+
+
+def engine_main(prog: str, description: str, simulate: Callable[..., dict[str, Any]],
+                argv: Sequence[str] | None = None, add_arguments: Callable[[Any], None] | None = None) -> None:
+    """The command line of an engine runner: ``SSP --out DIR [--stop-time T]``; exits 0 when completed.
+
+    Leaves without finalizing the interpreter: everything is written and flushed, and the FMUs' embedded
+    Python (pinocchio, scipy) can crash while an interpreter that hosted them finalizes.
+    """
+    import argparse
+
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("ssp", help=".ssp archive (or folder with SystemStructure.ssd)")
+    parser.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
+    parser.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default: the SSP's)")
+    if add_arguments is not None:
+        add_arguments(parser)
+    args = vars(parser.parse_args(argv))
+    out = Path(args.pop("out"))
+    out.mkdir(parents=True, exist_ok=True)
+    summary = simulate(Path(args.pop("ssp")), out, args.pop("stop_time"), **args)
+    print(json.dumps({k: summary.get(k) for k in ("engine", "system", "status", "error", "steps",
+                                                  "simulated_time_s", "wall_time_s")}))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0 if summary["status"] == "completed" else 1)

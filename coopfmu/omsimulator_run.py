@@ -1,0 +1,160 @@
+"""Run an SSP system in OMSimulator (OpenModelica's FMI/SSP engine) and record what our master records.
+
+OMSimulator runs as its own program, ``OMSimulator SYSTEM.ssp --mode=cs --stopTime=T --resultFile=F.csv``;
+the FMUs run in it through their native loader (no Python of ours in between). What it needs from the SSP
+and what it does (its ``Model.cpp``/``SystemWC.cpp``, and tools/omsimulator/README.md):
+
+* its own system annotation, the first of ``ssd:System`` (``oms:FixedStepMaster`` with the step; our writer
+  adds it, :mod:`master.ssp`); no component annotations, no String connectors or bindings
+  (``coopfmu export-ssp SCENARIO --rate uniform`` or ``--mechanics container`` write such files);
+* one step for every component; after each step it sets the inputs along the connections in the order of
+  its dependency graph and solves algebraic loops: it resolves direct feedthrough at communication points,
+  as our master's ``--feedthrough resolve``;
+* its time is accumulated (``t + h`` per step), so :func:`simulate` picks the rows nearest ``t0 + k*H``
+  (within 1e-9 s) and fails when one is missing;
+* its CSV names a column ``<model>.<system>.<component>.<variable>``, prints 12 significant digits and writes
+  two rows per time after the start (before and after the exchange); the last row of a time is the
+  communication point. Its single row at the start time shows direct-feedthrough outputs before its initial
+  exchange (e.g. the controllers' ``u`` as evaluated with the inputs at their start values): state outputs
+  and everything after the start agree with our master's;
+* it aborts the whole process when an FMU logs a message with a NULL category (pythonfmu does so for a Python
+  exception in a block): the run then fails with OMSimulator's log.
+
+:func:`simulate` writes ``results.csv`` (our master's columns and rows, :mod:`coopfmu.engines`) and
+``summary.json``; OMSimulator's own CSV and log stay beside them (``omsimulator.csv``, ``omsimulator.log``).
+"""
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any, Sequence
+
+from .engines import EngineError, EngineRun, Recording, engine_main, read_run, recorded_run
+
+#: environment variable naming the OMSimulator executable (else ``OMSimulator`` on PATH)
+OMSIMULATOR_ENV = "COOPFMU_OMSIMULATOR"
+RESULT_FILE, LOG_FILE = "omsimulator.csv", "omsimulator.log"
+_TIME_TOLERANCE_S = 1e-9
+
+
+class OmsimulatorError(EngineError):
+    """OMSimulator is missing, refused the system or failed; names the file and carries its log."""
+
+
+def find_omsimulator(executable: str | os.PathLike | None = None) -> Path:
+    """The OMSimulator executable: ``executable``, else ``$COOPFMU_OMSIMULATOR``, else ``OMSimulator`` on PATH.
+
+    Raises:
+        OmsimulatorError: none of them is an executable file (the message says where to get one).
+    """
+    candidates = [executable, os.environ.get(OMSIMULATOR_ENV), shutil.which("OMSimulator")]
+    for candidate in candidates:
+        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+            return Path(candidate).resolve()
+    raise OmsimulatorError(f"no OMSimulator executable (given: {executable!r}, ${OMSIMULATOR_ENV}: "
+                           f"{os.environ.get(OMSIMULATOR_ENV)!r}, none on PATH); unpack "
+                           "tools/omsimulator/omsimulator-linux64.tar.xz and give its install/bin/OMSimulator")
+
+
+def run_omsimulator(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
+                    timeout_s: float | None = None, executable: str | os.PathLike | None = None) -> EngineRun:
+    """Co-simulate ``ssp_path`` in OMSimulator; ``results.csv``/``summary.json`` in ``out_dir``.
+
+    Raises:
+        OmsimulatorError: OMSimulator is missing, or the run did not complete (with its log).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    simulate(Path(ssp_path), out, stop_time_s, executable=str(find_omsimulator(executable)), timeout_s=timeout_s)
+    try:
+        return read_run(ssp_path, out, "OMSimulator")
+    except EngineError as exc:
+        raise OmsimulatorError(str(exc)) from None
+
+
+def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None, executable: str | None = None,
+             timeout_s: float | None = None) -> dict[str, Any]:
+    """Run ``ssp_path`` in OMSimulator and convert its CSV; write ``results.csv`` and ``summary.json``."""
+    def body(recording: Recording, system: Any) -> dict[str, Any]:
+        program = find_omsimulator(executable)
+        rows, messages = _run(program, Path(ssp_path).resolve(), Path(out_dir).resolve(), system.stop_time,
+                              timeout_s)
+        columns = _columns(rows[0], recording.summary["system"], recording.columns)
+        by_time = _last_rows(rows[1:])
+        times = sorted(by_time)
+        for k in range(system.n_steps + 1):
+            row = _row_at(by_time, times, system.time_at(k * system.macro_decimation))
+            recording.write(k, [float(row[i]) for i in columns])
+        return {"omsimulator": str(program), "omsimulator_messages": messages}
+
+    return recorded_run("OMSimulator", ssp_path, out_dir, stop_time_s, body)
+
+
+def _run(program: Path, ssp: Path, out: Path, stop_time_s: float,
+         timeout_s: float | None) -> tuple[list[list[str]], list[str]]:
+    """OMSimulator's CSV rows (header first) and its warning and error lines; its log goes to
+    ``out/omsimulator.log``. A run fails on a non-zero exit or no rows (an FMU's error message alone does not
+    fail it: fmucontainer's FMU logs "Solver configure" as an error when it starts)."""
+    with tempfile.TemporaryDirectory(prefix="coopfmu_oms_") as tmp:
+        command = [str(program), str(ssp), "--mode=cs", f"--stopTime={stop_time_s!r}",
+                   f"--resultFile={out / RESULT_FILE}", f"--tempDir={tmp}", f"--workingDir={tmp}"]
+        proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", errors="replace",
+                              timeout=timeout_s, cwd=tmp)
+    log = proc.stdout + proc.stderr
+    (out / LOG_FILE).write_text(log, encoding="utf-8")
+    messages = [line for line in log.splitlines() if line.startswith(("error:", "warning:"))]
+    if proc.returncode != 0 or not (out / RESULT_FILE).is_file():
+        errors = [line for line in messages if line.startswith("error:")]
+        raise OmsimulatorError(f"OMSimulator exited with {proc.returncode} on {ssp}: "
+                               f"{'; '.join(errors) or log[-2000:]}")
+    with open(out / RESULT_FILE, newline="", encoding="utf-8") as f:
+        rows = [[v.strip() for v in row] for row in csv.reader(f) if row]
+    if len(rows) < 2:
+        raise OmsimulatorError(f"OMSimulator wrote no rows to {out / RESULT_FILE}")
+    return rows, messages
+
+
+def _columns(header: Sequence[str], system_name: str, recorded: Sequence[str]) -> list[int]:
+    """Position of each recorded ``component.variable`` in OMSimulator's header (``<model>.<system>.`` + it)."""
+    position = {name: i for i, name in enumerate(header)}
+    prefix = f"{system_name}.{system_name}."
+    missing = [c for c in recorded if prefix + c not in position]
+    if missing:
+        raise OmsimulatorError(f"OMSimulator's result has no column {prefix + missing[0]} "
+                               f"({len(missing)} recorded outputs missing)")
+    return [position[prefix + c] for c in recorded]
+
+
+def _last_rows(rows: Sequence[Sequence[str]]) -> dict[float, Sequence[str]]:
+    """The last row of every time (the values after the exchange at that communication point)."""
+    by_time: dict[float, Sequence[str]] = {}
+    for row in rows:
+        by_time[float(row[0])] = row
+    return by_time
+
+
+def _row_at(by_time: dict[float, Sequence[str]], times: list[float], t: float) -> Sequence[str]:
+    import bisect
+    i = bisect.bisect_left(times, t - _TIME_TOLERANCE_S)
+    if i == len(times) or abs(times[i] - t) > _TIME_TOLERANCE_S:
+        raise OmsimulatorError(f"OMSimulator's result has no row at t = {t!r} s")
+    return by_time[times[i]]
+
+
+def _add_arguments(parser: Any) -> None:
+    parser.add_argument("--omsimulator", dest="executable", default=None,
+                        help=f"the OMSimulator executable (default ${OMSIMULATOR_ENV}, else OMSimulator on PATH)")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    engine_main("python -m coopfmu.omsimulator_run",
+                "co-simulate an SSP system in OMSimulator, recording like coopfmu run", simulate, argv,
+                _add_arguments)
+
+
+if __name__ == "__main__":
+    main()
