@@ -817,6 +817,10 @@ def test_a_wrong_value_reference_is_an_error(built_fmus, call, pattern):
     (OBSERVER, {"robot.gains.k_d_per_s": 0.0}, "robot.gains.k_d_per_s", "expected > 0"),
     (CONTROLLER, {"robot.gains.K_R_N_m_s_per_rad[2]": -1.0}, "robot.gains.K_R_N_m_s_per_rad", "expected > 0"),
     (CONTROLLER, {"robot.m2_kg": -1.0}, "robot.m2_kg", "expected > 0 kg"),
+    # a choice outside its documented values
+    (CONTROLLER, {"controller.variant": 3}, "controller.variant", "expected 1 = baseline, 2 = proposed"),
+    # a value letting an output leave the min/max its modelDescription declares (a narrower one is fine)
+    (CONTROLLER, {"robot.motor.command_max_V": 12.0}, "u[1]", "wider than the [-10.0, 10.0]"),
 ])
 def test_a_parameter_out_of_range_fails_initialization(built_fmus, model, values, name, valid):
     out = drive([{"op": "load", "id": "x", "fmu": str(built_fmus[model])}, {"op": "setup", "id": "x"},

@@ -1,0 +1,260 @@
+"""One system file, every engine (issue 16): OMSimulator, ecos, libcosim and our master run our SSP exports
+unchanged and agree with each other and with the monolithic references.
+
+What each engine computes, and the reference it is held against (full 13.005 s circle, both gain sets where
+they are stable; measured figures in docs/importing.md):
+
+* engines that resolve direct feedthrough at communication points -- our master (``resolve``) and OMSimulator --
+  compute, on the single-rate export, the system of the resolved reference; on the container export too;
+* engines that read outputs only after ``doStep`` -- libcosim, ecos, our master ``--feedthrough delay`` -- act
+  one base step (1 ms) late on the single-rate export: the reference with ``--feedthrough delay --rate
+  uniform`` computes exactly that; on the container export (every component at 9 ms) they act one sample
+  late (the reference with ``--feedthrough delay``), which only the G-robust gains survive;
+* between engines of one semantics the recorded values agree to round-off (OMSimulator's CSV has 12 digits):
+  OMSimulator = our master resolving, libcosim = our master delaying; ecos hands on what libcosim does but
+  records a direct-feedthrough output after re-setting the inputs, so its outputs without direct feedthrough
+  (the plants', the object's) equal our delaying master's;
+* uncertain-length: d_hat(60 s) within 2 mm of the true 0.48 m in each engine (libcosim: tests/test_libcosim.py).
+
+Tolerances are a few times the measured agreement (the 1 ms plant-contact exchange against the reference's
+exact coupling), tight enough that each run is farther than them from the other semantics' reference (the
+1 ms delay moves the tool tips by 0.2-0.3 mm RMS). The long runs start together in the background (two at a
+time, each engine in its own process) and are collected by the tests that need them.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+
+from coopfmu.ecos_run import run_ecos
+from coopfmu.libcosim_run import run_libcosim
+from coopfmu.omsimulator_run import run_omsimulator
+from coopfmu.results import read_csv
+from coopfmu.scenarios import get_scenario
+from coopfmu.scenarios.circle.mechanics import member_columns
+from foundation.params import load
+from foundation.signals import circle as sig
+from master import write_ssp
+
+FULL_STOP_S = 13.005
+LOSS_STOP_S = 6.003           # past the loss of contact of the G-nominal gains under a one-sample delay (~4.9 s)
+UL_STOP_S = 60.003
+ROBOTS = ("A465", "A255")
+#: (force RMS [N], tool-tip RMS [m]) from the reference; measured: uniform resolved 5.5e-4 N / 0.015 mm,
+#: uniform one base step late 1.8e-3 N / 0.015 mm, container resolved 1.7e-3 N / 0.015 mm, container one sample
+#: late (G-robust) 0.048 N / 0.060 mm (the lightly damped ~10 Hz force mode, docs/libcosim.md)
+UNIFORM_RESOLVED_TOL = (1.5e-3, 3e-5)
+UNIFORM_DELAYED_TOL = (3e-3, 3e-5)
+CONTAINER_RESOLVED_TOL = (3e-3, 3e-5)
+CONTAINER_DELAYED_TOL = (0.05, 1e-4)
+OTHER_SEMANTICS_M = 1e-4      # tool-tip RMS of a run from the reference of the other semantics is above this
+ENGINE_RTOL = 1e-9            # |a - b| <= ENGINE_RTOL (1 + |b|) between engines of one semantics (measured 1e-11)
+LOSS_TIME_TOL_S = 0.1
+UL_TOL_M = 2e-3
+
+EXPORTS = {
+    "uniform": ("circle", ["rate=uniform"]),
+    "uniform_robust": ("circle", ["rate=uniform", "gains=robust"]),
+    "container": ("circle", ["mechanics=container"]),
+    "container_robust": ("circle", ["mechanics=container", "gains=robust"]),
+    "multi": ("circle", []),
+    "uncertain_length": ("uncertain-length", ["rate=uniform", "initial-length=0.7"]),
+}
+#: the references, as overrides of circle_reference (conftest.py)
+RESOLVED = {"": [], "_robust": ["controller.gains=robust"]}
+BASE_STEP_LATE = {g: o + ["cosimulation.feedthrough=delay", "cosimulation.rate=uniform"] for g, o in RESOLVED.items()}
+SAMPLE_LATE = {g: o + ["cosimulation.feedthrough=delay"] for g, o in RESOLVED.items()}
+
+
+@pytest.fixture(scope="module")
+def exports(built_fmus, tmp_path_factory) -> dict[str, Path]:
+    fmu_dir = next(iter(built_fmus.values())).parent
+    out = tmp_path_factory.mktemp("engine_exports")
+    paths = {}
+    for name, (scenario, options) in EXPORTS.items():
+        sc = get_scenario(scenario)
+        paths[name] = write_ssp(out / f"{name}.ssp", sc.system(sc.load_params(options), fmu_dir))
+    return paths
+
+
+def _our_master(ssp: Path, out: Path, stop: float, feedthrough: str) -> dict[str, np.ndarray]:
+    """``coopfmu run SSP`` in a process of its own (pythonfmu FMUs share one interpreter per process)."""
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(out), "--stop-time",
+                           repr(stop), "--feedthrough", feedthrough], capture_output=True, text=True,
+                          encoding="utf-8", timeout=1800)
+    assert proc.returncode == 0, f"coopfmu run {ssp} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    return read_csv(out / "results.csv")
+
+
+@pytest.fixture(scope="module")
+def runs(exports, omsimulator, tmp_path_factory) -> dict[tuple[str, str], Future]:
+    """``{(engine, export): future of the recorded columns}`` (container ports under the member names)."""
+    out = tmp_path_factory.mktemp("engine_runs")
+    engines: dict[str, Callable[[Path, Path, float], dict]] = {
+        "omsimulator": lambda ssp, d, stop: run_omsimulator(ssp, d, stop, 1800, omsimulator).columns,
+        "ecos": lambda ssp, d, stop: run_ecos(ssp, d, stop, 1800).columns,
+        "libcosim": lambda ssp, d, stop: run_libcosim(ssp, d, stop, 1800).columns,
+        "master": lambda ssp, d, stop: _our_master(ssp, d, stop, "resolve"),
+        "master_delay": lambda ssp, d, stop: _our_master(ssp, d, stop, "delay"),
+    }
+    plan = [(engine, export, FULL_STOP_S) for export in ("uniform", "uniform_robust")
+            for engine in ("omsimulator", "libcosim", "ecos", "master", "master_delay")]
+    plan += [("omsimulator", "container", FULL_STOP_S), ("omsimulator", "container_robust", FULL_STOP_S),
+             ("ecos", "container_robust", FULL_STOP_S), ("ecos", "container", LOSS_STOP_S)]
+    plan += [(engine, "uncertain_length", UL_STOP_S) for engine in ("omsimulator", "ecos", "master")]
+    pool = ThreadPoolExecutor(max_workers=2)
+
+    def run(engine: str, export: str, stop: float) -> dict[str, np.ndarray]:
+        return member_columns(engines[engine](exports[export], out / f"{engine}_{export}", stop))
+
+    futures = {(engine, export): pool.submit(run, engine, export, stop) for engine, export, stop in plan}
+    yield futures
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a))))
+
+
+def _lambda(i: int) -> str:
+    return sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
+
+
+def _at_samples(run: dict[str, np.ndarray], reference: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The rows of ``run`` (every 1 ms on the single-rate export) at the reference's 9 ms samples."""
+    index = np.searchsorted(run["time"], reference["time"] - 1e-9)
+    assert index[-1] < run["time"].size, "the run ends before the reference"
+    picked = {k: v[index] for k, v in run.items()}
+    assert np.allclose(picked["time"], reference["time"], rtol=0, atol=1e-9)
+    return picked
+
+
+def _deviation(run: dict[str, np.ndarray], reference: dict[str, np.ndarray]) -> list[tuple[float, float]]:
+    """Per robot (normal-force RMS difference [N], tool-tip position RMS difference [m]) from ``reference``."""
+    run = _at_samples(run, reference)
+    out = []
+    for i, robot in enumerate(ROBOTS, start=1):
+        tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
+        out.append((_rms(run[_lambda(i)] - reference[_lambda(i)]),
+                    _rms(np.linalg.norm(np.column_stack([run[n] - reference[n] for n in tip]), axis=1))))
+    return out
+
+
+def _assert_agrees(run, reference, tolerance, what: str) -> None:
+    force_tol, tip_tol = tolerance
+    for robot, (force, tip) in zip(ROBOTS, _deviation(run, reference)):
+        assert force <= force_tol and tip <= tip_tol, f"{what}, {robot}: {force:.3g} N, {tip * 1e3:.3g} mm"
+
+
+def _assert_grasp_kept(columns, what: str) -> None:
+    for i in (1, 2):
+        assert columns[_lambda(i)].min() > 0.0, f"{what}: contact {i} opened"
+        assert columns[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "slip"))].max() == 0.0, \
+            f"{what}: contact {i} slipped"
+
+
+def _assert_same(a: dict[str, np.ndarray], b: dict[str, np.ndarray], names, what: str, first_row: int = 0) -> None:
+    names = list(names)
+    assert names and a["time"].shape == b["time"].shape, what
+    worst = max((float(np.max(np.abs(a[k][first_row:] - b[k][first_row:]) / (1.0 + np.abs(b[k][first_row:])))), k)
+                for k in names)
+    assert worst[0] <= ENGINE_RTOL, f"{what}: {worst}"
+
+
+def _gains(export: str) -> str:
+    return "_robust" if export.endswith("_robust") else ""
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the single-rate export
+# ---------------------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("export", ["uniform", "uniform_robust"])
+@pytest.mark.parametrize("engine", ["master", "omsimulator"])
+def test_resolving_engines_compute_the_reference_on_the_single_rate_export(runs, circle_reference, engine, export):
+    run = runs[(engine, export)].result()
+    _assert_grasp_kept(run, f"{engine} on {export}")
+    _assert_agrees(run, circle_reference(RESOLVED[_gains(export)]).series, UNIFORM_RESOLVED_TOL, f"{engine}, {export}")
+    late = _deviation(run, circle_reference(BASE_STEP_LATE[_gains(export)]).series)
+    assert min(tip for _, tip in late) > OTHER_SEMANTICS_M, late  # the test tells the semantics apart
+
+
+@pytest.mark.parametrize("export", ["uniform", "uniform_robust"])
+@pytest.mark.parametrize("engine", ["master_delay", "libcosim", "ecos"])
+def test_read_after_step_engines_act_one_base_step_late_on_the_single_rate_export(runs, circle_reference, engine,
+                                                                                   export):
+    """Both gain sets keep the grasp with the command 1 ms late (G-nominal too, unlike with a 9 ms delay)."""
+    run = runs[(engine, export)].result()
+    _assert_grasp_kept(run, f"{engine} on {export}")
+    _assert_agrees(run, circle_reference(BASE_STEP_LATE[_gains(export)]).series, UNIFORM_DELAYED_TOL,
+                   f"{engine}, {export}")
+    resolved = _deviation(run, circle_reference(RESOLVED[_gains(export)]).series)
+    assert min(tip for _, tip in resolved) > OTHER_SEMANTICS_M, resolved
+
+
+@pytest.mark.parametrize("export", ["uniform", "uniform_robust"])
+def test_engines_of_one_semantics_compute_the_same_numbers(runs, export):
+    master, omsimulator = runs[("master", export)].result(), runs[("omsimulator", export)].result()
+    outputs = [k for k in master if k != "time"]
+    # OMSimulator's start row shows feedthrough outputs before its initial exchange: compared from the next row
+    _assert_same(omsimulator, master, outputs, f"OMSimulator vs our master (resolve), {export}", first_row=1)
+    delayed = runs[("master_delay", export)].result()
+    _assert_same(runs[("libcosim", export)].result(), delayed, outputs, f"libcosim vs our master (delay), {export}")
+    state_only = [k for k in outputs if k.startswith("plant_") or ".obj_" in k]
+    _assert_same(runs[("ecos", export)].result(), delayed, state_only, f"ecos vs our master (delay), {export}")
+
+
+def test_the_single_rate_export_is_the_multi_rate_system_for_a_resolving_master(exports, tmp_path):
+    """The sampled blocks keep their 9 ms clock at 1 ms steps: the same numbers at every 9 ms sample."""
+    stop = 0.504
+    multi = _our_master(exports["multi"], tmp_path / "multi", stop, "resolve")
+    uniform = _at_samples(_our_master(exports["uniform"], tmp_path / "uniform", stop, "resolve"), multi)
+    _assert_same(uniform, multi, [k for k in multi if k != "time"], "uniform vs multi-rate export")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the container export (every component at 9 ms)
+# ---------------------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("export", ["container", "container_robust"])
+def test_omsimulator_computes_the_reference_on_the_container_export(runs, circle_reference, export):
+    run = runs[("omsimulator", export)].result()
+    _assert_grasp_kept(run, f"OMSimulator on {export}")
+    _assert_agrees(run, circle_reference(RESOLVED[_gains(export)]).series, CONTAINER_RESOLVED_TOL, export)
+
+
+def test_ecos_on_the_container_export_acts_one_sample_late(runs, circle_reference):
+    """G-robust keeps the grasp and follows the one-sample-late reference; G-nominal loses the contact within
+    0.1 s of that reference (spec §5.7)."""
+    robust = runs[("ecos", "container_robust")].result()
+    _assert_grasp_kept(robust, "ecos on the container export, G-robust")
+    _assert_agrees(robust, circle_reference(SAMPLE_LATE["_robust"]).series, CONTAINER_DELAYED_TOL, "ecos, G-robust")
+    nominal = runs[("ecos", "container")].result()
+    reference = circle_reference(SAMPLE_LATE[""], LOSS_STOP_S).series
+
+    def loss_time(columns) -> float:
+        lost = (columns[_lambda(1)] <= 0.0) | (columns[_lambda(2)] <= 0.0)
+        assert lost.any(), "the contact never opened"
+        return float(columns["time"][np.argmax(lost)])
+
+    assert abs(loss_time(nominal) - loss_time(reference)) <= LOSS_TIME_TOL_S
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the second scenario
+# ---------------------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("engine", ["master", "omsimulator", "ecos"])
+def test_uncertain_length_estimate_converges_in_every_engine(runs, engine):
+    """Spec §7.6 / §9.2: from d_hat(0) = 0.7 m the estimate reaches the true 0.48 m within 2 mm by 60 s."""
+    run = runs[(engine, "uncertain_length")].result()
+    d_hat = run["eh_ctrl.eh_dhat"]
+    assert d_hat[0] == pytest.approx(0.7, abs=1e-9)
+    assert run["time"][-1] == pytest.approx(UL_STOP_S, abs=1e-9)
+    assert abs(d_hat[-1] - load("uncertain_length")["object"]["true_length_m"]) <= UL_TOL_M
