@@ -60,6 +60,40 @@ def find_omsimulator(executable: str | os.PathLike | None = None) -> Path:
                            "tools/omsimulator/omsimulator-linux64.tar.xz and give its install/bin/OMSimulator")
 
 
+def unpack_omsimulator(tarball: str | os.PathLike, cache_root: str | os.PathLike | None = None) -> Path:
+    """The OMSimulator executable of a build tarball (``tools/omsimulator/omsimulator-linux64.tar.xz``), unpacked
+    once into ``<cache_root>/omsimulator-<sha256 prefix>/`` (default ``$XDG_CACHE_HOME/coopfmu``, else
+    ``~/.cache/coopfmu``); checked to run (``--version``).
+
+    Raises:
+        OmsimulatorError: the tarball is missing or the program does not run here.
+    """
+    import hashlib
+    import tarfile
+
+    tarball = Path(tarball)
+    if not tarball.is_file():
+        raise OmsimulatorError(f"{tarball} is missing (tools/omsimulator/README.md)")
+    digest = hashlib.sha256(tarball.read_bytes()).hexdigest()[:16]
+    root = Path(cache_root) if cache_root else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "coopfmu"
+    folder = root / f"omsimulator-{digest}"
+    program = folder / "install" / "bin" / "OMSimulator"
+    if not program.is_file():
+        root.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=folder.name + ".", dir=root))
+        with tarfile.open(tarball) as archive:
+            archive.extractall(work, filter="tar")
+        try:
+            work.rename(folder)  # atomic: a concurrent process that won the race keeps its copy
+        except OSError:
+            shutil.rmtree(work, ignore_errors=True)
+    proc = subprocess.run([str(program), "--version"], capture_output=True, text=True, encoding="utf-8",
+                          errors="replace", timeout=60)
+    if proc.returncode != 0 or "OMSimulator" not in proc.stdout:
+        raise OmsimulatorError(f"{program} does not run here (exit {proc.returncode}): {proc.stdout}{proc.stderr}")
+    return program
+
+
 def run_omsimulator(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
                     timeout_s: float | None = None, executable: str | os.PathLike | None = None) -> EngineRun:
     """Co-simulate ``ssp_path`` in OMSimulator; ``results.csv``/``summary.json`` in ``out_dir``.

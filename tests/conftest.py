@@ -83,32 +83,11 @@ OMSIMULATOR_TARBALL = "tools/omsimulator/omsimulator-linux64.tar.xz"
 
 @pytest.fixture(scope="session")
 def omsimulator():
-    """The OMSimulator executable of ``tools/omsimulator/omsimulator-linux64.tar.xz``, unpacked once into
-    ``$XDG_CACHE_HOME/coopfmu/omsimulator-<sha256 prefix>/`` (default ``~/.cache``). A test that needs it
-    fails, never skips, when the tarball is missing or the program does not run here."""
-    import hashlib
-    import os
-    import shutil
-    import subprocess
-    import tarfile
-    import tempfile
+    """The OMSimulator executable of ``tools/omsimulator/omsimulator-linux64.tar.xz``, unpacked once into the
+    cache (``coopfmu.omsimulator_run.unpack_omsimulator``). A test that needs it fails, never skips, when the
+    tarball is missing or the program does not run here."""
     from pathlib import Path
 
-    tarball = Path(__file__).resolve().parent.parent / OMSIMULATOR_TARBALL
-    assert tarball.is_file(), f"{tarball} is missing: the OMSimulator tests need it (tools/omsimulator/README.md)"
-    digest = hashlib.sha256(tarball.read_bytes()).hexdigest()[:16]
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "coopfmu" / f"omsimulator-{digest}"
-    program = cache / "install" / "bin" / "OMSimulator"
-    if not program.is_file():
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=cache.name + ".", dir=cache.parent))
-        with tarfile.open(tarball) as archive:
-            archive.extractall(work, filter="tar")
-        try:
-            work.rename(cache)  # atomic: a concurrent session that won the race keeps its copy
-        except OSError:
-            shutil.rmtree(work, ignore_errors=True)
-    proc = subprocess.run([str(program), "--version"], capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0 and "OMSimulator" in proc.stdout, \
-        f"{program} does not run here (exit {proc.returncode}): {proc.stdout}{proc.stderr}"
-    return program
+    from coopfmu.omsimulator_run import unpack_omsimulator
+
+    return unpack_omsimulator(Path(__file__).resolve().parent.parent / OMSIMULATOR_TARBALL)

@@ -302,7 +302,8 @@ def energy_balance_mismatch(internal_step_s: float, duration_s: float) -> tuple[
         for k, (q_meas, qrdd, lam_meas) in enumerate(sim._pending_updates):
             sim.observers[k].update(q_meas, qrdd)
             sim.controllers[k].update(h, lam_meas)
-        f = sim._rhs([arm.motors.held_input(commands[k]) for k, arm in enumerate(arms)])
+        # each robot's (first, later) command of the sample: the same one when feedthrough is resolved
+        f = sim._rhs([arm.motors.held_input(commands[k][0]) for k, arm in enumerate(arms)])
 
         def augmented(tt, yy):
             p, _ = power(yy[:-2])

@@ -15,6 +15,7 @@ import math
 import subprocess
 import sys
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -42,35 +43,39 @@ def _default_experiment(path: Path):
 
 @pytest.fixture(scope="module")
 def fmpy_runs(built_fmus) -> dict[str, dict[str, np.ndarray]]:
-    """``fmpy.simulate_fmu(fmu)`` with default arguments, each FMU in a process of its own."""
-    out = {}
-    for model in MODELS:
+    """``fmpy.simulate_fmu(fmu)`` with default arguments, each FMU in a process of its own (two at a time)."""
+    def run(model: str) -> dict[str, np.ndarray]:
         proc = subprocess.run([sys.executable, "-c", _FMPY, str(built_fmus[model])], capture_output=True, text=True,
                               encoding="utf-8", timeout=600)
         assert proc.returncode == 0, f"{model}: fmpy.simulate_fmu failed:\n{proc.stderr[-3000:]}"
-        out[model] = {k: np.array(v, float) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
-    return out
+        return {k: np.array(v, float) for k, v in json.loads(proc.stdout.strip().splitlines()[-1]).items()}
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(MODELS, pool.map(run, MODELS)))
 
 
 @pytest.fixture(scope="module")
 def omsimulator_runs(built_fmus, omsimulator, tmp_path_factory) -> dict[str, tuple[dict[str, np.ndarray], str]]:
     """``OMSimulator FMU --mode=cs --stopTime=<DefaultExperiment stop>``: (its columns by variable, its log)."""
     out_dir = tmp_path_factory.mktemp("omsimulator_alone")
-    runs = {}
-    for model in MODELS:
+
+    def run(model: str) -> tuple[dict[str, np.ndarray], str]:
         stop = _default_experiment(built_fmus[model]).stopTime
-        result = out_dir / f"{model}.csv"
+        result, work = out_dir / f"{model}.csv", out_dir / model
+        work.mkdir()
         proc = subprocess.run([str(omsimulator), str(built_fmus[model]), "--mode=cs", f"--stopTime={stop}",
-                               f"--resultFile={result}", f"--tempDir={out_dir}"], capture_output=True, text=True,
-                              encoding="utf-8", errors="replace", timeout=600, cwd=str(out_dir))
+                               f"--resultFile={result}", f"--tempDir={work}"], capture_output=True, text=True,
+                              encoding="utf-8", errors="replace", timeout=600, cwd=str(work))
         log = proc.stdout + proc.stderr
         assert proc.returncode == 0 and result.is_file(), f"{model}: OMSimulator failed ({proc.returncode}):\n{log[-3000:]}"
         with open(result, newline="", encoding="utf-8") as f:
             rows = [[v.strip() for v in row] for row in csv.reader(f) if row]
         header = rows[0]  # one FMU: its inputs and outputs by their names
         data = np.array([[float(v) for v in row] for row in rows[1:]])
-        runs[model] = ({name: data[:, k] for k, name in enumerate(header)}, log)
-    return runs
+        return {name: data[:, k] for k, name in enumerate(header)}, log
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(zip(MODELS, pool.map(run, MODELS)))
 
 
 @pytest.mark.parametrize("model", MODELS)

@@ -264,7 +264,7 @@ def test_ssp_binds_every_parameter_from_the_toml(fmu_dir, tmp_path):
     try:
         assert spec.step_size == pytest.approx(0.009)
         for comp in spec.components:
-            assert comp.step_size == pytest.approx(0.009)
+            assert comp.step_size is None  # each steps at the base step (no osp:StepSizeHint needed)
             md = read_model_description(str(comp.fmu_path))
             declared = {v.name for v in md.modelVariables if v.causality == "parameter"}
             bound = {p.name: p.value for p in comp.parameters}
@@ -272,7 +272,8 @@ def test_ssp_binds_every_parameter_from_the_toml(fmu_dir, tmp_path):
         ctrl = {p.name: p.value for p in spec.component(CTRL).parameters}
         obj = {p.name: p.value for p in spec.component(OBJECT).parameters}
         plant = {p.name: p.value for p in spec.component(PLANT).parameters}
-        assert ctrl["sensing.mode"] == "force" and ctrl["task.initial_length_m"] == 0.2
+        # a choice travels as the Integer the FMU documents (sensing.mode: 1 = oracle, 2 = force)
+        assert ctrl["sensing.mode"] == 2 and ctrl["task.initial_length_m"] == 0.2
         assert ctrl["controller.gains.gamma_per_rad_m2"] == 200.0
         assert obj["object.internal_step_s"] == 0.0005 and obj["object.true_length_m"] == 0.48
         # the end effectors start squeezed inwards by F_sq / k_g = 1 mm on each side

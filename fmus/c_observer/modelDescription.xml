@@ -55,31 +55,31 @@
     <ScalarVariable name="qrdd[3]" valueReference="11" description="nominal acceleration of joint 3" causality="input">
       <Real start="0" unit="rad/s2"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat[1]" valueReference="12" description="estimated angle of joint 1" causality="output" initial="exact">
+    <ScalarVariable name="qhat[1]" valueReference="12" description="estimated angle of joint 1" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat[2]" valueReference="13" description="estimated angle of joint 2" causality="output" initial="exact">
+    <ScalarVariable name="qhat[2]" valueReference="13" description="estimated angle of joint 2" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
-    <ScalarVariable name="qhat[3]" valueReference="14" description="estimated angle of joint 3" causality="output" initial="exact">
+    <ScalarVariable name="qhat[3]" valueReference="14" description="estimated angle of joint 3" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad"/>
     </ScalarVariable>
-    <ScalarVariable name="qhatdot[1]" valueReference="15" description="estimated velocity of joint 1" causality="output" initial="exact">
+    <ScalarVariable name="qhatdot[1]" valueReference="15" description="estimated velocity of joint 1" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
-    <ScalarVariable name="qhatdot[2]" valueReference="16" description="estimated velocity of joint 2" causality="output" initial="exact">
+    <ScalarVariable name="qhatdot[2]" valueReference="16" description="estimated velocity of joint 2" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
-    <ScalarVariable name="qhatdot[3]" valueReference="17" description="estimated velocity of joint 3" causality="output" initial="exact">
+    <ScalarVariable name="qhatdot[3]" valueReference="17" description="estimated velocity of joint 3" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
-    <ScalarVariable name="qodot[1]" valueReference="18" description="control velocity q_o_dot of joint 1" causality="output" initial="exact">
+    <ScalarVariable name="qodot[1]" valueReference="18" description="control velocity q_o_dot of joint 1" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
-    <ScalarVariable name="qodot[2]" valueReference="19" description="control velocity q_o_dot of joint 2" causality="output" initial="exact">
+    <ScalarVariable name="qodot[2]" valueReference="19" description="control velocity q_o_dot of joint 2" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
-    <ScalarVariable name="qodot[3]" valueReference="20" description="control velocity q_o_dot of joint 3" causality="output" initial="exact">
+    <ScalarVariable name="qodot[3]" valueReference="20" description="control velocity q_o_dot of joint 3" causality="output" variability="discrete" initial="exact">
       <Real start="0" unit="rad/s"/>
     </ScalarVariable>
   </ModelVariables>
