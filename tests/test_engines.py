@@ -258,3 +258,18 @@ def test_uncertain_length_estimate_converges_in_every_engine(runs, engine):
     assert d_hat[0] == pytest.approx(0.7, abs=1e-9)
     assert run["time"][-1] == pytest.approx(UL_STOP_S, abs=1e-9)
     assert abs(d_hat[-1] - load("uncertain_length")["object"]["true_length_m"]) <= UL_TOL_M
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# a missing engine is a clear error
+# ---------------------------------------------------------------------------------------------------------------
+
+def test_a_missing_omsimulator_is_a_clear_error(tmp_path, monkeypatch):
+    from coopfmu.omsimulator_run import OMSIMULATOR_ENV, OmsimulatorError, unpack_omsimulator
+
+    monkeypatch.delenv(OMSIMULATOR_ENV, raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(OmsimulatorError, match="no OMSimulator executable.*tools/omsimulator"):
+        run_omsimulator(tmp_path / "system.ssp", tmp_path / "out", executable=tmp_path / "OMSimulator")
+    with pytest.raises(OmsimulatorError, match="missing.tar.xz is missing"):
+        unpack_omsimulator(tmp_path / "missing.tar.xz", tmp_path / "cache")
