@@ -9,8 +9,9 @@ of this shared machine falls on all engines alike):
 * OMSimulator (the program of ``tools/omsimulator``), ecos (``ecospy``), libcosim (``libcosimpy``).
 
 Each engine's wall time is its own ``summary.json`` ``wall_time_s`` (from loading the system to the last row,
-interpreter start not included); the ratio is against our master of the same semantics. It prints every
-round and, per engine, the median.
+interpreter start not included), OMSimulator's the time of its process (loading, simulating, writing its CSV,
+``omsimulator_wall_time_s``; converting that CSV to our columns is not counted); the ratio is against our
+master of the same semantics. It prints every round and, per engine, the median.
 
     python benchmarks/bench_engines.py [--stop-time 13.005] [--rounds 2] [--gains nominal]
 """
@@ -65,7 +66,8 @@ def main() -> None:
         engines = {
             "master": lambda out: _our_master(ssp, out, stop, "resolve"),
             "master --feedthrough delay": lambda out: _our_master(ssp, out, stop, "delay"),
-            "OMSimulator": lambda out: run_omsimulator(ssp, out, stop, executable=omsimulator).summary["wall_time_s"],
+            "OMSimulator": lambda out: run_omsimulator(ssp, out, stop, executable=omsimulator
+                                                       ).summary["omsimulator_wall_time_s"],
             "ecos": lambda out: run_ecos(ssp, out, stop).summary["wall_time_s"],
             "libcosim": lambda out: run_libcosim(ssp, out, stop).summary["wall_time_s"],
         }

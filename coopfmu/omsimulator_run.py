@@ -30,6 +30,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -115,15 +116,19 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None, ex
     """Run ``ssp_path`` in OMSimulator and convert its CSV; write ``results.csv`` and ``summary.json``."""
     def body(recording: Recording, system: Any) -> dict[str, Any]:
         program = find_omsimulator(executable)
+        started = time.perf_counter()
         rows, messages = _run(program, Path(ssp_path).resolve(), Path(out_dir).resolve(), system.stop_time,
                               timeout_s)
+        omsimulator_wall_s = time.perf_counter() - started
         columns = _columns(rows[0], recording.summary["system"], recording.columns)
         by_time = _last_rows(rows[1:])
         times = sorted(by_time)
         for k in range(system.n_steps + 1):
             row = _row_at(by_time, times, system.time_at(k * system.macro_decimation))
             recording.write(k, [float(row[i]) for i in columns])
-        return {"omsimulator": str(program), "omsimulator_messages": messages}
+        # OMSimulator's own process (loading, simulating, writing its CSV), without the conversion to ours
+        return {"omsimulator": str(program), "omsimulator_messages": messages,
+                "omsimulator_wall_time_s": omsimulator_wall_s}
 
     return recorded_run("OMSimulator", ssp_path, out_dir, stop_time_s, body)
 

@@ -214,8 +214,14 @@ def test_the_single_rate_export_is_the_multi_rate_system_for_a_resolving_master(
     """The sampled blocks keep their 9 ms clock at 1 ms steps: the same numbers at every 9 ms sample."""
     stop = 0.504
     multi = _our_master(exports["multi"], tmp_path / "multi", stop, "resolve")
-    uniform = _at_samples(_our_master(exports["uniform"], tmp_path / "uniform", stop, "resolve"), multi)
-    _assert_same(uniform, multi, [k for k in multi if k != "time"], "uniform vs multi-rate export")
+    recorded = _our_master(exports["uniform"], tmp_path / "uniform", stop, "resolve")
+    _assert_same(_at_samples(recorded, multi), multi, [k for k in multi if k != "time"], "uniform vs multi-rate export")
+    # the figures of spec §6 count the controllers' samples, also from a run recorded every 1 ms
+    sc = get_scenario("circle")
+    params = sc.load_params([])
+    by_rate = [sc.figures(sc.summarize(params, run)) for run in (recorded, multi)]
+    assert by_rate[0].keys() == by_rate[1].keys() and by_rate[0]
+    assert all(abs(by_rate[0][k] - by_rate[1][k]) <= 1e-9 * (1 + abs(by_rate[1][k])) for k in by_rate[1]), by_rate
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -273,3 +279,12 @@ def test_a_missing_omsimulator_is_a_clear_error(tmp_path, monkeypatch):
         run_omsimulator(tmp_path / "system.ssp", tmp_path / "out", executable=tmp_path / "OMSimulator")
     with pytest.raises(OmsimulatorError, match="missing.tar.xz is missing"):
         unpack_omsimulator(tmp_path / "missing.tar.xz", tmp_path / "cache")
+
+
+def test_omsimulator_refuses_the_multi_rate_export_naming_why(exports, omsimulator, tmp_path):
+    """OMSimulator gives every component one step and rejects the component annotations that carry the
+    multi-rate steps: the runner fails with OMSimulator's reason (use --rate uniform or --mechanics container)."""
+    from coopfmu.omsimulator_run import OmsimulatorError
+
+    with pytest.raises(OmsimulatorError, match='Unexpected tag "ssd:Annotations"'):
+        run_omsimulator(exports["multi"], tmp_path / "oms", 0.018, 300, omsimulator)

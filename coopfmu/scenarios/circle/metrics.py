@@ -99,8 +99,19 @@ def robot_series(params: Mapping[str, Any], series: Mapping[str, np.ndarray], ro
         slip=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "slip"))])
 
 
+def at_samples(params: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The rows of ``series`` at the controllers' sample instants ``k * cell.sample_time_s`` (all of them for a
+    run recorded every sample; every ninth for the single-rate system, recorded every 1 ms base step)."""
+    t = series["time"]
+    h = float(params["cell"]["sample_time_s"])
+    on_grid = np.abs(t / h - np.round(t / h)) <= 1e-9 * np.maximum(1.0, np.abs(t / h))
+    return dict(series) if on_grid.all() else {name: values[on_grid] for name, values in series.items()}
+
+
 def circle_summary(params: Mapping[str, Any], series: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot."""
+    """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot, over the
+    controllers' sample instants (spec §6 counts samples)."""
+    series = at_samples(params, series)
     robots: dict[str, Any] = {}
     for r in robot_names(params):
         s = robot_series(params, series, r)
