@@ -69,15 +69,6 @@ def load_ecospy() -> Any:
     return ecospy
 
 
-def ecos_missing_reason() -> str | None:
-    """Why ecos cannot run here (``None`` when it can), checked in a child process (it loads native code)."""
-    import subprocess
-    code = "from coopfmu.ecos_run import load_ecospy; load_ecospy()"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, encoding="utf-8",
-                          timeout=120, cwd=str(Path(__file__).resolve().parent.parent))
-    return None if proc.returncode == 0 else proc.stderr.strip().splitlines()[-1]
-
-
 def run_ecos(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
              timeout_s: float | None = None) -> EngineRun:
     """Co-simulate ``ssp_path`` in ecos in a child process; ``results.csv``/``summary.json`` in ``out_dir``.

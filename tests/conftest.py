@@ -40,6 +40,19 @@ def built_fmus(tmp_path_factory):
     return paths
 
 
+@pytest.fixture(scope="module")
+def own_fmu_dir(built_fmus, tmp_path_factory):
+    """A copy of the session's FMUs for a module that writes more FMUs beside them (a container export writes
+    ``CoopfmuMechanics.fmu`` into its FMU folder), so the session's folder holds only what ``coopfmu build``
+    wrote."""
+    import shutil
+
+    folder = tmp_path_factory.mktemp("own_fmus")
+    for path in built_fmus.values():
+        shutil.copy2(path, folder / path.name)
+    return folder
+
+
 @pytest.fixture(scope="session")
 def c_fmus(tmp_path_factory):
     """The C test FMUs (``master_test_support.build_c_fmus``), compiled once per session.

@@ -73,8 +73,8 @@ SAMPLE_LATE = {g: o + ["cosimulation.feedthrough=delay"] for g, o in RESOLVED.it
 
 
 @pytest.fixture(scope="module")
-def exports(built_fmus, tmp_path_factory) -> dict[str, Path]:
-    fmu_dir = next(iter(built_fmus.values())).parent
+def exports(own_fmu_dir, tmp_path_factory) -> dict[str, Path]:
+    fmu_dir = own_fmu_dir
     out = tmp_path_factory.mktemp("engine_exports")
     paths = {}
     for name, (scenario, options) in EXPORTS.items():

@@ -31,8 +31,8 @@ CASES = ([("circle", o) for o in CIRCLE_OPTIONS] + [("uncertain-length", o) for 
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(built_fmus) -> Path:
-    return next(iter(built_fmus.values())).parent
+def fmu_dir(own_fmu_dir) -> Path:
+    return own_fmu_dir
 
 
 def _ssd(ssp: Path) -> etree._Element:
