@@ -13,8 +13,11 @@ ecos (github.com/Ecos-platform/ecos, version 0.7) loads the ``.ssp`` itself (com
   connection on, then sets the inputs of *every* component and reads its outputs again. What it hands on is
   what was read right after ``doStep``: on our single-rate export it is a read-after-step engine, like libcosim
   (a direct-feedthrough output acts one base step late). A component that does not step in that base step
-  shows the re-read value next time: on the multi-rate export a feedthrough output of a 9 ms block would change
-  every base step, were our sampled blocks not holding their outputs between their sample instants.
+  hands on the re-read value next time. On the multi-rate export a 9 ms block steps at the start of its
+  interval, to its next sample instant, and then has its inputs set every 1 ms while it stands on that
+  instant: its direct-feedthrough outputs follow them, as FMI allows at an instant, and ecos computes another
+  system there (tool tips 1.04 mm RMS from the one-sample-late reference, G-robust, measured with the blocks'
+  own sample clock). Use the single-rate or the container export with ecos.
 
 Values are read with ``get_real``/``get_integer`` after each macro step, i.e. after ecos' re-read: a
 direct-feedthrough output is recorded with the inputs of that instant (as our master records it), while the
