@@ -55,7 +55,7 @@ MIN_FORCE_FOR_DIRECTION_N = 1e-9
 
 
 class AdaptiveLengthError(RuntimeError):
-    """The adaptive law cannot continue (undefined direction, singular force, d_hat <= 0)."""
+    """The adaptive law cannot continue (undefined force direction, singular force)."""
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -189,8 +189,24 @@ class AdaptiveLengthParameters(Typed):
                                    NON_NEGATIVE)
     force_direction: str = param("per_robot", "force sensing: c_o from each robot's force or from f_2 - f_1",
                                  choices=FORCE_DIRECTIONS)
+    # The parameter projection keeps delta_hat in [1/d_max, 1/d_min], the standard remedy for an adaptive estimate
+    # leaving its physical range (Ioannou & Sun, Robust Adaptive Control, 1996). S2 gives no bounds [A].
+    projection_min_length_m: float = param(0.1, "d_min of the parameter projection, the shortest object length the "
+                                                "estimate may take [A: half S2's smallest initial guess, 0.2 m]",
+                                           POSITIVE)
+    projection_max_length_m: float = param(1.5, "d_max of the parameter projection, the longest object length the "
+                                                "estimate may take [A: about twice S2's largest initial guess, "
+                                                "0.7 m: the span of two arms holding a planar object]", POSITIVE)
+    sample_time_s: float = param(0.009, "sample period T_s of the law: it samples its inputs and updates every T_s "
+                                        "(its own clock, whatever the master's step)", POSITIVE)
 
     def check_consistency(self) -> None:
+        if not self.projection_min_length_m < self.projection_max_length_m:
+            raise FieldError("projection_min_length_m", self.projection_min_length_m, "must be <",
+                             ("projection_max_length_m",))
+        if not self.projection_min_length_m <= self.initial_length_m <= self.projection_max_length_m:
+            raise FieldError("initial_length_m", self.initial_length_m, "lies outside the projection interval",
+                             ("projection_min_length_m", "projection_max_length_m"))
         if self.sensing_mode == "force" and self.squeeze_force_N == 0.0:
             raise FieldError("squeeze_force_N", self.squeeze_force_N, "must be > 0 N with sensing_mode 'force' (force "
                              "sensing needs a squeeze > 0: at zero internal force the force direction, hence the "
@@ -241,6 +257,14 @@ class AdaptiveLengthController:
     integrates ``dphi_hat_i/dt = delta_hat psi - k_eps,i eps_i`` and
     ``ddelta_hat/dt = -gamma (eps_1 + eps_2) psi`` over the sample with ``eps`` and ``psi``
     held (forward Euler: a sampled controller knows the signals only at the samples).
+
+    Parameter projection: the updated ``delta_hat`` is projected onto ``[1/d_max, 1/d_min]``
+    (``projection_min_length_m``, ``projection_max_length_m``), the standard remedy that keeps an adaptive estimate physical when the
+    excitation or the inputs do not (Ioannou & Sun, *Robust Adaptive Control*, 1996, the projection
+    modification; Goodwin & Sin, *Adaptive Filtering, Prediction and Control*, 1984). The interval holds the
+    true delta, so the projection never increases the parameter error |delta_hat - delta| of §7.4's
+    Lyapunov function; inside the interval the law is unchanged. :attr:`projected` says whether the last
+    step was projected. (The reduced model (a), :func:`simulate_reduced_model`, has no projection.)
     """
 
     def __init__(self, parameters: AdaptiveLengthParameters) -> None:
@@ -251,6 +275,9 @@ class AdaptiveLengthController:
         self._force2_N = (0.0, 0.0)
         self._object_angle_rad: float | None = None
         self._cache: tuple[float, ControllerOutputs] | None = None
+        self._delta_bounds = (1.0 / parameters.projection_max_length_m, 1.0 / parameters.projection_min_length_m)
+        #: whether the last :meth:`step` projected delta_hat onto the interval's bound
+        self.projected = False
 
     def set_inputs(self, force1_N: Sequence[float], force2_N: Sequence[float],
                    object_angle_rad: float | None = None) -> None:
@@ -304,9 +331,10 @@ class AdaptiveLengthController:
         t_end = t_s + dt_s
         if not all(math.isfinite(v) for v in new_state):
             raise FloatingPointError(f"adaptive controller: state not finite at t = {t_end:.6f} s: {new_state!r}")
-        if new_state[2] <= 0.0:
-            raise AdaptiveLengthError(f"adaptive controller: delta_hat = {new_state[2]!r} 1/m <= 0 at t = {t_end:.6f} s "
-                                      "(d_hat = 1/delta_hat undefined: the adaptation diverged)")
+        lo, hi = self._delta_bounds
+        projected = min(max(new_state[2], lo), hi)
+        self.projected = projected != new_state[2]
+        new_state[2] = projected
         self._state = new_state
         self._cache = None
 

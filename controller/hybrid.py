@@ -83,11 +83,12 @@ class HybridControllerParams(Typed):
     task: CircleTaskParams = group(CircleTaskParams(), "the task: object, circle, squeeze")
     gravity_m_per_s2: float = gravity_param("gravity acceleration g0 of the nominal model")
     amp_mode: str = amp_mode_param()
-    label: str = param("A465", "name of the robot (its references and messages)")
+    sample_time_s: float = param(0.009, "sample period T_s of the law: it samples its inputs and updates every "
+                                        "T_s (its own clock, whatever the master's step)", POSITIVE)
 
     def kinematic_model(self) -> RobotModel:
         """The arm's model for the task's references (unscaled: only its kinematics are used)."""
-        return robot_model(self.label, self.robot, self.motor, self.gravity_m_per_s2)
+        return robot_model(self.robot.label, self.robot, self.motor, self.gravity_m_per_s2)
 
 
 class ScalarConstraint:
@@ -175,18 +176,18 @@ class ControllerOutput:
 
 
 class HybridController:
-    """Hybrid force/position controller of the robot ``params.label`` (``"A465"`` or ``"A255"``).
+    """Hybrid force/position controller of one robot.
 
     State layout (``get_state``): ``[dF (N s)]``, initially 0.
 
     Args:
         params: gains, law, nominal model (scaled by ``params.law.model_scale``), drive and task.
-        task: the task shared with the other robots' controllers (it holds the robot ``params.label``);
-            built for this robot alone when omitted.
+        task: the task shared with the other robots' controllers; built for this robot alone when omitted.
+        name: the robot's name in ``task`` and in messages (default ``params.robot.label``, ``robot <index>``).
     """
 
-    def __init__(self, params: HybridControllerParams, task: CircleTask | None = None):
-        name = params.label
+    def __init__(self, params: HybridControllerParams, task: CircleTask | None = None, name: str | None = None):
+        name = params.robot.label if name is None else name
         law = params.law
         self.name = name
         self.variant = law.variant

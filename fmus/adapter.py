@@ -54,8 +54,9 @@ class DefaultExperiment:
 class BlockInterface:
     """What an FMU declares beside pythonfmu's variables: every variable's SI unit (Real) and description, the
     inputs each output depends on directly (FMI ModelStructure; empty list = state only), and each bounded
-    parameter's range as ``(min, max)`` (None: unbounded; an open end is given as its bound, the FMU checks
-    the strict rule itself)."""
+    variable's ``(min, max)`` (None: unbounded): a parameter's from its typed range (an open end is given as its
+    bound, the FMU checks the strict rule itself; a choice: 1 to the number of choices), an output's where the
+    physics bounds it for the block's own parameters (:meth:`Adapter.output_bounds`)."""
 
     units: dict[str, str]
     descriptions: dict[str, str]
@@ -90,6 +91,8 @@ class Adapter:
     outputs_table: tuple = ()
     #: the FMU's DefaultExperiment, the block's own
     default_experiment: DefaultExperiment
+    #: FMI variability of the outputs ("discrete": they change only at sample instants, fmus/sampled.py)
+    output_variability = "continuous"
 
     def __init__(self, slave: Any):
         self.slave = slave
@@ -125,6 +128,7 @@ class Adapter:
         for port in cls.input_ports() + cls.output_ports():
             units[port.name], descriptions[port.name] = port.unit, port.description
         ranges = {s.name: (s.minimum, s.maximum) for s in scalars if (s.minimum, s.maximum) != (None, None)}
+        ranges.update(cls.output_bounds(cls.parameters))
         return BlockInterface(units, descriptions, cls.dependencies(), ranges)
 
     # --- to be provided by the block adapters (classmethods: the build reads them without an FMU) ---
@@ -154,6 +158,12 @@ class Adapter:
     def make_block(self, params: Any) -> Any:
         """The block built from its typed parameters (an instance of the type of :attr:`parameters`)."""
         raise NotImplementedError
+
+    @classmethod
+    def output_bounds(cls, params: Any) -> dict[str, tuple[float | None, float | None]]:
+        """``{output: (min, max)}`` the physics bounds for the typed parameters ``params`` (a saturation, a
+        flag, a projection); none by default."""
+        return {}
 
     def compute_outputs(self) -> dict[str, float]:
         raise NotImplementedError
@@ -206,6 +216,7 @@ class Adapter:
             return self._call("fmi2GetReal", lambda: self.outputs()[name])
 
         self.slave.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                                          variability=Fmi2Variability[self.output_variability],
                                           description=port.description, getter=get))
 
     # --- parameters -> the block's typed parameters ----------------------------------------------------
@@ -216,9 +227,23 @@ class Adapter:
             foundation.params.ParameterError: naming the FMI variable and what it must be.
         """
         try:
-            return typed_from_scalars(self.parameters, self.parameter_specs, self.parameter_values)
+            params = typed_from_scalars(self.parameters, self.parameter_specs, self.parameter_values)
         except FieldError as exc:
             raise ParameterError(f"FMU parameter {exc}") from None
+        self._check_output_bounds(params)
+        return params
+
+    def _check_output_bounds(self, params: Any) -> None:
+        """Parameters that would let an output leave the ``min``/``max`` the modelDescription declares (for the
+        block's own parameters) are refused, naming the output: an importer trusts the declared bounds."""
+        declared = self.output_bounds(self.parameters)
+        for name, (low, high) in self.output_bounds(params).items():
+            d_low, d_high = declared[name]
+            wider_below = d_low is not None and (low is None or low < d_low)
+            if wider_below or (d_high is not None and (high is None or high > d_high)):
+                raise ParameterError(f"these FMU parameters let output {name} range over [{low}, {high}], wider than "
+                                     f"the [{d_low}, {d_high}] this FMU's modelDescription declares (for its block's "
+                                     "own parameters)")
 
     # --- lifecycle ------------------------------------------------------------------------------
     def ensure_block(self) -> Any:
@@ -264,20 +289,23 @@ class Adapter:
                 raise ValueError(f"communication step size must be > 0 s, got {step_size!r}")
             self.ensure_block()
             self.step_block(current_time, step_size)
-            self.step_count += 1
-            # On a uniform grid the time is t0 + n h from the step counter (no accumulated rounding), so
-            # outputs are evaluated at exactly the time the master's grid names.
-            if self._grid_step_s is None:
-                self._grid_step_s = step_size
-            if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
-                self.time_s = self._grid_time(self.step_count)
-            else:
-                self._grid_step_s = float("nan")
-                self.time_s = current_time + step_size
+            self._advance_time(current_time, step_size)
             self._outputs = None
             return True
 
         return self._call("fmi2DoStep", step, t=current_time)
+
+    def _advance_time(self, current_time: float, step_size: float) -> None:
+        """Count the step and set ``time_s`` to its end: on a uniform grid ``t0 + n h`` from the step counter
+        (no accumulated rounding), so outputs are evaluated at exactly the time the master's grid names."""
+        self.step_count += 1
+        if self._grid_step_s is None:
+            self._grid_step_s = step_size
+        if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
+            self.time_s = self._grid_time(self.step_count)
+        else:
+            self._grid_step_s = float("nan")
+            self.time_s = current_time + step_size
 
     # --- Real access by value reference (the exchange hot path) ----------------------------------
     _PARAMETER, _INPUT, _OUTPUT = 0, 1, 2

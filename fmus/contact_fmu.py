@@ -37,6 +37,10 @@ class ContactAdapter(Adapter):
         deps.update({p.name: [] for p in cls.output_ports() if p.name.startswith("obj_")})
         return deps
 
+    @classmethod
+    def output_bounds(cls, params: ObjectContactParams) -> dict[str, tuple[float | None, float | None]]:
+        return {sig.contact_port(i, "slip"): (0.0, 1.0) for i in (1, 2)}  # flags
+
     def make_block(self, params: ObjectContactParams) -> ObjectContact:
         return ObjectContact.of(params)
 

@@ -1,9 +1,9 @@
 """FMU adapter of one robot's decentralized hybrid force/position controller (controller.hybrid).
 
-Sample-at-start semantics: the outputs at t_k are computed from the inputs at t_k (direct feedthrough
-from the encoder, the force sensor and the observer outputs) and held by the plant over the step; the
-step commits the force-error integral. ``law.variant`` selects the baseline law (5.6) or the proposed
-tanh law (5.7).
+Sampled every ``sample_time_s`` whatever the master's step (fmus/sampled.py): the outputs at a sample instant
+t_k are computed from the inputs at t_k (direct feedthrough from the encoder, the force sensor and the
+observer outputs) and held until the next instant; the update at t_k commits the force-error integral.
+``law.variant`` selects the baseline law (5.6) or the proposed tanh law (5.7).
 """
 from __future__ import annotations
 
@@ -13,16 +13,17 @@ from controller.hybrid import HybridController, HybridControllerParams
 from foundation.signals import circle as sig, named, names
 from plant.robot import MID_RANGE_POSE_RAD
 
-from .adapter import Adapter, DefaultExperiment, output_values
+from .adapter import DefaultExperiment, output_values
+from .sampled import SampledAdapter
 
 _STATE_INPUTS = names(sig.CONTROLLER_INPUTS)   # every output of the law depends on all of them
 
 
-class ControllerAdapter(Adapter):
+class ControllerAdapter(SampledAdapter):
     description = "Hybrid force/position controller of one arm (orthogonalization, observer-based; baseline or tanh)"
     parameters, inputs_table, outputs_table = HybridControllerParams(), sig.CONTROLLER_INPUTS, sig.CONTROLLER_OUTPUTS
-    #: runs at its sample (spec: 9 ms)
-    default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=13.005)
+    #: exchanged at its sample (spec: 9 ms)
+    default_experiment = DefaultExperiment(step_size_s=HybridControllerParams().sample_time_s, stop_time_s=13.005)
 
     def input_starts(self) -> dict[str, float]:
         # at rest in the blocks' common default pose, squeezing with lambda_d: outputs evaluated before the
@@ -37,6 +38,13 @@ class ControllerAdapter(Adapter):
         # the references depend on time only, the force integral on the state only
         deps.update({n: [] for n in sig.axes("xd") + ["lambda_d", "dF"]})
         return deps
+
+    @classmethod
+    def output_bounds(cls, params: HybridControllerParams) -> dict[str, tuple[float | None, float | None]]:
+        u_max = params.motor.command_max_V  # the amplifier command's range (spec §2.1)
+        bounds: dict[str, tuple[float | None, float | None]] = {n: (-u_max, u_max) for n in sig.joints("u")}
+        bounds.update({n: (0.0, 1.0) for n in sig.joints("usat")})  # flags
+        return bounds
 
     def make_block(self, params: HybridControllerParams) -> HybridController:
         return HybridController(params)

@@ -11,9 +11,12 @@ v^r and dphi_hat); it can only be broken by feeding psi and delta_hat back one s
 controller evaluates eps_1, eps_2, psi, f and both v_i^r from the same inputs at t_k, as the
 prototype and the in-process reference do (§8.4 "Default").
 
-Sample-at-start semantics: the outputs at t_k come from the state (phi_hat_1, phi_hat_2, delta_hat)
-and the inputs at t_k and are held by the plant over the step; ``fmi2DoStep`` integrates the state
-over the step with eps and psi held (forward Euler, the sampled controller's own update).
+Sampled every ``sample_time_s`` whatever the master's step (fmus/sampled.py): the outputs at a sample
+instant t_k come from the state (phi_hat_1, phi_hat_2, delta_hat) and the inputs at t_k and are held
+until the next instant; the update at t_k integrates the state over the sample with eps and psi held
+(forward Euler, the sampled controller's own update). The parameter projection keeps the estimate in
+``[projection_min_length_m, projection_max_length_m]`` (declared as the outputs' min/max); EH_Ctrl logs a
+warning each time it starts to act.
 
 Ports (world frame W; robot i = 1, 2):
 
@@ -40,7 +43,10 @@ from foundation.signals import named, uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 from plant.planar_object import squeeze_equilibrium_forces_N
 
+from pythonfmu.enums import Fmi2Status
+
 from .adapter import Seed002Adapter, output_values
+from .sampled import SampledAdapter
 
 FORCE_INPUTS = [f(i, a) for i in ROBOTS for a in AXES]
 SENSING_INPUTS = ["eh_phio"] + FORCE_INPUTS
@@ -65,7 +71,7 @@ class _Outputs(dict):
         return super().__getitem__(name)
 
 
-class EhCtrlAdapter(Seed002Adapter):
+class EhCtrlAdapter(SampledAdapter, Seed002Adapter):
     description = ("EH_Ctrl: Erhart-Hirche force/velocity laws of both robots with the central adaptive "
                    "estimation of delta = 1/d (merged: psi needs both angular errors)")
     parameters, inputs_table, outputs_table = AdaptiveLengthParameters(), sig.CTRL_INPUTS, sig.CTRL_OUTPUTS
@@ -84,6 +90,11 @@ class EhCtrlAdapter(Seed002Adapter):
         deps.update({"eh_psi": SENSING_INPUTS, "eh_fint_model": SENSING_INPUTS})
         deps.update({n: [] for n in _STATE_OUTPUTS})
         return deps
+
+    @classmethod
+    def output_bounds(cls, params: AdaptiveLengthParameters) -> dict[str, tuple[float | None, float | None]]:
+        lo, hi = params.projection_min_length_m, params.projection_max_length_m  # the projection's interval
+        return {"eh_dhat": (lo, hi), "eh_delta_hat": (1.0 / hi, 1.0 / lo)}
 
     def make_block(self, params: AdaptiveLengthParameters) -> AdaptiveLengthController:
         return AdaptiveLengthController(params)
@@ -108,4 +119,12 @@ class EhCtrlAdapter(Seed002Adapter):
 
     def step_block(self, t: float, h: float) -> None:
         self._set_inputs()
+        was_projected = self.block.projected
         self.block.step(t, h)
+        if self.block.projected and not was_projected:  # once per episode: the estimate reached a bound
+            p = self.block.parameters
+            self.slave.log(f"EH_Ctrl at t = {t + h:.6g} s: the length estimate was driven out of "
+                           f"[{p.projection_min_length_m:g}, {p.projection_max_length_m:g}] m (parameters "
+                           "projection_min_length_m, projection_max_length_m); projected onto the bound, d_hat = "
+                           f"{1.0 / float(self.block.get_state()[2]):.6g} m, until the adaptation turns back",
+                           Fmi2Status.warning)

@@ -1,8 +1,9 @@
-"""FMU adapter of one robot's velocity observer (observer.velocity), sampled at the communication step.
+"""FMU adapter of one robot's velocity observer (observer.velocity), sampled every ``sample_time_s``.
 
-Outputs at t_k come from the observer state and the encoder input q_k: q_hat is state only, while
-q_hat_dot and q_o_dot depend directly on q. The update over [t_k, t_k + h] holds the innovation and the
-nominal acceleration input (exact zero-order hold, spec §5.8 step 7).
+Whatever the master's step (fmus/sampled.py), outputs at a sample instant t_k come from the observer state
+and the encoder input q_k: q_hat is state only, while q_hat_dot and q_o_dot depend directly on q; they are
+held until the next instant. The update over [t_k, t_k + T_s] holds the innovation and the nominal
+acceleration input (exact zero-order hold for the sample period it is discretized for, spec §5.8 step 7).
 """
 from __future__ import annotations
 
@@ -11,10 +12,11 @@ import numpy as np
 from foundation.signals import circle as sig, named
 from observer.velocity import ObserverParams, VelocityObserver
 
-from .adapter import Adapter, DefaultExperiment, output_values
+from .adapter import DefaultExperiment, output_values
+from .sampled import SampledAdapter
 
 
-class ObserverAdapter(Adapter):
+class ObserverAdapter(SampledAdapter):
     description = "Velocity observer of one arm (no tachometers): joint-velocity estimate from the encoders"
     parameters, inputs_table, outputs_table = ObserverParams(), sig.OBSERVER_INPUTS, sig.OBSERVER_OUTPUTS
     #: runs at the sample time it is discretized for
@@ -41,8 +43,5 @@ class ObserverAdapter(Adapter):
         return output_values(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
 
     def step_block(self, t: float, h: float) -> None:
-        observer = self.block
-        if abs(h - observer.step_size_s) > 1e-12:
-            raise ValueError(f"the observer is discretized for the sample time {observer.step_size_s} s "
-                             f"(parameter sample_time_s); the master called doStep with {h:.12g} s")
-        observer.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))
+        # one sample: the ZOH matrices are those of sample_time_s, the period the sample clock counts
+        self.block.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))

@@ -2,7 +2,8 @@
 
 One FMU serves both robots: its parameters are the arm's typed parameters (:class:`plant.arm.ArmPlantParams`,
 start values the A465's) and a scenario binds each instance's values (the circle's SSP: the A465's to one,
-the A255's to the other). All outputs depend on the state only (no direct feedthrough).
+the A255's to the other). It names its robot in messages from ``robot.index`` (``robot 2``; no String
+parameter, which some SSP engines refuse). All outputs depend on the state only (no direct feedthrough).
 """
 from __future__ import annotations
 

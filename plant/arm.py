@@ -33,11 +33,10 @@ class ArmPlantParams(Typed):
     amp_mode: str = amp_mode_param()
     q_start_rad: tuple[float, float, float] = param(MID_RANGE_POSE_RAD, "initial joint angles q(0), at rest, "
                                                     "currents balancing gravity")
-    label: str = param("A465", "name of the robot in this block's messages")
 
     def rigid_body_params(self) -> RigidBodyParams:
         """What the Pinocchio model of this arm is built from (rotor inertias from its motors)."""
-        return RigidBodyParams.of(self.label, self.robot, self.motor, self.gravity_m_per_s2)
+        return RigidBodyParams.of(self.robot.label, self.robot, self.motor, self.gravity_m_per_s2)
 
     def rigid_body_model(self) -> RobotModel:
         """The Pinocchio model of this arm."""
@@ -155,7 +154,7 @@ class ArmPlant:
     ``params.q_start_rad`` with the currents balancing gravity (spec §3.6)."""
 
     def __init__(self, params: ArmPlantParams):
-        self.name = params.label
+        self.name = params.robot.label
         self.dynamics = ArmDynamics.of(params)
         self.encoder = Encoder.of(params.encoder, params.motor.gear_ratio)
         self.internal_step_s = params.internal_step_s

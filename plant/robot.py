@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Typed, param
+from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Range, Typed, param
 
 if TYPE_CHECKING:
     from .motor import MotorParams
@@ -40,6 +40,7 @@ MID_RANGE_POSE_RAD = (0.0, math.pi / 4, -math.pi / 2)
 class RobotParams(Typed):
     """Geometry, masses and friction of one arm (joints 1-3), SI units; defaults: the CRS A465 (spec §1)."""
 
+    index: int = param(1, "the arm's number in its cell; messages name the arm 'robot <index>'", Range(1.0))
     base_position_m: tuple[float, float, float] = param(VECTOR3, "arm base position in the world frame")
     base_yaw_rad: float = param(0.0, "arm base yaw about world z")
     d1_m: float = param(0.3302, "floor to shoulder height", POSITIVE)
@@ -63,6 +64,11 @@ class RobotParams(Typed):
                                                       "lower joint limits")
     joint_max_rad: tuple[float, float, float] = param((3.0543261909900767, 3.141592653589793, 0.3490658503988659),
                                                       "upper joint limits")
+
+    @property
+    def label(self) -> str:
+        """How messages name this arm: ``robot <index>`` (a block knows no scenario's robot names)."""
+        return f"robot {self.index}"
 
     def check_consistency(self) -> None:
         for j, (low, high) in enumerate(zip(self.joint_min_rad, self.joint_max_rad)):

@@ -43,6 +43,19 @@ def built_fmus(tmp_path_factory):
     return paths
 
 
+@pytest.fixture(scope="module")
+def own_fmu_dir(built_fmus, tmp_path_factory):
+    """A copy of the session's FMUs for a module that writes more FMUs beside them (a container export writes
+    ``CoopfmuMechanics.fmu`` into its FMU folder), so the session's folder holds only what ``coopfmu build``
+    wrote."""
+    import shutil
+
+    folder = tmp_path_factory.mktemp("own_fmus")
+    for path in built_fmus.values():
+        shutil.copy2(path, folder / path.name)
+    return folder
+
+
 @pytest.fixture(scope="session")
 def c_fmus(tmp_path_factory):
     """The C test FMUs (``master_test_support.build_c_fmus``), compiled once per session.
@@ -79,3 +92,18 @@ def circle_reference():
         return cache[key]
 
     return run
+
+
+OMSIMULATOR_TARBALL = "tools/omsimulator/omsimulator-linux64.tar.xz"
+
+
+@pytest.fixture(scope="session")
+def omsimulator():
+    """The OMSimulator executable of ``tools/omsimulator/omsimulator-linux64.tar.xz``, unpacked once into the
+    cache (``coopfmu.omsimulator_run.unpack_omsimulator``). A test that needs it fails, never skips, when the
+    tarball is missing or the program does not run here."""
+    from pathlib import Path
+
+    from coopfmu.omsimulator_run import unpack_omsimulator
+
+    return unpack_omsimulator(Path(__file__).resolve().parent.parent / OMSIMULATOR_TARBALL)

@@ -272,12 +272,12 @@ def simulate_against_wall(variant: str, name: str, duration_s: float, start: str
     plant = params.robot(name).plant.rigid_body_model()
     motors = Motors(params.robot(name).plant.motor, "C")
     k_n = params["object"]["normal_stiffness_N_per_m"]
-    face_point, n = ctrl.task.face(name)
+    face_point, n = ctrl.task.face(ctrl.name)   # its own task names the robot as the block does
     h = params["cell"]["sample_time_s"]
     substeps = int(round(h / WALL_SIM_STEP_S))
     h_int = h / substeps
 
-    x0 = ctrl.task.robot_reference(name, 0.0).x_d
+    x0 = ctrl.task.robot_reference(ctrl.name, 0.0).x_d
     if start == "touch":
         x0 = x0 + n * ctrl.task.penetration_desired_m
     q0 = plant.ik(x0)

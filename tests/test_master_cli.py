@@ -39,8 +39,6 @@ LONG_FUNCTION_EXEMPTIONS = {
                                         "options are being checked and changed concurrently (issue 17 item 8)",
     ("coopfmu/campaign/execute.py", "execute"): "the campaign loop; --resume is being reworked concurrently "
                                                 "(issue 17 item 7)",
-    ("coopfmu/libcosim_run.py", "simulate"): "the libcosim runner; its results writer is being replaced by the "
-                                             "master's concurrently (issue 18 item 3)",
 }
 
 

@@ -83,8 +83,9 @@ def test_export_ssp_binds_the_scenario_typed_values(project):
         (arm,) = spec.components
         bound = {p.name: p.value for p in arm.parameters}
         assert [bound[f"q_start_rad[{j}]"] for j in (1, 2, 3)] == [0.0, 1.2, -1.4]      # the file's values
-        assert bound["internal_step_s"] == 0.0005 and arm.step_size == 0.002
-        assert bound["motor.gear_ratio"] == 100.0 and bound["label"] == "A465"          # the block's own defaults
+        # the arm at the system's base step: no step hint of its own (master/README.md)
+        assert bound["internal_step_s"] == 0.0005 and arm.step_size is None and spec.step_size == 0.002
+        assert bound["motor.gear_ratio"] == 100.0 and bound["robot.index"] == 1         # the block's own defaults
     finally:
         spec.cleanup()
 

@@ -221,7 +221,7 @@ def test_controllers_compute_the_matrix_form_of_the_law(overrides):
     for robot in ROBOTS:
         ctrl = HybridController(params.robot(robot).controller)
         for t in rng.uniform(0.0, params["cell"]["stop_time_s"], 25):
-            ref = ctrl.task.robot_reference(robot, t)
+            ref = ctrl.task.robot_reference(ctrl.name, t)
             q = ref.q_d + 0.01 * rng.normal(size=3)
             args = (q, 10.0 + 2.0 * rng.normal(), q + 1e-3 * rng.normal(size=3),
                     ref.qd_dot + 0.05 * rng.normal(size=3), ref.qd_dot + 0.05 * rng.normal(size=3))
@@ -302,7 +302,8 @@ def energy_balance_mismatch(internal_step_s: float, duration_s: float) -> tuple[
         for k, (q_meas, qrdd, lam_meas) in enumerate(sim._pending_updates):
             sim.observers[k].update(q_meas, qrdd)
             sim.controllers[k].update(h, lam_meas)
-        f = sim._rhs([arm.motors.held_input(commands[k]) for k, arm in enumerate(arms)])
+        # each robot's (first, later) command of the sample: the same one when feedthrough is resolved
+        f = sim._rhs([arm.motors.held_input(commands[k][0]) for k, arm in enumerate(arms)])
 
         def augmented(tt, yy):
             p, _ = power(yy[:-2])

@@ -42,6 +42,11 @@ def arm(request, params):
     return name, params.robot(name).plant.rigid_body_model(), ClosedFormArm(params, name)
 
 
+def params_index(name: str) -> int:
+    """The index the circle file gives robot ``name`` (its plant block names it ``robot <index>``)."""
+    return load_circle().robot(name).index
+
+
 def random_configurations(model: RobotModel, count: int, seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     lo, hi = model.params.joint_min_rad, model.params.joint_max_rad
@@ -145,7 +150,7 @@ def test_ik_rejects_points_out_of_reach(arm):
     too_far = shoulder + np.array([0.0, 1.0, 0.0]) * (p.a2_m + p.a3_m) * 1.01
     too_close = shoulder + np.array([0.0, 0.0, 1.0]) * abs(p.a2_m - p.a3_m) * 0.99
     for x in (too_far, too_close):
-        with pytest.raises(InverseKinematicsError, match=name):
+        with pytest.raises(InverseKinematicsError, match=f"robot {params_index(name)}"):  # the block's name for it
             model.ik(x)
 
 
@@ -153,7 +158,7 @@ def test_ik_rejects_joint_limit_violation(arm):
     name, model, _ = arm
     # Upper arm pointing below the horizontal (q2 < 0) is reachable geometrically but outside the limits.
     q = np.array([0.0, -0.3, -1.0])
-    with pytest.raises(InverseKinematicsError, match=rf"{name}.*q2.*joint limits"):
+    with pytest.raises(InverseKinematicsError, match=rf"robot {params_index(name)}: .*q2.*joint limits"):
         model.ik(model.fk(q))
 
 

@@ -9,7 +9,19 @@ from typing import Any, Callable, Iterable, Iterator, Mapping
 import numpy as np
 
 from foundation import params as P
+from foundation.typed import param
 from foundation.values import is_finite_number
+
+#: ``cosimulation.rate``: each component at its own step (osp:StepSizeHint), or every component at the system's
+#: base step (single-rate: for engines that give every component one step, e.g. OMSimulator)
+RATES = ("multi", "uniform")
+
+
+def rate_param() -> str:
+    """The one declaration of a run's ``rate`` (:data:`RATES`); the sampled blocks keep their own clock either
+    way (fmus/sampled.py)."""
+    return param("multi", "multi: each component at its own step; uniform: every component at the base step "
+                          "(engines that give every component one step)", choices=RATES)
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,9 +22,11 @@ NAME = "circle"
 
 def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """What every summary of a run carries, also a failed one's: the scenario, the kind of run and its
-    variant (controller, gains, feedthrough; a co-simulation also its plant-contact step and mechanics)."""
+    variant (controller, gains, feedthrough, rate; a co-simulation also its plant-contact step and mechanics).
+    The rate changes the reference only with delayed feedthrough (:func:`.reference.read_delay_s`)."""
     keys = {"scenario": NAME, "kind": kind, "controller": params["controller"]["variant"],
-            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"]}
+            "gains": params["controller"]["gains"], "feedthrough": params["cosimulation"]["feedthrough"],
+            "rate": params["cosimulation"]["rate"]}
     if kind == "co-simulation":
         keys["plant_contact_step_s"] = float(params["cosimulation"]["plant_contact_step_s"])
         keys["mechanics"] = params["cosimulation"]["mechanics"]
@@ -98,8 +100,19 @@ def robot_series(params: "CircleParameters", series: Mapping[str, np.ndarray], r
         slip=series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(index, "slip"))])
 
 
+def at_samples(params: "CircleParameters", series: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The rows of ``series`` at the controllers' sample instants ``k * sample_time_s`` (all of them for a run
+    recorded every sample; every ninth for the single-rate system, recorded every 1 ms base step)."""
+    t = series["time"]
+    h = params.run.sample_time_s
+    on_grid = np.abs(t / h - np.round(t / h)) <= 1e-9 * np.maximum(1.0, np.abs(t / h))
+    return dict(series) if on_grid.all() else {name: values[on_grid] for name, values in series.items()}
+
+
 def circle_summary(params: "CircleParameters", series: Mapping[str, np.ndarray]) -> dict[str, Any]:
-    """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot."""
+    """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot, over the
+    controllers' sample instants (spec §6 counts samples)."""
+    series = at_samples(params, series)
     robots: dict[str, Any] = {}
     for r in params.robot_names:
         s = robot_series(params, series, r)

@@ -33,7 +33,7 @@ from plant.motor import MotorParams
 from plant.robot import InverseKinematicsError, RobotModel, RobotParams, robot_model
 from plant.sensors import EncoderParams, ForceSensorParams
 
-from ..base import ScenarioParameters
+from ..base import ScenarioParameters, rate_param
 
 #: ``cosimulation.mechanics``: plants and contact as three FMUs, or inside one fmucontainer FMU
 MECHANICS = ("separate", "container")
@@ -53,6 +53,7 @@ class CircleRun(Typed):
                                         "delay: outputs only after doStep", choices=FEEDTHROUGH)
     mechanics: str = param("separate", "separate: plants and contact as three FMUs; container: one fmucontainer "
                                        "FMU", choices=MECHANICS)
+    rate: str = rate_param()
     algorithm: str = param("jacobi", "the master's algorithm for this system", choices=ALGORITHMS)
 
 
@@ -145,7 +146,7 @@ def build_circle_parameters(values: dict[str, Any], source: str) -> CircleParame
     plant_common = reader.take(ArmPlantParams, None, keys={
         "gravity_m_per_s2": "cell.gravity_m_per_s2", "internal_step_s": "simulation.internal_step_s",
         "amp_mode": "simulation.amp_mode"}, given={f: getattr(ArmPlantParams(), f) for f in (
-            "robot", "motor", "encoder", "q_start_rad", "label")})
+            "robot", "motor", "encoder", "q_start_rad")})
     robots, models, sensors = [], {}, {}
     for name in _robot_names(reader):
         index = reader.value(f"robots.{name}.index")
@@ -155,11 +156,11 @@ def build_circle_parameters(values: dict[str, Any], source: str) -> CircleParame
         robots.append(CircleRobot(
             name, index,
             plant=dataclasses.replace(plant_common, robot=parts["robot"], motor=parts["motor"],
-                                      encoder=parts["encoder"], q_start_rad=q0, label=name),
+                                      encoder=parts["encoder"], q_start_rad=q0),
             observer=dataclasses.replace(parts["observer"], qhat_start_rad=q0),
             controller=HybridControllerParams(robot=parts["robot"], motor=parts["motor"], gains=parts["gains"],
                                               law=law, task=task, gravity_m_per_s2=plant_common.gravity_m_per_s2,
-                                              amp_mode=plant_common.amp_mode, label=name)))
+                                              amp_mode=plant_common.amp_mode, sample_time_s=run.sample_time_s)))
     object_contact = ObjectContactParams(object=contact, internal_step_s=plant_common.internal_step_s,
                                          extrapolate_inputs=True, sensor1=sensors[1], sensor2=sensors[2])
     reader.value("controller.gains")  # the gain set: applied by the loader ([presets."controller.gains"])

@@ -42,7 +42,7 @@ class UncertainLengthScenario(Scenario):
     name = NAME
     parameter_file = "uncertain_length"
     options = {"initial-length": "task.initial_length_m", "sensing": "sensing.mode",
-               "feedthrough": "cosimulation.feedthrough"}
+               "feedthrough": "cosimulation.feedthrough", "rate": "cosimulation.rate"}
     fmu_models = ("EH_Plant", "EH_Object", "EH_Ctrl")
     ssp_file = "uncertain_length.ssp"
     comparison = COMPARISON
@@ -54,7 +54,8 @@ class UncertainLengthScenario(Scenario):
         from controller.adaptive_length import AdaptiveLengthParameters
         from foundation.typed import choices_of
         fields = {"sensing.mode": (AdaptiveLengthParameters, "sensing_mode"),
-                  "cosimulation.feedthrough": (UncertainLengthRun, "feedthrough")}
+                  "cosimulation.feedthrough": (UncertainLengthRun, "feedthrough"),
+                  "cosimulation.rate": (UncertainLengthRun, "rate")}
         return choices_of(*fields[key]) if key in fields else None
 
     def stop_time_s(self, params: UncertainLengthParameters, stop_time_s: float | None = None) -> float:

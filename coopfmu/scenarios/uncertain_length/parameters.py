@@ -8,8 +8,9 @@ key); a key that feeds nothing is refused. What the file's sections become:
   the inertia by ``object.inertia_rule``: a slender rod ``m d^2 / 12`` or ``object.inertia_kg_m2``);
 * ``effectors`` -> :class:`plant.velocity_effector.VelocityEffectorParams`, started at the grasp points moved
   inwards by ``F_sq / k_g`` (the springs then carry the squeeze at t0: the run starts grasped, §10 item 4);
-* ``controller.gains``, ``task``, ``sensing`` -> :class:`controller.adaptive_length.AdaptiveLengthParameters`
-  (``F_sq`` is ``sensing.<mode>.squeeze_force_N`` of the chosen mode);
+* ``controller.gains``, ``controller.projection``, ``task``, ``sensing`` ->
+  :class:`controller.adaptive_length.AdaptiveLengthParameters` (``F_sq`` is ``sensing.<mode>.squeeze_force_N``
+  of the chosen mode);
 * ``simulation``, ``cosimulation`` -> :class:`UncertainLengthRun`, how the system runs.
 """
 from __future__ import annotations
@@ -24,7 +25,7 @@ from master import ALGORITHMS, FEEDTHROUGH
 from plant.planar_object import PlanarObjectParameters, initial_effector_positions_m, slender_rod_inertia_kg_m2
 from plant.velocity_effector import VelocityEffectorParams
 
-from ..base import ScenarioParameters
+from ..base import ScenarioParameters, rate_param
 
 #: ``object.inertia_rule``: I_o of a uniform slender rod of the true length, or ``object.inertia_kg_m2``
 INERTIA_RULES = ("slender_rod", "explicit")
@@ -39,6 +40,7 @@ class UncertainLengthRun(Typed):
     stop_time_s: float = param(120.006, "end of a run (a whole number of steps from t0)", POSITIVE)
     feedthrough: str = param("resolve", "resolve: direct feedthrough re-evaluated at each communication point; "
                                         "delay: outputs only after doStep", choices=FEEDTHROUGH)
+    rate: str = rate_param()
     algorithm: str = param("jacobi", "the master's algorithm for this system", choices=ALGORITHMS)
 
 
@@ -69,7 +71,9 @@ class UncertainLengthParameters(ScenarioParameters):
 _CONTROLLER_KEYS = {
     "k_p_m_per_N_s": "controller.gains.k_p_m_per_N_s", "k_eps_per_s": "controller.gains.k_eps_per_s",
     "gamma_per_rad_m2": "controller.gains.gamma_per_rad_m2", "sensing_mode": "sensing.mode",
-    "force_direction": "sensing.force.direction"}
+    "force_direction": "sensing.force.direction",
+    "projection_min_length_m": "controller.projection.min_length_m",
+    "projection_max_length_m": "controller.projection.max_length_m", "sample_time_s": "simulation.sample_time_s"}
 
 
 def _planar_object(reader: ParameterReader) -> PlanarObjectParameters:
@@ -90,6 +94,7 @@ def build_uncertain_length_parameters(values: dict[str, Any], source: str) -> Un
     """
     reader = ParameterReader(values, source)
     run = reader.take(UncertainLengthRun, "simulation", keys={"feedthrough": "cosimulation.feedthrough",
+                                                              "rate": "cosimulation.rate",
                                                               "algorithm": "cosimulation.algorithm"})
     obj = _planar_object(reader)
     mode = reader.checked(AdaptiveLengthParameters, "sensing_mode", "sensing.mode")
