@@ -1,8 +1,9 @@
 """Build every coopfmu block as an FMI 2.0 co-simulation FMU with pythonfmu (``coopfmu build``).
 
 Each FMU carries the part of our packages its block runs (``resources/coopfmu_<hash>/``: the modules its
-adapter imports, directly or through our other modules, :mod:`fmus.shipping`; no parameter file) under a **project-unique module name** that includes a hash of the sources, and its
-FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share one interpreter and
+adapter imports, directly or through our other modules, :mod:`fmus.shipping`; no parameter file, a block
+reads none) under a **project-unique module name** that includes a hash of the sources, and its FMU script
+is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share one interpreter and
 one ``sys.modules``, so two FMUs built from different sources can then never pick up each other's code, nor
 the host's installed ``plant``/``controller`` packages; FMUs built from the same sources share the
 (identical) modules, each FMU's folder coming first on the packages' paths for the modules it ships, and

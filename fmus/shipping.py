@@ -1,10 +1,10 @@
-"""What an FMU ships: the modules of ours its block imports, directly or through our other modules, and the
-parameter file it reads; and the third-party modules those import (what its host Python needs).
+"""What an FMU ships: the modules of ours its block imports, directly or through our other modules; and the
+third-party modules those import (what its host Python needs).
 
 Found by reading the sources (``ast``), never by importing them: ``from plant.arm import ArmPlant`` in a
 shipped module ships ``plant/arm.py`` with the package ``__init__.py`` files above it. Nothing else goes in:
 not the build tooling (``fmus/build.py``, the native loader's C source and its builder), not the C observer,
-not the other scenario's parameter file.
+no parameter file (a block's FMU declares its own typed parameters and reads none).
 """
 from __future__ import annotations
 
@@ -57,12 +57,11 @@ def import_closure(root: Path, entry_modules: Iterable[str], own_packages: Itera
     return seen, third_party
 
 
-def shipped_files(root: Path, entry_modules: Iterable[str], own_packages: Iterable[str],
-                  data_files: Iterable[Path] = ()) -> list[Path]:
-    """The source files of :func:`import_closure`'s modules, every package ``__init__.py`` above them, and
-    ``data_files``; sorted, under ``root``."""
+def shipped_files(root: Path, entry_modules: Iterable[str], own_packages: Iterable[str]) -> list[Path]:
+    """The source files of :func:`import_closure`'s modules and every package ``__init__.py`` above them;
+    sorted, under ``root``."""
     modules, _ = import_closure(root, entry_modules, own_packages)
-    files: set[Path] = set(Path(p) for p in data_files)
+    files: set[Path] = set()
     for module in modules:
         parts = module.split(".")
         for depth in range(1, len(parts)):  # the packages above it
