@@ -259,12 +259,13 @@ class AdaptiveLengthController:
     held (forward Euler: a sampled controller knows the signals only at the samples).
 
     Parameter projection: the updated ``delta_hat`` is projected onto ``[1/d_max, 1/d_min]``
-    (``projection_min_length_m``, ``projection_max_length_m``), the standard remedy that keeps an adaptive estimate physical when the
-    excitation or the inputs do not (Ioannou & Sun, *Robust Adaptive Control*, 1996, the projection
-    modification; Goodwin & Sin, *Adaptive Filtering, Prediction and Control*, 1984). The interval holds the
-    true delta, so the projection never increases the parameter error |delta_hat - delta| of §7.4's
-    Lyapunov function; inside the interval the law is unchanged. :attr:`projected` says whether the last
-    step was projected. (The reduced model (a), :func:`simulate_reduced_model`, has no projection.)
+    (``projection_min_length_m``, ``projection_max_length_m``), the standard remedy that keeps an adaptive
+    estimate physical when the excitation or the inputs do not (Ioannou & Sun, *Robust Adaptive Control*,
+    1996, the projection modification; Goodwin & Sin, *Adaptive Filtering, Prediction and Control*, 1984).
+    The interval holds the true delta, so the projection never increases the parameter error
+    |delta_hat - delta| of §7.4's Lyapunov function; inside the interval the law is unchanged.
+    :attr:`projected` says whether the last step was projected. (The reduced model (a),
+    :func:`simulate_reduced_model`, has no projection.)
     """
 
     def __init__(self, parameters: AdaptiveLengthParameters) -> None:

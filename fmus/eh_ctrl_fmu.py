@@ -38,12 +38,12 @@ from __future__ import annotations
 
 import math
 
+from pythonfmu.enums import Fmi2Status
+
 from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters
 from foundation.signals import named, uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 from plant.planar_object import squeeze_equilibrium_forces_N
-
-from pythonfmu.enums import Fmi2Status
 
 from .adapter import Seed002Adapter, output_values
 from .sampled import SampledAdapter
