@@ -29,7 +29,7 @@ Ports (world frame W; robot i = 1, 2):
 
 Direct feedthrough, as it really is: ``eh_vr{i}_*`` depends on ``eh_f{i}_*`` (its own force
 feedback; phi_hat_i and d_hat are state); ``eh_eps{i}``, ``eh_psi`` and ``eh_fint_model`` depend on
-the sensing inputs. Which ones those are depends on the String parameter ``sensing_mode`` (oracle:
+the sensing inputs. Which ones those are depends on the choice parameter ``sensing_mode`` (oracle:
 ``eh_phio``; force: the forces), and FMI 2.0 has no parameter-dependent ModelStructure, so the union
 (``eh_phio`` and all four forces) is declared. ``eh_phihat{i}``, ``eh_delta_hat``, ``eh_dhat`` and
 ``eh_rate_d`` depend on no input.
