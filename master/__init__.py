@@ -9,7 +9,9 @@ Public API::
     result.summary["status"], result["plant.q1"]
 
 * :func:`run_system` -- check, initialize and co-simulate (``master.run``, the execution;
-  the algorithm is ``master.algorithm``, observers ``master.observers``, results ``master.results``)
+  the algorithms are ``master.algorithm`` (:class:`Algorithm`, :func:`make_algorithm`), the observers
+  ``master.observers`` (:class:`Observer`: ``run_system(..., observers=[...])``), the output folder
+  ``master.run_folder`` (:class:`RunFolder`), results ``master.results`` (:class:`ResultsWriter`))
 * :func:`inspect` -- describe an FMU or SSP system (``master.inspect``)
 * :func:`read_ssp` / :func:`write_ssp` and the spec classes (``master.ssp``)
 * :func:`load_system` -- only the checks before time zero (``master.system``)
@@ -17,9 +19,14 @@ Public API::
   :class:`StepDiscarded`, :class:`FmuTerminated`, :class:`RunInterrupted` (``master.errors``)
 """
 
-from .errors import FmuLogMessage, FmuTerminated, MasterError, Problem, RunInterrupted, StepDiscarded, SystemCheckError
+from .algorithm import Algorithm, make_algorithm
+from .errors import (FmuLogMessage, FmuTerminated, MasterError, Problem, ResultsWriteError, RunInterrupted,
+                     StepDiscarded, SystemCheckError)
 from .inspect import format_inspect, inspect
+from .observers import ObservedRun, Observer
+from .results import ResultsWriter
 from .run import ALGORITHMS, FEEDTHROUGH, RunResult, delay_table, run_system
+from .run_folder import OutputFolderError, RunFolder
 from .ssp import (
     ComponentSpec,
     ConnectionSpec,
@@ -34,6 +41,14 @@ from .system import System, load_system
 __all__ = [
     "run_system",
     "RunResult",
+    "Observer",
+    "ObservedRun",
+    "Algorithm",
+    "make_algorithm",
+    "RunFolder",
+    "OutputFolderError",
+    "ResultsWriter",
+    "ResultsWriteError",
     "ALGORITHMS",
     "FEEDTHROUGH",
     "delay_table",

@@ -1,13 +1,13 @@
 """Command line for the master (for testing; the project CLI is ``coopfmu``).
 
-    python -m master run SYSTEM.ssp --out DIR [--stop-time S] [--step-size H]
+    python -m master run SYSTEM.ssp --out DIR [--overwrite] [--stop-time S] [--step-size H]
                          [--algorithm gauss-seidel|jacobi] [--feedthrough resolve|delay]
                          [--record comp.var ...]
                          [--param COMP.VAR=VALUE ...] [--real-time [FACTOR]] [--no-progress]
     python -m master inspect SYSTEM.ssp|MODEL.fmu [--json]
 
-Exit status: 0 completed, 1 failed during the run, 2 system check failed,
-130 interrupted.
+Exit status: 0 completed, 1 failed during the run, 2 system check failed or the output folder refused,
+128 + N after signal N (130 SIGINT, 143 SIGTERM).
 """
 
 from __future__ import annotations
@@ -16,11 +16,13 @@ import argparse
 import json
 import sys
 
-from foundation.values import ValueTypeError, positive_seconds
+from foundation.values import ValueTypeError
 
 from .errors import MasterError, SystemCheckError
 from .inspect import format_inspect, inspect
-from .run import ALGORITHMS, FEEDTHROUGH, run_system
+from .options import ALGORITHMS, FEEDTHROUGH, folder_path, positive_seconds
+from .run import run_system
+from .run_folder import OutputFolderError
 from .ssp import parameter_overrides
 
 
@@ -29,7 +31,10 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="co-simulate a system")
     r.add_argument("system", help=".ssp archive, folder with SystemStructure.ssd, .ssd file, or one .fmu")
-    r.add_argument("--out", required=True, help="output folder for results.csv and summary.json")
+    r.add_argument("--out", required=True, type=folder_path,
+                   help="output folder for results.csv and summary.json: new or empty (see --overwrite)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the files of a previous run in --out (never files no run wrote)")
     r.add_argument("--stop-time", type=positive_seconds, help="stop time in s (default: SSP DefaultExperiment)")
     r.add_argument("--step-size", type=positive_seconds,
                    help="base step in s (default: osp:FixedStepAlgorithm baseStepSize, else the FMUs' DefaultExperiment)")
@@ -74,8 +79,10 @@ def main(argv: list[str] | None = None) -> int:
             progress=False if args.no_progress else None,
             real_time=args.real_time or False,
             parameter_overrides=overrides or None,
+            keep_columns=False,
+            overwrite=args.overwrite,
         )
-    except SystemCheckError as e:
+    except (SystemCheckError, OutputFolderError) as e:
         print(e, file=sys.stderr)
         return 2
     except MasterError as e:

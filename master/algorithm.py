@@ -1,10 +1,14 @@
-"""The co-simulation algorithm: the exchange plan and one step (libcosim's ``fixed_step_algorithm``).
+"""The co-simulation algorithm (libcosim's ``algorithm`` / ``fixed_step_algorithm``): the exchange plan and
+the steps.
 
-:class:`FixedStepAlgorithm` builds, from a checked :class:`~master.system.System` and its
-instances, the plan of which input is set from which output in which order (the *exchange*),
-and advances the system by one base tick (:meth:`FixedStepAlgorithm.step_tick`).  The
-execution (:mod:`master.run`) drives it: initialization, the step loop, pacing, teardown.
-Everything here is generic FMI 2.0 co-simulation; nothing knows what the FMUs model.
+:class:`Algorithm` is what the execution (:mod:`master.run`) needs of an algorithm, chosen once by name
+(:func:`make_algorithm`): :meth:`~Algorithm.setup` (the exchange plan for the instances),
+:meth:`~Algorithm.initialize` (Initialization Mode, consistent values at ``t0``), :meth:`~Algorithm.do_step`
+(one macro step), :meth:`~Algorithm.delay_table`, and :meth:`~Algorithm.reader` -- the one way observers
+get values (they never reach into the plan).  :class:`GaussSeidel` and :class:`Jacobi` are the two fixed-step
+algorithms of :class:`FixedStepAlgorithm`; they differ only in which values a component's inputs take before
+its step (the delay table below).  Everything here is generic FMI 2.0 co-simulation; nothing knows what the
+FMUs model.
 
 Time grid
 ---------
@@ -96,21 +100,23 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+from abc import ABC, abstractmethod
+from typing import Callable, ClassVar, Mapping
+
 from .errors import FmuTerminated, MasterError, StepDiscarded, format_time
 from .fmu import FmuInstance, VariableInfo
 from .graph import condensation_levels, gauss_seidel_order
-from .system import Component, Connection, System
+from .options import ALGORITHMS, FEEDTHROUGH, check_choice
+from .system import GRID_RTOL, Component, Connection, System
 
-__all__ = ["FixedStepAlgorithm", "Runtime", "delay_table", "ALGORITHMS", "FEEDTHROUGH", "MODES",
-           "LOOP_RTOL", "LOOP_ATOL", "LOOP_MAX_ITER"]
+__all__ = ["Algorithm", "FixedStepAlgorithm", "GaussSeidel", "Jacobi", "make_algorithm", "Runtime", "delay_table",
+           "ALGORITHMS", "FEEDTHROUGH", "MODES", "LOOP_RTOL", "LOOP_ATOL", "LOOP_MAX_ITER", "MAX_STEP_HALVINGS"]
 
 LOOP_RTOL = 1e-9
 LOOP_ATOL = 1e-12
 LOOP_MAX_ITER = 100
-ALGORITHMS = ("gauss-seidel", "jacobi")
 #: a discarded step is split in halves at most this deep (pieces >= step / 2**10)
 MAX_STEP_HALVINGS = 10
-FEEDTHROUGH = ("resolve", "delay")  # direct feedthrough re-evaluated at communication points, or read after doStep
 MODES = ("init", "step")  # Initialization Mode (InitialUnknowns) and stepping (ModelStructure/Outputs)
 
 
@@ -178,6 +184,7 @@ class Runtime:
         self.lookahead_out: list[_Out] = []
         self.la_in_groups: list[_Group] = []
         self.la_out_groups: list[_Group] = []
+        self.ended = False  # its model ended the simulation (fmi2Terminated): no input is set any more
 
 
 class _Group:
@@ -227,25 +234,98 @@ class _Stage:
 
 
 # ----------------------------------------------------------------------------
-# the algorithm
+# the interface the execution drives
 # ----------------------------------------------------------------------------
 
 
-class FixedStepAlgorithm:
-    """Gauss-Seidel or Jacobi stepping on the base tick grid, with consistent communication points.
+class Algorithm(ABC):
+    """A co-simulation algorithm as the execution (:mod:`master.run`) drives it, in this order:
+
+    1. :meth:`setup` once, with the instantiated components (start values written);
+    2. :meth:`initialize`: Initialization Mode; afterwards every value at ``t0`` is consistent;
+    3. :meth:`do_step` for macro steps ``0, 1, ...``; after each the values at its end are consistent.
+       ``ended`` is set when a component's model ended the simulation exactly at the end of that step
+       (``fmi2Terminated``, ``fmi2LastSuccessfulTime`` = the step's end): the step's values are kept and
+       the run stops after it.  Any other ending raises (:class:`~master.errors.MasterError` and kin).
+
+    Observers read values only through :meth:`reader`.  ``name`` is the name users choose it by
+    (:data:`~master.options.ALGORITHMS`).
+    """
+
+    name: ClassVar[str]
+    ended: FmuTerminated | None = None
+
+    @abstractmethod
+    def setup(self, instances: Mapping[str, FmuInstance]) -> None:
+        """Build the exchange plan for ``instances`` (component name -> instance)."""
+
+    @abstractmethod
+    def initialize(self) -> None:
+        """Initialization Mode and the exchange at ``t0``."""
+
+    @abstractmethod
+    def do_step(self, step: int) -> None:
+        """Advance from macro step ``step`` to ``step + 1``."""
+
+    @abstractmethod
+    def reader(self, variables: Sequence[tuple[str, VariableInfo]]) -> Callable[[], list[Any]]:
+        """A function returning the values of ``variables`` (component, variable) at the communication point
+        the run is at, in that order."""
+
+    @abstractmethod
+    def order(self) -> list[str]:
+        """The components in the order they step (``summary["order"]``)."""
+
+    @abstractmethod
+    def delay_table(self) -> list[dict[str, Any]]:
+        """Per connection, how late its value arrives (``summary["delays"]``, master/README.md)."""
+
+    @abstractmethod
+    def report(self) -> dict[str, Any]:
+        """What the run's summary says of the algorithm at the end: ``algebraic_loops``, ``retried_steps``."""
+
+    def warnings(self) -> list[str]:
+        """What the user should know of the plan before the first step (after :meth:`setup`)."""
+        return []
+
+
+def make_algorithm(name: str, system: System, feedthrough: str = "resolve") -> Algorithm:
+    """The algorithm called ``name`` (:data:`~master.options.ALGORITHMS`) for ``system``; ``feedthrough`` is
+    ``resolve`` or ``delay`` (module docstring)."""
+    check_choice("algorithm", name, ALGORITHMS)
+    check_choice("feedthrough", feedthrough, FEEDTHROUGH)
+    return _ALGORITHMS[name](system, feedthrough)
+
+
+# ----------------------------------------------------------------------------
+# the fixed-step algorithms
+# ----------------------------------------------------------------------------
+
+
+class FixedStepAlgorithm(Algorithm):
+    """Stepping on the base tick grid with consistent communication points; :class:`GaussSeidel` and
+    :class:`Jacobi` say which values a component's inputs hold during its step.
 
     Time is never stored here: every method that can fail takes the base tick ``m`` it works at
     (``t_m = system.time_at(m)``), so an error names the time of the values concerned.
     """
 
-    def __init__(self, system: System, algorithm: str, feedthrough: str = "resolve"):
+    #: inputs fed by a same-rate component earlier in the order take its end-of-step value (Gauss-Seidel)
+    look_ahead: ClassVar[bool] = False
+
+    @staticmethod
+    def same_rate_delay(src: str, dst: str, pos: Mapping[str, int]) -> tuple[int, str]:
+        """(receiver steps late, why) of a link ``src -> dst`` between components of one step size; ``pos``:
+        each component's place in the stepping order."""
+        raise NotImplementedError
+
+    def __init__(self, system: System, feedthrough: str = "resolve"):
         self.system = system
-        self.algorithm = algorithm
         self.feedthrough = feedthrough
         self.h = system.base_step
         self.D = system.macro_decimation
         self.rts: dict[str, Runtime] = {}
-        self.order: list[Runtime] = []
+        self.stepping: list[Runtime] = []
         self.plans: dict[str, list[_Stage]] = {}
         self.loops: dict[str, list[_Loop]] = {mode: [] for mode in MODES}
         self.ins: list[_In] = []
@@ -253,10 +333,11 @@ class FixedStepAlgorithm:
         self.mode = "init"
         #: per component, how many discarded steps were completed in smaller pieces
         self.retried_steps: dict[str, int] = {}
+        self.ended = None
 
     # -- the exchange plan ----------------------------------------------------
 
-    def build(self, instances: dict[str, FmuInstance]) -> None:
+    def setup(self, instances: Mapping[str, FmuInstance]) -> None:
         """The variable graph, the exchange plan of each mode and the stepping order."""
         for name, comp in self.system.components.items():
             self.rts[name] = Runtime(comp, instances[name])
@@ -264,8 +345,8 @@ class FixedStepAlgorithm:
         self._link_feedthrough()
         for mode in MODES:
             self.plans[mode] = self._plan(mode)
-        self.order = self._stepping_order()
-        if self.algorithm == "gauss-seidel":
+        self.stepping = self._stepping_order()
+        if self.look_ahead:
             self._link_lookahead()
 
     def _out_node(self, rt: Runtime, var: VariableInfo) -> _Out:
@@ -334,7 +415,7 @@ class FixedStepAlgorithm:
         return plan
 
     def _stepping_order(self) -> list[Runtime]:
-        """Gauss-Seidel order (same-rate edges only; see the module docstring); Jacobi uses it for reporting."""
+        """Gauss-Seidel order (same-rate edges only; see the module docstring); Jacobi steps in it too."""
         edges = [(c.src, c.dst) for c in self.system.connections if self.rts[c.src].d == self.rts[c.dst].d]
 
         def breaks_loop(name: str, remaining: set[str]) -> bool:
@@ -348,8 +429,8 @@ class FixedStepAlgorithm:
         return [self.rts[n] for n in gauss_seidel_order(list(self.rts), edges, breaks_loop)]
 
     def _link_lookahead(self) -> None:
-        """Gauss-Seidel: inputs fed by a same-rate component earlier in the order take its end-of-step value."""
-        pos = {rt.name: k for k, rt in enumerate(self.order)}
+        """Inputs fed by a same-rate component earlier in the order take its end-of-step value."""
+        pos = {rt.name: k for k, rt in enumerate(self.stepping)}
         for i in self.ins:
             src = i.source.rt
             if src.d == i.rt.d and src is not i.rt and pos[src.name] < pos[i.rt.name]:
@@ -359,6 +440,63 @@ class FixedStepAlgorithm:
         for rt in self.rts.values():
             rt.la_in_groups = _groups(rt.lookahead_in)
             rt.la_out_groups = _groups(rt.lookahead_out)
+
+    def warnings(self) -> list[str]:
+        """One message per algebraic loop while stepping (solved by iteration; how to remove a spurious one)."""
+        texts = []
+        for lp in self.loops["step"]:
+            undeclared = [o.key for o in lp.outputs if o.rt.comp.model.deps_step.get(o.var.name) is None]
+            text = f"algebraic loop through {', '.join(lp.names)}: solved by fixed-point iteration at every step"
+            if undeclared:
+                text += (f"; outputs {undeclared} declare no ModelStructure dependencies, which FMI 2.0 reads as "
+                         "'depends on all inputs' -- if they have no direct feedthrough, declare dependencies=\"\" "
+                         "(e.g. fmus.model_description.patch_model_description for pythonfmu builds) to remove the loop")
+            texts.append(text)
+        return texts
+
+    # -- what the run reports -------------------------------------------------
+
+    def order(self) -> list[str]:
+        return [rt.name for rt in self.stepping]
+
+    def delay_table(self) -> list[dict[str, Any]]:
+        return delay_table(self.system, self.name, self.order(), self.feedthrough)
+
+    def report(self) -> dict[str, Any]:
+        return dict(
+            algebraic_loops=[
+                {"mode": mode, "variables": lp.names, "solves": lp.solves, "max_iterations": lp.max_iterations}
+                for mode in MODES for lp in self.loops[mode]],
+            retried_steps=dict(self.retried_steps),
+        )
+
+    def reader(self, variables: Sequence[tuple[str, VariableInfo]]) -> Callable[[], list[Any]]:
+        """See :meth:`Algorithm.reader`: the connected outputs and inputs are the values the exchange already
+        holds (no FMI call); parameters, locals and unconnected inputs are read with one call per component and
+        type every time the function is called."""
+        getters: list[Callable[[], Any]] = []
+        fetched: list[Any] = []
+        by: dict[tuple[str, str], list[tuple[VariableInfo, int]]] = {}
+        for cname, var in variables:
+            rt = self.rts[cname]
+            node = rt.outs.get(var.name) or rt.ins.get(var.name)
+            if node is not None:
+                getters.append(lambda node=node: node.value)
+            else:
+                slot = len(fetched)
+                fetched.append(None)
+                by.setdefault((cname, var.type), []).append((var, slot))
+                getters.append(lambda slot=slot: fetched[slot])
+        batches = [(self.rts[c].inst, self.rts[c].inst.batch(t, [v.vr for v, _ in items]), [s for _, s in items])
+                   for (c, t), items in by.items()]
+
+        def read() -> list[Any]:
+            for inst, batch, slots in batches:
+                for slot, value in zip(slots, inst.get_batch(batch)):
+                    fetched[slot] = value
+            return [g() for g in getters]
+
+        return read
 
     # -- value transfer -------------------------------------------------------
 
@@ -389,6 +527,8 @@ class FixedStepAlgorithm:
     def _set_inputs(self, groups: list[_Group], m: int, force: bool = False) -> None:
         mode = self.mode
         for g in groups:
+            if g.rt.ended:  # FMI 2.0: after fmi2Terminated only values may be read
+                continue
             positions: list[int] = []
             values: list[Any] = []
             for p, i in enumerate(g.nodes):
@@ -459,47 +599,71 @@ class FixedStepAlgorithm:
             for loop in st.loops:
                 self._solve_loop(loop, m)
 
-    # -- stepping -------------------------------------------------------------
+    # -- initialization and stepping ---------------------------------------------
+
+    def initialize(self) -> None:
+        """Initialization Mode with a consistent exchange at t0, then again after leaving it."""
+        self.mode = "init"
+        for rt in self.rts.values():
+            rt.inst.enter_initialization_mode()
+        self.exchange(0, True)
+        for rt in self.rts.values():
+            rt.inst.exit_initialization_mode()
+        self.mode = "step"
+        for o in self.outs:
+            o.stale = True
+        self.exchange(0, True)
+
+    def do_step(self, step: int) -> None:
+        """The ``D`` base ticks of macro step ``step``."""
+        base = step * self.D
+        for s in range(self.D):
+            self.step_tick(base + s)
 
     def step_tick(self, m: int) -> None:
         """All due components step from ``t_m``; then the exchange at ``t_{m+1}``."""
-        gs = self.algorithm == "gauss-seidel"
-        for rt in self.order:
+        for rt in self.stepping:
             if m % rt.d:
                 continue
-            if gs and rt.la_in_groups:
+            if rt.la_in_groups:
                 self._set_inputs(rt.la_in_groups, m)
             self._step_component(rt, m)
-            if gs and rt.la_out_groups:
-                for g in rt.la_out_groups:
-                    self._read(g, None, m + rt.d)  # these values are at the end of rt's step
+            for g in rt.la_out_groups:
+                self._read(g, None, m + rt.d)  # these values are at the end of rt's step
         self.exchange(m + 1, (m + 1) % self.D == 0)
 
     def _step_component(self, rt: Runtime, m: int) -> None:
         """One ``fmi2DoStep`` of ``rt`` from ``t_m`` to ``t_{m+d}``: the one place where a step's FMI status
         becomes an outcome (fmi2Error/fmi2Fatal already raised :class:`MasterError` in
-        :meth:`FmuInstance.do_step`; fmi2Discard is handled by :meth:`_after_discard`)."""
+        :meth:`FmuInstance.do_step`; fmi2Discard is handled by :meth:`_after_discard`).  A model that ended
+        at the end of a step that ends a macro step keeps that step (``ended``); ending anywhere else raises."""
         t, t_end = self.system.time_at(m), self.system.time_at(m + rt.d)
         if not rt.inst.do_step(t, rt.d * self.h):
-            self._after_discard(rt, t, t_end, 0)
+            ended = self._after_discard(rt, t, t_end, 0)
+            if ended is not None:
+                at_end = abs(ended.time - t_end) <= GRID_RTOL * rt.d * self.h
+                if not (at_end and (m + rt.d) % self.D == 0):
+                    raise ended
+                self.ended, rt.ended = ended, True
         for o in rt.outs.values():
             o.stale = True
 
-    def _after_discard(self, rt: Runtime, t: float, t_end: float, halvings: int) -> None:
-        """fmi2Discard from ``fmi2DoStep(t, t_end - t)``: the FMU ended (:class:`FmuTerminated`), or the rest of
-        the step is retried in two halves from ``fmi2LastSuccessfulTime`` with the inputs held (so the step
-        still ends at ``t_end`` with what the other components see unchanged), at most
-        :data:`MAX_STEP_HALVINGS` times deep; else :class:`StepDiscarded`."""
+    def _after_discard(self, rt: Runtime, t: float, t_end: float, halvings: int) -> FmuTerminated | None:
+        """fmi2Discard from ``fmi2DoStep(t, t_end - t)``: the FMU ended (the :class:`FmuTerminated` is returned:
+        the caller decides whether the step's end is kept), or the rest of the step is retried in two halves
+        from ``fmi2LastSuccessfulTime`` with the inputs held (so the step still ends at ``t_end`` with what the
+        other components see unchanged), at most :data:`MAX_STEP_HALVINGS` times deep; else
+        :class:`StepDiscarded`."""
         inst = rt.inst
         where = f"component {rt.name!r} ({rt.comp.model.path.name})"
         messages = inst.recent_messages()
         if inst.terminated():
             t_stop = inst.last_successful_time()
             t_stop = t if t_stop is None else t_stop
-            raise FmuTerminated(f"{where} ended the simulation at t={format_time(t_stop)} (fmi2DoStep from "
-                                f"t={format_time(t)} returned fmi2Discard, fmi2Terminated = true)",
-                                component=rt.name, call="fmi2DoStep", time=t_stop, status="fmi2Discard",
-                                fmu_messages=messages)
+            return FmuTerminated(f"{where} ended the simulation at t={format_time(t_stop)} (fmi2DoStep from "
+                                 f"t={format_time(t)} returned fmi2Discard, fmi2Terminated = true)",
+                                 component=rt.name, call="fmi2DoStep", time=t_stop, status="fmi2Discard",
+                                 fmu_messages=messages)
         t_ok = inst.last_successful_time() if rt.comp.model.can_variable_step else None
         why = self._why_no_retry(rt, t, t_end, t_ok, halvings)
         if why:
@@ -511,7 +675,10 @@ class FixedStepAlgorithm:
         t_mid = t_ok + 0.5 * (t_end - t_ok)
         for a, b in ((t_ok, t_mid), (t_mid, t_end)):
             if not inst.do_step(a, b - a):
-                self._after_discard(rt, a, b, halvings + 1)
+                ended = self._after_discard(rt, a, b, halvings + 1)
+                if ended is not None:
+                    return ended
+        return None
 
     @staticmethod
     def _why_no_retry(rt: Runtime, t: float, t_end: float, t_ok: float | None, halvings: int) -> str:
@@ -526,11 +693,42 @@ class FixedStepAlgorithm:
         return ""
 
 
+
+
+class GaussSeidel(FixedStepAlgorithm):
+    """Components step one after the other; an input fed by a same-rate component earlier in the order
+    takes that component's end-of-step value (0 steps late), the others its start-of-step value."""
+
+    name = "gauss-seidel"
+    look_ahead = True
+
+    @staticmethod
+    def same_rate_delay(src: str, dst: str, pos: Mapping[str, int]) -> tuple[int, str]:
+        if src != dst and pos[src] < pos[dst]:
+            return 0, f"gauss-seidel: {src} steps before {dst}, which reads its end-of-step value"
+        return 1, f"gauss-seidel: {src} steps after {dst} (feedback), start-of-step value"
+
+
+class Jacobi(FixedStepAlgorithm):
+    """Every component steps from the values at the start of the step (1 step late on every link)."""
+
+    name = "jacobi"
+
+    @staticmethod
+    def same_rate_delay(src: str, dst: str, pos: Mapping[str, int]) -> tuple[int, str]:
+        return 1, "jacobi: every component reads values from the start of the step"
+
+
+#: the algorithms by the name users choose them with (the same names, in the same order, as ALGORITHMS)
+_ALGORITHMS: dict[str, type[FixedStepAlgorithm]] = {cls.name: cls for cls in (GaussSeidel, Jacobi)}
+assert tuple(_ALGORITHMS) == ALGORITHMS
+
+
 def delay_table(system: System, algorithm: str, order: Sequence[str],
                 feedthrough: str = "resolve") -> list[dict[str, Any]]:
     """Per connection: how many receiver steps the value lags during a step, and whether its source output,
     having direct feedthrough, is read after doStep only (``feedthrough="delay"``; see module docstring)."""
-    rows = _step_delays(system, algorithm, order)
+    rows = _step_delays(system, _ALGORITHMS[algorithm], order)
     for c, row in zip(system.connections, rows):
         delayed = feedthrough == "delay" and bool(system.components[c.src].model.depends_on(c.src_var.name, "step"))
         row["feedthrough_delayed"] = delayed
@@ -540,7 +738,7 @@ def delay_table(system: System, algorithm: str, order: Sequence[str],
     return rows
 
 
-def _step_delays(system: System, algorithm: str, order: Sequence[str]) -> list[dict[str, Any]]:
+def _step_delays(system: System, algorithm: type[FixedStepAlgorithm], order: Sequence[str]) -> list[dict[str, Any]]:
     pos = {n: k for k, n in enumerate(order)}
     h = system.base_step
     out = []
@@ -550,11 +748,7 @@ def _step_delays(system: System, algorithm: str, order: Sequence[str]) -> list[d
             period = math.lcm(ds, dd) * h
             out.append({"connection": c.label, "delay_steps": 1, "held_for_s": period,
                         "why": f"different step sizes ({ds * h:g} s -> {dd * h:g} s): exchanged every {period:g} s, held in between"})
-        elif algorithm == "gauss-seidel" and c.src != c.dst and pos[c.src] < pos[c.dst]:
-            out.append({"connection": c.label, "delay_steps": 0, "held_for_s": dd * h,
-                        "why": f"gauss-seidel: {c.src} steps before {c.dst}, which reads its end-of-step value"})
         else:
-            why = ("jacobi: every component reads values from the start of the step" if algorithm == "jacobi"
-                   else f"gauss-seidel: {c.src} steps after {c.dst} (feedback), start-of-step value")
-            out.append({"connection": c.label, "delay_steps": 1, "held_for_s": dd * h, "why": why})
+            steps, why = algorithm.same_rate_delay(c.src, c.dst, pos)
+            out.append({"connection": c.label, "delay_steps": steps, "held_for_s": dd * h, "why": why})
     return out

@@ -115,6 +115,17 @@ class FmuTerminated(MasterError):
     """
 
 
+class ResultsWriteError(MasterError):
+    """A results file could not be written (disk full, file size limit, permissions): names the file and the OS
+    error (run status "failed"); the file keeps every whole row written before."""
+
+    def __init__(self, path: object, error: OSError, what: str = "write"):
+        self.path = str(path)
+        self.os_error = error
+        reason = f"[Errno {error.errno}] {error.strerror}" if error.errno else str(error)
+        super().__init__(f"cannot {what} {self.path}: {reason}", call=what)
+
+
 class RunInterrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped the run (status "interrupted"); ``signal_name``, ``exit_code`` (128 + signal
     number, as a shell reports it) and ``aborted`` (a second signal stopped it inside a step)."""

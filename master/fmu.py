@@ -73,6 +73,9 @@ class VariableInfo:
     unit: str | None
     description: str | None
     index: int  # 1-based position in ModelVariables
+    #: the declared range (the variable's own, else its declared type's), in the variable's unit; None = none
+    min: float | None = None
+    max: float | None = None
 
 
 @dataclass
@@ -127,26 +130,44 @@ def _archive_members(path: Path, where: str, component: str, report: CheckReport
             names = zf.namelist()
             bad = zf.testzip()
             if bad is not None:
-                report.add(f"corrupt FMU: CRC check failed for archive member {bad!r}", where, component)
+                report.add(f"truncated or corrupt archive: CRC check failed for FMU member {bad!r}", where, component)
                 return None
             if "modelDescription.xml" not in names:
                 report.add("not an FMU: the zip archive has no modelDescription.xml", where, component)
                 return None
     except zipfile.BadZipFile as e:
-        report.add(f"corrupt or truncated FMU (not a valid zip archive: {e})", where, component)
+        report.add(f"truncated or corrupt archive: not a valid FMU zip file ({e})", where, component)
         return None
     except (OSError, EOFError, zipfile.LargeZipFile) as e:
         report.add(f"cannot read FMU: {e}", where, component)
         return None
     except Exception as e:  # zlib.error and friends on damaged members
-        report.add(f"corrupt FMU: {type(e).__name__}: {e}", where, component)
+        report.add(f"truncated or corrupt archive: {type(e).__name__}: {e}", where, component)
         return None
     return names
+
+
+def _fmi_version(path: Path) -> str | None:
+    """The ``fmiVersion`` attribute of the FMU's modelDescription.xml (``None``: unreadable or absent), read
+    before the schema check, whose errors for an FMI 1.0 or 3.0 file would not say what is wrong."""
+    from lxml import etree
+
+    try:
+        with zipfile.ZipFile(path) as zf, zf.open("modelDescription.xml") as f:
+            for _, element in etree.iterparse(f, events=("start",)):
+                return element.get("fmiVersion")
+    except Exception:  # reported by the schema check
+        return None
+    return None
 
 
 def _co_simulation_description(path: Path, names: list[str], where: str, component: str,
                                report: CheckReport) -> Any | None:
     """The schema-valid FMI 2.0 co-simulation model description with a binary for this platform, or ``None``."""
+    version = _fmi_version(path)
+    if version is not None and version != "2.0":
+        report.add(f"FMI {version} is not supported; this master runs FMI 2.0 co-simulation FMUs", where, component)
+        return None
     try:
         md = fmpy.read_model_description(str(path), validate=True)
     except Exception as e:  # ValidationError (schema), XMLSyntaxError, Exception('Unsupported FMI version')
@@ -168,6 +189,17 @@ def _co_simulation_description(path: Path, names: list[str], where: str, compone
     return md
 
 
+def _bound(v: Any, which: str) -> float | None:
+    """``min``/``max`` of an fmpy ScalarVariable: its own, else its declared type's (``None``: not declared)."""
+    text = getattr(v, which, None)
+    if text is None and getattr(v, "declaredType", None) is not None:
+        text = getattr(v.declaredType, which, None)
+    try:
+        return float(text) if text is not None else None
+    except ValueError:
+        return None
+
+
 def _variables(md: Any) -> dict[str, VariableInfo]:
     return {
         v.name: VariableInfo(
@@ -181,6 +213,8 @@ def _variables(md: Any) -> dict[str, VariableInfo]:
             unit=unit_of(v) if v.type == "Real" else None,
             description=v.description,
             index=i + 1,
+            min=_bound(v, "min") if v.type in ("Real", "Integer") else None,
+            max=_bound(v, "max") if v.type in ("Real", "Integer") else None,
         )
         for i, v in enumerate(md.modelVariables)
     }

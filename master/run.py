@@ -1,10 +1,12 @@
 """The execution of a run (libcosim's ``execution``): initialization, step loop, pacing, interruption, teardown.
 
-Entry point: :func:`run_system`.  It reads and checks the system (:mod:`master.system`),
-instantiates the FMUs, lets :class:`~master.algorithm.FixedStepAlgorithm` initialize and
-step them, feeds the observers (:mod:`master.observers`) after every macro step, paces the
-loop to the wall clock on request, and always ends with freed instances and a written
-``summary.json`` (:mod:`master.results`), whatever stopped the run.
+Entry point: :func:`run_system`.  It claims the output folder (:mod:`master.run_folder`), reads and checks
+the system (:mod:`master.system`), instantiates the FMUs, lets the algorithm chosen by name
+(:func:`master.algorithm.make_algorithm`) initialize and step them, tells the observers
+(:mod:`master.observers`: the recorder, the progress display, the caller's own) after every macro step,
+paces the loop to the wall clock on request, and always ends with the observers told, the instances freed
+and ``summary.json`` written (:mod:`master.results`), whatever stopped the run -- signals included: the
+master keeps its own signal handlers until the summary is written (:class:`InterruptGuard`).
 
 FMUs are unpacked into a temporary folder removed after the run, or taken from the
 :class:`~master.fmu_cache.ExtractedFmuCache` installed with ``master.fmu_cache.reusing``.
@@ -15,21 +17,22 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 import time as _time
 import warnings
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
-import numpy as np
-
-from .algorithm import ALGORITHMS, FEEDTHROUGH, MODES, FixedStepAlgorithm, delay_table
-from .errors import FmuTerminated, MasterError, RunInterrupted, StepDiscarded, SystemCheckError
+from .algorithm import ALGORITHMS, FEEDTHROUGH, Algorithm, delay_table, make_algorithm
+from .errors import FmuTerminated, MasterError, ResultsWriteError, RunInterrupted, StepDiscarded, SystemCheckError
 from .fmu import FmuInstance
 from .fmu_cache import current_cache
-from .observers import Recorder, make_progress
+from .observers import ObservedRun, Observer, Recorder, make_progress
+from .options import check_choice
 from .results import RunResult, write_json_atomic
+from .run_folder import RunFolder
 from .ssp import SystemSpec, read_ssp, single_fmu_system
 from .system import System, load_system
 
@@ -38,7 +41,7 @@ __all__ = ["run_system", "RunResult", "write_json_atomic", "ALGORITHMS", "FEEDTH
 
 def run_system(
     ssp_path: str | os.PathLike | SystemSpec,
-    out_dir: str | os.PathLike | None,
+    out_dir: str | os.PathLike | RunFolder | None,
     stop_time: float | None = None,
     step_size: float | None = None,
     algorithm: str | None = None,
@@ -47,6 +50,11 @@ def run_system(
     real_time: bool | float = False,
     parameter_overrides: Mapping[str, Any] | None = None,
     feedthrough: str | None = None,
+    *,
+    observers: Iterable[Observer] = (),
+    keep_columns: bool = True,
+    overwrite: bool = False,
+    summary_keys: Mapping[str, Any] | None = None,
 ) -> RunResult:
     """Co-simulate an SSP system and record the results.
 
@@ -54,8 +62,9 @@ def run_system(
         ssp_path: ``.ssp`` archive, folder with ``SystemStructure.ssd``, ``.ssd``
             file, a :class:`~master.ssp.SystemSpec`, or one ``.fmu``
             (:func:`~master.ssp.single_fmu_system`: all inputs at their start values).
-        out_dir: folder for ``results.csv`` and ``summary.json`` (created);
-            ``None`` = keep results in memory only.
+        out_dir: folder for ``results.csv`` and ``summary.json``: new or empty (created), or holding a
+            previous run with ``overwrite`` (:mod:`master.run_folder`), or a :class:`RunFolder` the caller
+            claimed; ``None`` = no files.
         stop_time: stop time in s (default: SSP ``DefaultExperiment/@stopTime``).
         step_size: base step in s, overriding the SSP; default: ``osp:FixedStepAlgorithm/@baseStepSize``,
             else the FMUs' ``DefaultExperiment/@stepSize`` (the step rule in :mod:`master.system`).
@@ -73,6 +82,12 @@ def run_system(
             parameter bindings.
         feedthrough: ``"resolve"`` or ``"delay"`` (outputs read only after doStep, as libcosim;
             :mod:`master.algorithm`); ``None`` = the SSP's ``cf:Feedthrough``, else ``"resolve"``.
+        observers: the caller's :class:`~master.observers.Observer` objects, told after the recorder and the
+            progress display.
+        keep_columns: keep the recorded columns in memory for :attr:`RunResult.columns` (they grow with the
+            stop time); ``False`` = ``results.csv`` only, and the run's memory does not grow with its length.
+        overwrite: replace a previous run's files in ``out_dir`` (never files no run wrote).
+        summary_keys: keys every ``summary.json`` of this run carries, whatever its ending (a scenario's).
 
     Returns:
         :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
@@ -81,52 +96,56 @@ def run_system(
         "terminated") is a normal end: the rows up to the last whole macro step are returned.
 
     Raises:
+        ValueError: an unknown ``algorithm``/``feedthrough``; :class:`~master.run_folder.OutputFolderError`
+            for an ``out_dir`` that is not new, empty or (with ``overwrite``) a previous run's.
         SystemCheckError: before time zero, listing all problems (``summary.json``
             with status "failed" is still written when ``out_dir`` is given).
-        MasterError: an FMU call failed or an output became NaN/Inf (status "failed"), or a
-            discarded step could not be retried (:class:`~master.errors.StepDiscarded`, status
-            "discarded"); ``results.csv`` keeps the completed rows; the partial
+        MasterError: an FMU call failed, an output became NaN/Inf or ``results.csv`` could not be written
+            (status "failed"), or a discarded step could not be retried (:class:`~master.errors.StepDiscarded`,
+            status "discarded"); ``results.csv`` keeps the completed rows; the partial
             :class:`RunResult` is attached as ``.result``.
         KeyboardInterrupt: SIGINT/SIGTERM (:class:`~master.errors.RunInterrupted`, handled between
             steps) or a KeyboardInterrupt from a callback, re-raised after writing the files
             (status "interrupted"), with ``.result`` attached.
     """
-    _check_choice("algorithm", algorithm, ALGORITHMS)
-    _check_choice("feedthrough", feedthrough, FEEDTHROUGH)
+    check_choice("algorithm", algorithm, ALGORITHMS)
+    check_choice("feedthrough", feedthrough, FEEDTHROUGH)
+    folder = out_dir if isinstance(out_dir, RunFolder) or out_dir is None else RunFolder.claim(
+        out_dir, overwrite=overwrite)
+    try:
+        return _run(ssp_path, folder, dict(stop_time=stop_time, step_size=step_size, record=record,
+                                           parameter_overrides=parameter_overrides),
+                    algorithm, feedthrough, progress, real_time, list(observers), keep_columns, summary_keys)
+    finally:
+        if folder is not None and folder is not out_dir:
+            folder.release()
+
+
+def _run(ssp_path: str | os.PathLike | SystemSpec, folder: RunFolder | None, options: dict[str, Any],
+         algorithm: str | None, feedthrough: str | None, progress: Any, real_time: bool | float,
+         observers: list[Observer], keep_columns: bool, summary_keys: Mapping[str, Any] | None) -> RunResult:
+    """:func:`run_system` in a claimed folder."""
     wall0 = _time.perf_counter()
-    out = _output_folder(out_dir)
     owns_spec = not isinstance(ssp_path, SystemSpec)
     summary: dict[str, Any] = {"ssp": str(ssp_path) if owns_spec else None, "algorithm": algorithm,
-                               "status": "failed", "error": None, "stopped_by": None}
-    spec, system = _load_checked(ssp_path, out, summary, wall0, dict(
-        stop_time=stop_time, step_size=step_size, parameter_overrides=parameter_overrides, record=record))
+                               "status": "failed", "error": None, "stopped_by": None, **(summary_keys or {})}
+    summary_path = folder.file("summary.json") if folder is not None else None
+    spec, system = _load_checked(ssp_path, summary_path, summary, wall0, options)
     # inside the master, so that every front end (python -m master, coopfmu run) agrees
-    summary["algorithm"] = algorithm = algorithm or spec.algorithm or "gauss-seidel"
-    summary["feedthrough"] = feedthrough = feedthrough or spec.feedthrough or "resolve"
+    summary["algorithm"] = algorithm = algorithm or spec.algorithm or ALGORITHMS[0]
+    summary["feedthrough"] = feedthrough = feedthrough or spec.feedthrough or FEEDTHROUGH[0]
     for w in system.warnings:
-        warnings.warn(w, stacklevel=2)
+        warnings.warn(w, stacklevel=3)
     summary.update(_system_summary(spec, system))
-    run = _Execution(system, FixedStepAlgorithm(system, algorithm, feedthrough), out, summary, wall0)
-    try:
-        pending = run.execute(progress, RealTimePacer(real_time), spec.name)
-    finally:  # also for what execute lets through (SystemExit): instances freed, summary written
-        result = run.finish(spec if owns_spec else None)
+    recorder = Recorder(folder.file("results.csv") if folder is not None else None, keep_columns)
+    shown = make_progress(progress, spec.name)
+    run = _Execution(system, make_algorithm(algorithm, system, feedthrough), summary, summary_path, wall0,
+                     [recorder, *([shown] if shown is not None else []), *observers], recorder)
+    pending = run.execute(RealTimePacer(real_time), spec if owns_spec else None)
     if pending is not None:
-        _attach_result(pending, result)
+        _attach_result(pending, run.result)
         raise pending
-    return result
-
-
-def _output_folder(out_dir: str | os.PathLike | None) -> Path | None:
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    return out
-
-
-def _check_choice(what: str, value: str | None, allowed: Sequence[str]) -> None:
-    if value is not None and value not in allowed:
-        raise ValueError(f"{what} must be one of {tuple(allowed)}, got {value!r}")
+    return run.result
 
 
 def _attach_result(exc: BaseException, result: RunResult) -> None:
@@ -136,7 +155,7 @@ def _attach_result(exc: BaseException, result: RunResult) -> None:
         pass
 
 
-def _load_checked(ssp_path: str | os.PathLike | SystemSpec, out: Path | None, summary: dict[str, Any],
+def _load_checked(ssp_path: str | os.PathLike | SystemSpec, summary_path: Path | None, summary: dict[str, Any],
                   wall0: float, options: dict[str, Any]) -> tuple[SystemSpec, System]:
     """Read and check the system; on a :class:`SystemCheckError` write the "failed" summary, clean up, re-raise."""
     spec: SystemSpec | None = None
@@ -151,11 +170,21 @@ def _load_checked(ssp_path: str | os.PathLike | SystemSpec, out: Path | None, su
     except SystemCheckError as e:
         summary.update(error=str(e), problems=[str(p) for p in e.problems], warnings=e.warnings,
                        steps=0, wall_time_s=_time.perf_counter() - wall0)
-        if out is not None:
-            write_json_atomic(out / "summary.json", summary)
+        if summary_path is not None:
+            _write_summary_or_say_why(summary_path, summary)
         if spec is not None and spec is not ssp_path:
             spec.cleanup()
         raise
+
+
+def _write_summary_or_say_why(path: Path, summary: Mapping[str, Any]) -> bool:
+    """Write ``summary.json``; when that fails too (a full disk), say so on stderr instead of raising."""
+    try:
+        write_json_atomic(path, summary)
+        return True
+    except Exception as e:
+        print(f"master: cannot write {path}: {type(e).__name__}: {e}", file=sys.stderr)
+        return False
 
 
 def _system_summary(spec: SystemSpec, system: System) -> dict[str, Any]:
@@ -205,11 +234,10 @@ class RealTimePacer:
             _time.sleep(-lag)
 
 
-#: how a run ends, by what stopped it (master/README.md, "FMI status -> run outcome"): (status, re-raise)
 def _outcome(exc: BaseException, interrupts: "InterruptGuard") -> tuple[str, str | None, BaseException | None]:
     """(status, error, exception to re-raise) of a run that ``exc`` stopped: the one place where a stop
-    becomes a status.  A second signal that aborted a step inside an FMU (which then reports fmi2Fatal or
-    raises) is still an interruption."""
+    becomes a status (master/README.md, "FMI status -> run outcome").  A second signal that aborted a step
+    inside an FMU (which then reports fmi2Fatal or raises) is still an interruption."""
     if interrupts.aborted is not None and not isinstance(exc, RunInterrupted):
         exc = interrupts.aborted
     if isinstance(exc, FmuTerminated):
@@ -227,7 +255,9 @@ def _outcome(exc: BaseException, interrupts: "InterruptGuard") -> tuple[str, str
 
 
 def _stop_details(exc: BaseException) -> dict[str, Any] | None:
-    """Which component stopped the run, where and how (the summary's ``stopped_by``)."""
+    """Which component (or results file) stopped the run, where and how (the summary's ``stopped_by``)."""
+    if isinstance(exc, ResultsWriteError):
+        return {"component": None, "file": exc.path, "call": exc.call, "status": None, "message": exc.reason}
     if not isinstance(exc, MasterError) or not exc.component:
         return None
     return {"component": exc.component, "time_s": exc.time, "call": exc.call, "status": exc.status,
@@ -235,21 +265,26 @@ def _stop_details(exc: BaseException) -> dict[str, Any] | None:
 
 
 class InterruptGuard:
-    """SIGINT and SIGTERM become a request to stop after the current macro step (:meth:`check`).
+    """SIGINT and SIGTERM, from the first step to the written ``summary.json``.
 
-    The handlers only set a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run
-    in this interpreter: a KeyboardInterrupt there became fmi2Fatal).  A second signal aborts at once: the
-    handler raises :class:`RunInterrupted` wherever Python code runs (``aborted`` keeps it for an FMU that
-    swallows it into fmi2Fatal).  Installed only in the main thread (Python allows signal handlers nowhere
-    else) and not over a signal that is ignored (``nohup``, background jobs); the previous handlers are
-    restored on exit.
+    The first signal asks the run to stop after the current macro step (:meth:`check`): the handler only sets
+    a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run in this interpreter: a
+    KeyboardInterrupt there became fmi2Fatal).  A second signal cuts short what is waited for: while
+    stepping (``phase`` "stepping") or freeing the FMUs ("freeing") the handler raises
+    :class:`RunInterrupted` wherever Python code runs (``aborted`` keeps it for an FMU that swallows it into
+    fmi2Fatal).  While the observers are told and the summary is written ("closing") signals are only
+    recorded: the summary is always written.  Installed only in the main thread (Python allows signal
+    handlers nowhere else) and not over a signal that is ignored (``nohup``, background jobs); the previous
+    handlers are restored on exit.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    RAISING_PHASES = ("stepping", "freeing")
 
     def __init__(self) -> None:
         self.requested: int | None = None
         self.aborted: RunInterrupted | None = None
+        self.phase = "stepping"
         self._previous: dict[int, Any] = {}
         self.installed: list[str] = []
 
@@ -269,13 +304,18 @@ class InterruptGuard:
         self._previous.clear()
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.requested is not None:
+        name = signal.Signals(signum).name
+        if self.requested is not None and self.phase in self.RAISING_PHASES:
             self.aborted = RunInterrupted(signum, aborted=True)
             raise self.aborted
-        self.requested = signum
+        first = self.requested is None
+        if first:
+            self.requested = signum
+        what = {"stepping": "stopping after the current step (send it again to abort at once)",
+                "freeing": "freeing the FMUs, then writing summary.json (send it again to skip the freeing)",
+                "closing": "writing summary.json first"}[self.phase]
         # os.write: safe wherever the main thread was interrupted (print could re-enter a buffered write)
-        os.write(2, f"master: {signal.Signals(signum).name} received: stopping after the current step "
-                    f"(send it again to abort at once)\n".encode())
+        os.write(2, f"master: {name} received{'' if first else ' again'}: {what}\n".encode())
 
     def check(self) -> None:
         """Between steps: end the run if a signal asked for it."""
@@ -284,45 +324,55 @@ class InterruptGuard:
 
 
 class _Execution:
-    """One run of a checked system: instances, algorithm, observers; ``summary`` says how it went."""
+    """One run of a checked system: instances, algorithm, observers; ``summary`` says how it went and
+    ``result`` is what :func:`run_system` returns (set by :meth:`execute`)."""
 
-    def __init__(self, system: System, algorithm: FixedStepAlgorithm, out: Path | None, summary: dict[str, Any],
-                 wall0: float):
+    def __init__(self, system: System, algorithm: Algorithm, summary: dict[str, Any], summary_path: Path | None,
+                 wall0: float, observers: list[Observer], recorder: Recorder):
         self.system = system
-        self.out = out
-        self.summary = summary
-        self.wall0 = wall0
         self.algorithm = algorithm
+        self.summary = summary
+        self.summary_path = summary_path
+        self.wall0 = wall0
+        self.observers = observers
+        self.recorder = recorder
         self.instances: dict[str, FmuInstance] = {}
-        self.recorder: Recorder | None = None
         self.steps_done = 0
         self.init_wall = 0.0
         self.pacer = RealTimePacer(False)
         self.interrupts = InterruptGuard()  # replaced by the installed one in execute()
         self.tmp_root = Path(tempfile.mkdtemp(prefix="coopfmu_run_"))
-        self._close_progress: Callable[[], None] = lambda: None
+        self.result = RunResult(summary=summary, columns={}, out_dir=None)
 
-    def execute(self, progress: Any, pacer: RealTimePacer, label: str) -> BaseException | None:
-        """Instantiate, initialize and step to the stop time; the exception to re-raise, if any."""
+    def execute(self, pacer: RealTimePacer, spec_to_clean: SystemSpec | None) -> BaseException | None:
+        """Instantiate, initialize and step to the stop time, then end the run: observers told, instances
+        freed, ``summary.json`` written.  Returns the exception to re-raise, if any."""
         self.pacer = pacer
+        pending: BaseException | None = None
         with InterruptGuard() as interrupts:
             self.interrupts = interrupts
             self.summary["signals_handled"] = interrupts.installed
             try:
-                self.instantiate()
-                self.algorithm.build(self.instances)
-                self._report_loops()
-                self.initialize()
-                interrupts.check()
-                self.init_wall = _time.perf_counter() - self.wall0
-                step_cb, self._close_progress = make_progress(progress, self.system.n_steps, label)
-                self.step_loop(step_cb)
+                self.simulate()
                 self.summary["status"] = "completed"
             except (Exception, KeyboardInterrupt) as e:
                 self.summary["status"], self.summary["error"], pending = _outcome(e, interrupts)
                 self.summary["stopped_by"] = _stop_details(e)
-                return pending
-        return None
+            finally:  # also for what is let through (SystemExit): observers told, instances freed, summary written
+                pending = self.end(spec_to_clean, pending)
+        return pending
+
+    def simulate(self) -> None:
+        self.instantiate()
+        self.algorithm.setup(self.instances)
+        self._report_plan()
+        self.algorithm.initialize()
+        self.interrupts.check()
+        self.init_wall = _time.perf_counter() - self.wall0
+        observed = ObservedRun(self.system, self.system.n_steps, self.algorithm.reader)
+        for observer in self.observers:
+            observer.simulation_initialized(observed)
+        self.step_loop()
 
     def instantiate(self) -> None:
         """Extract each FMU once, instantiate every component and write its start values."""
@@ -349,77 +399,80 @@ class _Execution:
                 inst.set_batch(inst.batch(typ, [s.var.vr for s in svs]), [s.value for s in svs])
             inst.setup_experiment(self.system.start_time, self.system.stop_time)
 
-    def _report_loops(self) -> None:
-        for lp in self.algorithm.loops["step"]:
-            undeclared = [o.key for o in lp.outputs if o.rt.comp.model.deps_step.get(o.var.name) is None]
-            text = f"algebraic loop through {', '.join(lp.names)}: solved by fixed-point iteration at every step"
-            if undeclared:
-                text += (f"; outputs {undeclared} declare no ModelStructure dependencies, which FMI 2.0 reads as "
-                         "'depends on all inputs' -- if they have no direct feedthrough, declare dependencies=\"\" "
-                         "(e.g. fmus.model_description.patch_model_description for pythonfmu builds) to remove the loop")
+    def _report_plan(self) -> None:
+        """The stepping order, the delay table and the algebraic loops, before the first step."""
+        for text in self.algorithm.warnings():
             self.system.warnings.append(text)
-            warnings.warn(text, stacklevel=4)  # the caller of run_system
-        alg = self.algorithm
-        self.summary["order"] = [rt.name for rt in alg.order] if alg.algorithm == "gauss-seidel" else list(alg.rts)
-        self.summary["delays"] = delay_table(self.system, alg.algorithm, [rt.name for rt in alg.order], alg.feedthrough)
+            warnings.warn(text, stacklevel=5)  # the caller of run_system
+        self.summary["order"] = self.algorithm.order()
+        self.summary["delays"] = self.algorithm.delay_table()
 
-    def initialize(self) -> None:
-        """Initialization Mode with a consistent exchange at t0, then again after leaving it; first row."""
-        alg = self.algorithm
-        alg.mode = "init"
-        for rt in alg.rts.values():
-            rt.inst.enter_initialization_mode()
-        alg.exchange(0, True)
-        for rt in alg.rts.values():
-            rt.inst.exit_initialization_mode()
-        alg.mode = "step"
-        for o in alg.outs:
-            o.stale = True
-        alg.exchange(0, True)
-        self.recorder = Recorder(alg, self.out, self.system.n_steps + 1)
-        self.recorder.record(self.system.start_time)
-
-    def step_loop(self, step_cb: Callable[[int, float], None]) -> None:
+    def step_loop(self) -> None:
         """Macro steps to the stop time; observers and pacing after each one."""
-        system, alg, recorder = self.system, self.algorithm, self.recorder
-        D = system.macro_decimation
+        system, alg = self.system, self.algorithm
         self.pacer.start()
         for k in range(system.n_steps):
-            base = k * D
-            for s in range(D):
-                alg.step_tick(base + s)
-            t = system.time_at(base + D)
-            recorder.record(t)
+            alg.do_step(k)
+            t = system.time_at((k + 1) * system.macro_decimation)
             self.steps_done = k + 1
-            step_cb(self.steps_done, t)
+            for observer in self.observers:
+                observer.step_complete(k + 1, t)
+            if alg.ended is not None:  # a model ended at the end of this step: its values are recorded
+                raise alg.ended
             self.pacer.after_step(t - system.start_time)
             self.interrupts.check()
 
-    def teardown(self, spec_to_clean: SystemSpec | None) -> list[str]:
-        """Close the observers, free every instance (FMI state machine aware), remove temporary files."""
-        self._close_progress()
-        if self.recorder is not None:
-            self.recorder.close()
-        free_errors: list[str] = []
-        fatal_fmus = {i.model.path for i in self.instances.values() if i.failed_status == "fmi2Fatal"}
-        for inst in self.instances.values():
-            free_errors += inst.terminate_and_free(fatal=inst.model.path in fatal_fmus)
+    def end(self, spec_to_clean: SystemSpec | None, pending: BaseException | None) -> BaseException | None:
+        """Observers told, instances freed, temporary files removed, ``summary.json`` written; a signal that
+        came while the FMUs were freed makes a run that had not failed "interrupted"."""
+        guard = self.interrupts
+        guard.phase = "closing"
+        cleanup = self._tell_observers_the_end()
+        guard.phase = "freeing"
+        cleanup += self._free_instances()
+        guard.phase = "closing"
         shutil.rmtree(self.tmp_root, ignore_errors=True)
         if spec_to_clean is not None:
             spec_to_clean.cleanup()
-        return free_errors
-
-    def finish(self, spec_to_clean: SystemSpec | None) -> RunResult:
-        """Teardown, the final summary figures, ``summary.json``; the :class:`RunResult`."""
-        free_errors = self.teardown(spec_to_clean)
+        if guard.requested is not None and pending is None:
+            pending = RunInterrupted(guard.requested)
+            self.summary["status"], self.summary["error"] = "interrupted", f"{pending} while the run ended"
+        if cleanup:
+            self.summary["cleanup"] = cleanup
         self.summary.update(self._final_figures())
-        if free_errors:
-            self.summary["cleanup"] = free_errors
-        cols = self.recorder.columns() if self.recorder is not None else {"time": np.zeros(0)}
-        result = RunResult(summary=self.summary, columns=cols, out_dir=self.out)
-        if self.out is not None:
-            write_json_atomic(self.out / "summary.json", self.summary)
-        return result
+        self.result = RunResult(summary=self.summary, columns=self.recorder.columns(),
+                                out_dir=self.summary_path.parent if self.summary_path is not None else None)
+        if self.summary_path is not None:
+            _write_summary_or_say_why(self.summary_path, self.summary)
+        if guard.requested is not None and pending is None:  # while the summary was written: raised after it
+            pending = RunInterrupted(guard.requested)
+        return pending
+
+    def _tell_observers_the_end(self) -> list[str]:
+        problems = []
+        for observer in self.observers:
+            try:
+                observer.run_ended(self.summary)
+            except Exception as e:
+                problems.append(f"observer {type(observer).__name__}: {type(e).__name__}: {e}")
+        return problems
+
+    def _free_instances(self) -> list[str]:
+        """Free every instance (FMI state machine aware); a second signal leaves the rest loaded."""
+        problems: list[str] = []
+        fatal_fmus = {i.model.path for i in self.instances.values() if i.failed_status == "fmi2Fatal"}
+        left = list(self.instances.values())
+        aborted_before = self.interrupts.aborted  # a second signal while stepping: the freeing still runs
+        try:
+            while left and self.interrupts.aborted is aborted_before:  # an FMU may swallow the abort
+                inst = left[0]
+                problems += inst.terminate_and_free(fatal=inst.model.path in fatal_fmus)
+                left.pop(0)
+        except RunInterrupted:
+            pass
+        for inst in left:  # a second signal cut the teardown short
+            inst.teardown = "left loaded: a second signal skipped freeing it"
+        return problems
 
     def _final_figures(self) -> dict[str, Any]:
         wall = _time.perf_counter() - self.wall0
@@ -433,18 +486,14 @@ class _Execution:
             init_wall_time_s=self.init_wall,
             real_time_factor=(sim / wall) if wall > 0 else None,
             fmu_calls={n: dict(i.counts) for n, i in instances.items()},
-            retried_steps=dict(self.algorithm.retried_steps),
             teardown={n: i.teardown for n, i in instances.items()},
-            algebraic_loops=[
-                {"mode": mode, "variables": lp.names, "solves": lp.solves, "max_iterations": lp.max_iterations}
-                for mode in MODES
-                for lp in self.algorithm.loops[mode]
-            ],
+            **self.algorithm.report(),
             real_time=self.pacer.info,
             fmu_messages={
                 n: [str(m) for m in i.recent_messages() if m.status != "OK"]
                 for n, i in instances.items()
                 if any(m.status != "OK" for m in i.messages)
             },
-            columns=self.recorder.names if self.recorder is not None else [],
+            columns=self.recorder.names,
+            results_rows=self.recorder.rows_written,
         )

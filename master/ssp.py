@@ -85,6 +85,7 @@ from lxml import etree
 from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_literal, parse_typed
 
 from .errors import CheckReport
+from .options import ALGORITHMS, FEEDTHROUGH
 
 __all__ = [
     "NS",
@@ -354,23 +355,41 @@ def _locate_ssd(path: Path, report: CheckReport) -> tuple[Path | None, Path | No
         return None, None
     if path.suffix.lower() == ".ssd":
         return path, None
-    # an .ssp archive
+    return _extract_archive(path, report)
+
+
+def _extract_archive(path: Path, report: CheckReport) -> tuple[Path | None, Path | None]:
+    """Unpack an ``.ssp`` archive into a temporary folder: (its SSD, the folder), or (None, None) reported.
+
+    Every member is read and CRC-checked first: a truncated archive can end in an inner FMU's own zip
+    directory (an FMU is stored uncompressed inside), which zipfile would take for the archive's."""
+    tmp: Path | None = None
     try:
         with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+            if bad is not None:
+                report.add(f"truncated or corrupt archive: CRC check failed for member {bad!r}", str(path))
+                return None, None
             if SSD_NAME not in zf.namelist():
                 report.add(f"SSP archive has no {SSD_NAME} (entries: {zf.namelist()[:10]})", str(path))
                 return None, None
             tmp = Path(tempfile.mkdtemp(prefix="coopfmu_ssp_"))
             root = tmp.resolve()
-            for name in zf.namelist():  # refuse entries escaping the folder
-                if not (root / name).resolve().is_relative_to(root):
-                    report.add(f"SSP archive entry {name!r} points outside the archive", str(path))
-                    shutil.rmtree(tmp, ignore_errors=True)
-                    return None, None
+            outside = [n for n in zf.namelist() if not (root / n).resolve().is_relative_to(root)]
+            if outside:  # refuse entries escaping the folder
+                report.add(f"SSP archive entry {outside[0]!r} points outside the archive", str(path))
+                shutil.rmtree(tmp, ignore_errors=True)
+                return None, None
             zf.extractall(tmp)
             return tmp / SSD_NAME, tmp
     except zipfile.BadZipFile as e:
-        report.add(f"not a valid SSP archive (zip): {e}", str(path))
+        report.add(f"truncated or corrupt archive: not a valid SSP (zip) file ({e})", str(path))
+    except OSError as e:  # reading it, or unpacking it (a full disk)
+        report.add(f"cannot read or unpack the SSP archive: {e}", str(path))
+    except Exception as e:  # EOFError, zlib.error on a damaged member
+        report.add(f"truncated or corrupt archive: {type(e).__name__}: {e}", str(path))
+    if tmp is not None:
+        shutil.rmtree(tmp, ignore_errors=True)
     return None, None
 
 
@@ -482,7 +501,7 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                 else:
                     report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
     for el in _annotations(de, COOPFMU_ANNOTATION_TYPE):
-        for tag, (attribute, field_name, allowed) in _experiment_choices().items():
+        for tag, (attribute, field_name, allowed) in _EXPERIMENT_CHOICES.items():
             if el.tag == _q("cf", tag):
                 value = el.get(attribute)
                 if value not in allowed:
@@ -492,12 +511,8 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                     setattr(spec, field_name, value)
 
 
-def _experiment_choices() -> dict[str, tuple[str, str, tuple[str, ...]]]:
-    """``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values),
-    the values being those :mod:`master.algorithm` runs (imported here: it imports this module)."""
-    from .algorithm import ALGORITHMS, FEEDTHROUGH
-
-    return {"Algorithm": ("name", "algorithm", ALGORITHMS), "Feedthrough": ("mode", "feedthrough", FEEDTHROUGH)}
+#: ``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values)
+_EXPERIMENT_CHOICES = {"Algorithm": ("name", "algorithm", ALGORITHMS), "Feedthrough": ("mode", "feedthrough", FEEDTHROUGH)}
 
 
 def _read_system(root: etree._Element, spec: SystemSpec, where: str, label: Path, report: CheckReport) -> None:

@@ -29,7 +29,10 @@ Connections (``start -> end``)
 Parameter bindings and overrides
     Must name an existing variable with causality ``parameter`` (variability
     fixed or tunable) or ``input``, with the binding's type (``ssv:Real`` for
-    Real, ...).  ``parameter_overrides`` (``{"component.variable": value}``) are
+    Real, ...), and a value the variable can hold exactly: a finite Real, an
+    Integer in the 32-bit range of ``fmi2Integer`` (a larger one would wrap), and
+    within the variable's declared ``min``/``max`` (its own or its declared
+    type's).  ``parameter_overrides`` (``{"component.variable": value}``) are
     checked the same way and win over SSP bindings.
 
 Unconnected inputs -- the rule
@@ -51,7 +54,8 @@ Time grid -- the step rule
     must be ``d*h`` with integer ``d >= 1`` (within 1e-9 relative); components
     without one step at ``h``.  Macro step (one CSV row) ``H = lcm(d)*h``.
     ``(stop-start)/H`` must be an integer within 1e-9 relative, else the run is
-    refused before time zero.
+    refused before time zero; so is a run of more than :data:`MAX_BASE_STEPS` base steps (the message
+    names ``--stop-time`` and ``--step-size``): nothing is allocated for the steps before they run.
 """
 
 from __future__ import annotations
@@ -69,9 +73,15 @@ from .errors import CheckReport
 from .fmu import FmuModel, VariableInfo, load_fmu_model
 from .ssp import ComponentSpec, ConnectionSpec, SystemSpec
 
-__all__ = ["Component", "Connection", "System", "load_system", "split_name", "GRID_RTOL"]
+__all__ = ["Component", "Connection", "System", "load_system", "split_name", "check_step_count", "GRID_RTOL",
+           "MAX_BASE_STEPS"]
 
 GRID_RTOL = 1e-9  # relative tolerance for "integer number of steps"
+#: the range of fmi2Integer (a C int)
+INT32_RANGE = (-2**31, 2**31 - 1)
+#: the most base steps one run takes: a month of wall time at the circle's ~0.3 ms per 1 ms step; t0 + m*h stays
+#: exact far beyond, the limit stops a typo (--stop-time 1e300) from running for ever
+MAX_BASE_STEPS = 10**10
 SUPPORTED_TYPES = FMI_TYPES  # Enumeration is not supported
 
 
@@ -423,10 +433,31 @@ def _bound_value(comp: Component, name: str, value: Any, type_: str | None, orig
         report.add(f"binding is ssv:{type_} but the variable is {var.type} (use ssv:{var.type})", origin, comp.name, name)
         return None
     try:
-        return StartValue(var, coerce(value, var.type, where=f"{comp.name}.{name}"), origin)
+        checked = coerce(value, var.type, where=f"{comp.name}.{name}")
     except ValueTypeError as e:
         report.add(e.reason, origin, comp.name, name)
         return None
+    problem = _value_problem(var, checked)
+    if problem is not None:
+        report.add(problem, origin, comp.name, name)
+        return None
+    return StartValue(var, checked, origin)
+
+
+def _value_problem(var: VariableInfo, value: Any) -> str | None:
+    """Why ``var`` cannot hold ``value`` exactly (not finite, outside fmi2Integer or the declared range)."""
+    if var.type == "Real" and not math.isfinite(value):
+        return f"value {value!r} is not a finite number"
+    if var.type == "Integer" and not INT32_RANGE[0] <= value <= INT32_RANGE[1]:
+        return (f"value {value} is outside the 32-bit range of an FMI 2.0 Integer "
+                f"[{INT32_RANGE[0]}, {INT32_RANGE[1]}] (it would wrap around)")
+    if var.type in ("Real", "Integer"):
+        unit = f" {var.unit}" if var.unit else ""
+        if var.min is not None and value < var.min:
+            return f"value {value!r}{unit} is below the variable's declared min = {var.min!r}{unit}"
+        if var.max is not None and value > var.max:
+            return f"value {value!r}{unit} is above the variable's declared max = {var.max!r}{unit}"
+    return None
 
 
 def bind_parameters(spec: SystemSpec, components: Mapping[str, Component],
@@ -571,9 +602,35 @@ def _set_decimations(components: Mapping[str, Component], h: float, steps: Mappi
     return ok
 
 
+def _too_many_steps(t0: float, stop: float, step: float) -> str | None:
+    """Why ``(stop - t0) / step`` base steps are refused (more than :data:`MAX_BASE_STEPS`), or ``None``."""
+    n = (stop - t0) / step
+    if n <= MAX_BASE_STEPS:
+        return None
+    return (f"{n:.3g} steps of {step:.12g} s from {t0:.12g} s to {stop:.12g} s are more than the "
+            f"{MAX_BASE_STEPS:.0e} steps a run may take: give a shorter --stop-time or a longer --step-size "
+            "(stop_time= / step_size= in Python)")
+
+
+def check_step_count(start_time_s: float, stop_time_s: float, step_s: float, where: str = "") -> None:
+    """Refuse a run of more than :data:`MAX_BASE_STEPS` steps of ``step_s`` before anything is done for it
+    (a caller that visits every step before the run, such as a scenario's check, calls this first).
+
+    Raises:
+        SystemCheckError: naming ``--stop-time`` and ``--step-size``.
+    """
+    problem = _too_many_steps(start_time_s, stop_time_s, step_s)
+    if problem is not None:
+        report = CheckReport()
+        report.add(problem, where)
+        report.raise_if_problems()
+
+
 def _macro_step_count(t0: float, stop: float, macro_step: float, ssd: str, report: CheckReport) -> int:
     span = stop - t0
     ratio = span / macro_step
+    if not math.isfinite(ratio) or ratio > MAX_BASE_STEPS:
+        return 0  # reported by the base-step limit
     n_steps = round(ratio)
     if n_steps < 1 or abs(n_steps * macro_step - span) > GRID_RTOL * span:
         lo, hi = math.floor(ratio) * macro_step + t0, math.ceil(ratio) * macro_step + t0
@@ -608,6 +665,9 @@ def resolve_time_grid(spec: SystemSpec, components: Mapping[str, Component], sto
         steps = _component_steps(components, source == STEP_FROM_FMUS)
         grid_ok = _set_decimations(components, h, steps, ssd, report) and grid_ok
     D = math.lcm(*[c.decimation for c in components.values()]) if components else 1
+    if grid_ok and (too_many := _too_many_steps(t0, stop, h)) is not None:
+        report.add(too_many, ssd)
+        grid_ok = False
     n_steps = _macro_step_count(t0, stop, D * h, ssd, report) if grid_ok else 0
     return TimeGrid(t0, stop, h, D, n_steps, source)
 
