@@ -6,15 +6,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 from foundation import params as P
-from foundation.values import positive_seconds
-
-from master import ALGORITHMS
+from master import ALGORITHMS, OutputFolderError, RunFolder, SystemCheckError
 from master.errors import RunInterrupted
+from master.options import folder_path, positive_seconds
 
 from .campaign.plan import CampaignError
 from .cosim import DEFAULT_FMU_DIR, ensure_fmus, run_cosim
@@ -97,23 +97,41 @@ def cmd_reference(args: argparse.Namespace) -> int:
     sc = get_scenario(args.scenario)
     params = _scenario_params(sc, args)
     update, close = _progress_bar(f"reference {sc.name}")
-    try:
-        result = sc.run_reference(params, Path(args.out), args.stop_time, update)
-    finally:
-        close()
+    with RunFolder.claim(args.out, overwrite=args.overwrite, kind="reference") as folder:
+        for name in ("results.csv", "summary.json"):  # what every reference writes
+            folder.file(name)
+        try:
+            result = sc.run_reference(params, folder.path, args.stop_time, update)
+        finally:
+            close()
     _print_summary(sc, params, result.summary)
     return 0
+
+
+class UnknownTargetError(ValueError):
+    """``coopfmu run TARGET``: neither a registered scenario nor an existing system or FMU."""
+
+
+def _check_target(target: str) -> None:
+    if target not in scenario_names() and not Path(target).exists():
+        raise UnknownTargetError(f"{target!r} is neither a scenario ({', '.join(scenario_names())}) nor an "
+                                 "existing .ssp archive, .ssd file, folder with SystemStructure.ssd or .fmu")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``coopfmu run SCENARIO ...`` (a registered scenario) or ``coopfmu run SYSTEM.ssp ...`` (any system)."""
     progress = None if sys.stderr.isatty() else False
     real_time = args.real_time if args.real_time is not None else False
+    _check_target(args.target)
     if args.target in scenario_names():
         sc = get_scenario(args.target)
+        if args.step_size is not None:
+            raise P.ParameterError(f"--step-size applies to SSP systems and FMUs; the steps of scenario {sc.name} "
+                                   f"are parameters of foundation/data/{sc.parameter_file}.toml: set them with "
+                                   "--set KEY=VALUE")
         params = _scenario_params(sc, args)
         result = run_cosim(sc, params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
-                           progress=progress, real_time=real_time)
+                           progress=progress, real_time=real_time, overwrite=args.overwrite)
         _print_summary(sc, params, result.summary)
         return 0
     if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options() if o not in MASTER_OPTIONS):
@@ -123,6 +141,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     result = run_system(args.target, Path(args.out), stop_time=args.stop_time, step_size=args.step_size,
                         algorithm=args.algorithm, progress=progress, real_time=real_time,
                         parameter_overrides=_fmu_parameter_overrides(args.target, args.param),
+                        keep_columns=False, overwrite=args.overwrite,
                         **{o: getattr(args, _dest(o)) for o in MASTER_OPTIONS})
     print(json.dumps({k: result.summary.get(k) for k in ("system", "algorithm", "feedthrough", "status", "steps",
                                                         "simulated_time_s", "wall_time_s", "real_time_factor")}))
@@ -162,18 +181,24 @@ DEMO_SCENARIO, DEMO_OPTION, DEMO_VALUES = "circle", "controller", ("baseline", "
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The main job: build the FMUs, co-simulate the circle task with both controllers, compare."""
+    """The main job: build the FMUs, co-simulate the circle task with both controllers, compare.
+
+    Re-running it into the same folder replaces the previous demo's files there (and only those); a folder
+    holding anything else needs ``--overwrite`` (another run's files) or is refused (files no run wrote)."""
     from .compare import compare_runs
     sc = get_scenario(DEMO_SCENARIO)
-    out = Path(args.out)
     progress = None if sys.stderr.isatty() else False
-    dirs = []
-    for value in DEMO_VALUES:
-        params = sc.load_params([*args.set, f"{DEMO_OPTION}={value}"])
-        result = run_cosim(sc, params, out / value, Path(args.fmu_dir), args.stop_time, progress=progress)
-        _print_summary(sc, params, result.summary)
-        dirs.append(out / value)
-    compare_runs(dirs, out)
+    all_params = [sc.load_params([*args.set, f"{DEMO_OPTION}={value}"]) for value in DEMO_VALUES]
+    for params in all_params:
+        sc.check_run(params, args.stop_time)  # before the previous demo's files are replaced
+    with RunFolder.claim(args.out, overwrite=args.overwrite, kind="demo", renew=True) as folder:
+        dirs = []
+        for value, params in zip(DEMO_VALUES, all_params):
+            with folder.subfolder(value) as run_folder:
+                result = run_cosim(sc, params, run_folder, Path(args.fmu_dir), args.stop_time, progress=progress)
+            _print_summary(sc, params, result.summary)
+            dirs.append(run_folder.path)
+        compare_runs(dirs, folder.path)
     return 0
 
 
@@ -220,6 +245,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+OVERWRITE_HELP = "replace the files of a previous run in --out (never files no run wrote)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coopfmu", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -227,7 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     names = scenario_names()
     ref = sub.add_parser("reference", help="monolithic reference simulation (the ground truth)")
     ref.add_argument("scenario", choices=names)
-    ref.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
+    ref.add_argument("--out", required=True, type=folder_path,
+                     help="output folder (results.csv, summary.json): new or empty (see --overwrite)")
+    ref.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     ref.add_argument("--stop-time", type=positive_seconds, default=None, help="simulated time [s], a multiple of 9 ms")
     _add_scenario_options(ref)
     ref.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -237,7 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help=f"build the FMUs, co-simulate the {DEMO_SCENARIO} task with each "
                                        f"{DEMO_OPTION} ({', '.join(DEMO_VALUES)}), write results, plots and "
                                        "the comparison")
-    demo.add_argument("--out", default="results", help="output folder (default results/)")
+    demo.add_argument("--out", default="results", type=folder_path,
+                      help="output folder (default results/); a previous demo there is replaced")
+    demo.add_argument("--overwrite", action="store_true",
+                      help="also replace another run's files in --out (never files no run wrote)")
     demo.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     demo.add_argument("--stop-time", type=positive_seconds, default=None)
     demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -247,12 +280,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("target", help=f"a scenario ({', '.join(names)}), a .ssp archive / folder with "
                                     "SystemStructure.ssd, or one .fmu (all inputs at their start values, all "
                                     "outputs recorded)")
-    run.add_argument("--out", required=True, help="output folder (results.csv, summary.json, plots)")
+    run.add_argument("--out", required=True, type=folder_path,
+                     help="output folder (results.csv, summary.json, plots): new or empty (see --overwrite)")
+    run.add_argument("--overwrite", action="store_true", help=OVERWRITE_HELP)
     run.add_argument("--stop-time", type=positive_seconds, default=None,
                      help="stop time [s] (default: the scenario's, the SSP's or the FMU's DefaultExperiment)")
     run.add_argument("--step-size", type=positive_seconds, default=None,
                      help="SSP systems and FMUs: base step [s], overriding the SSP's osp:FixedStepAlgorithm "
-                          "(default: that, else the FMUs' DefaultExperiment stepSize; see master/README.md)")
+                          "(default: that, else the FMUs' DefaultExperiment stepSize; see master/README.md); "
+                          "refused for a scenario, whose steps are parameters (--set)")
     run.add_argument("--algorithm", choices=ALGORITHMS, default=None,
                      help="master algorithm (default: the scenario's or the SSP's cf:Algorithm, else gauss-seidel)")
     run.add_argument("--real-time", nargs="?", type=positive_seconds, const=1.0, default=None, metavar="FACTOR",
@@ -304,6 +340,12 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _usage_errors() -> dict[type, str]:
+    """What the user asked for cannot be done (exit code 2), by error type: how the message starts."""
+    return {P.ParameterError: "coopfmu: parameter error: ", OutputFolderError: "coopfmu: output folder: ",
+            SystemCheckError: "coopfmu: ", UnknownTargetError: "coopfmu run: ", CampaignError: "coopfmu: campaign error: "}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -312,13 +354,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunInterrupted as exc:  # SIGINT/SIGTERM: the run's files are written; exit as a shell reports it
         print(f"coopfmu: run {exc}; results.csv and summary.json hold the completed steps", file=sys.stderr)
         return exc.exit_code
-    except P.ParameterError as exc:
-        print(f"coopfmu: parameter error: {exc}", file=sys.stderr)
-        return 2
-    except CampaignError as exc:
-        print(f"coopfmu: campaign error: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # every error reaches the user with its type and message, exit code 1
+    except KeyboardInterrupt:  # Ctrl-C outside a run's steps (building FMUs, plotting): no traceback
+        print("coopfmu: interrupted (KeyboardInterrupt); what was written is kept", file=sys.stderr)
+        return 128 + signal.SIGINT
+    except Exception as exc:  # every error reaches the user with its type and message
+        prefix = next((text for kind, text in _usage_errors().items() if isinstance(exc, kind)), None)
+        if prefix is not None:
+            print(f"{prefix}{exc}", file=sys.stderr)
+            return 2
         from plant.robot import InverseKinematicsError
         kind = "unreachable trajectory" if isinstance(exc, InverseKinematicsError) else type(exc).__name__
         print(f"coopfmu: {kind}: {exc}", file=sys.stderr)

@@ -1,10 +1,11 @@
-"""Co-simulate any registered scenario (:mod:`coopfmu.scenarios`): build its FMUs if stale, check its
-parameters, write its SSP, run the generic master, add the scenario's keys and figures to the master's
-summary and draw its plots.
+"""Co-simulate any registered scenario (:mod:`coopfmu.scenarios`): check its parameters, build its FMUs if
+stale, write its SSP, run the generic master, add the scenario's figures to the master's summary and draw
+its plots -- all in one run folder (:class:`master.RunFolder`: new or empty, or a previous run's with
+``overwrite``; locked while the run writes).
 
-One failure path for every scenario: when the master fails or is interrupted, the master's files are kept
-(a valid ``results.csv`` up to the last completed step, ``summary.json`` with the status) and the
-scenario's keys are added to that summary before the error is re-raised.
+One failure path for every scenario: every ``summary.json`` the master writes carries the scenario's keys
+(``scenario``, ``kind``, its variant options, the FMU build time), also that of a run that failed or was
+interrupted, whose ``results.csv`` keeps every completed step.
 
 Example::
 
@@ -19,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-from master import MasterError, RunResult, run_system, write_ssp
+from master import RunFolder, RunResult, run_system, write_ssp
 
 from .scenarios import Scenario
 
@@ -35,41 +36,42 @@ def ensure_fmus(fmu_dir: Path = DEFAULT_FMU_DIR,
     return build_all(Path(fmu_dir), blocks=[b for b in BLOCKS if wanted is None or b.model_name in wanted])
 
 
-def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path, fmu_dir: Path = DEFAULT_FMU_DIR,
+def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder, fmu_dir: Path = DEFAULT_FMU_DIR,
               stop_time_s: float | None = None, algorithm: str | None = None,
               progress: bool | Callable | None = None, real_time: bool | float = False,
-              plots: bool = True) -> RunResult:
+              plots: bool = True, overwrite: bool = False) -> RunResult:
     """Co-simulate scenario ``sc`` with ``params``; write ``<sc.ssp_file>``, ``results.csv``,
-    ``summary.json`` (master figures, the scenario's keys and figures) and the plots into ``out_dir``.
+    ``summary.json`` (master figures, the scenario's keys and figures) and the plots into ``out_dir``
+    (a folder path, claimed here -- ``overwrite`` replaces a previous run's files -- or a claimed
+    :class:`~master.RunFolder`).
 
     ``algorithm`` None runs the SSP's ``cf:Algorithm`` (the scenario's ``cosimulation.algorithm``).
     Parameters and the stop time are checked before anything is built or run.
 
     Raises:
         foundation.params.ParameterError: before time zero, naming the key.
-        master.MasterError: the run failed; its files are kept with the scenario keys in the summary.
+        master.SystemCheckError: the master's checks before time zero (more steps than it runs: naming
+            ``--stop-time``).
+        master.OutputFolderError: ``out_dir`` is not new, empty, or (with ``overwrite``) a previous run's.
+        master.MasterError: the run failed; its files are kept, the summary with the scenario's keys.
     """
-    out_dir = Path(out_dir)
     sc.check_run(params, stop_time_s)
-    t_build = time.perf_counter()
-    ensure_fmus(Path(fmu_dir), sc.fmu_models)
-    keys = {**sc.run_keys(params, "co-simulation"), "fmu_build_wall_time_s": time.perf_counter() - t_build}
-    out_dir.mkdir(parents=True, exist_ok=True)
-    ssp = write_ssp(out_dir / sc.ssp_file, sc.system(params, Path(fmu_dir), stop_time_s))
+    folder = out_dir if isinstance(out_dir, RunFolder) else RunFolder.claim(out_dir, overwrite=overwrite)
     try:
-        result = run_system(ssp, out_dir, stop_time=sc.stop_time_s(params, stop_time_s), algorithm=algorithm,
-                            progress=progress, real_time=real_time)
-    except MasterError as exc:
-        partial = getattr(exc, "result", None)
-        if partial is not None and partial.out_dir is not None:
-            partial.summary.update(keys)
-            partial.write_summary()
-        raise
-    result.summary.update(keys)
-    result.summary.update(sc.summarize(params, result.columns))
-    result.summary["figures"] = sc.figures(result.summary)
-    result.write_summary()
-    if plots:
-        result.summary["plots"] = [p.name for p in sc.plot_run(out_dir, params, result.columns)]
+        t_build = time.perf_counter()
+        ensure_fmus(Path(fmu_dir), sc.fmu_models)
+        keys = {**sc.run_keys(params, "co-simulation"), "fmu_build_wall_time_s": time.perf_counter() - t_build}
+        ssp = write_ssp(folder.file(sc.ssp_file), sc.system(params, Path(fmu_dir), stop_time_s))
+        result = run_system(ssp, folder, stop_time=sc.stop_time_s(params, stop_time_s), algorithm=algorithm,
+                            progress=progress, real_time=real_time, summary_keys=keys)
+        result.summary.update(sc.summarize(params, result.columns))
+        result.summary["figures"] = sc.figures(result.summary)
         result.write_summary()
-    return result
+        if plots:
+            result.summary["plots"] = [p.name for p in sc.plot_run(folder.path, params, result.columns)]
+            folder.record_new_files()
+            result.write_summary()
+        return result
+    finally:
+        if folder is not out_dir:
+            folder.release()

@@ -33,6 +33,9 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from master.options import folder_path, positive_seconds
+from master.run_folder import OutputFolderError, RunFolder
+
 from .results import CsvRecorder, read_csv, write_json_atomic
 
 NS_PER_S = 1_000_000_000
@@ -62,8 +65,9 @@ class LibcosimRun:
 
 
 def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
-                 timeout_s: float | None = None) -> LibcosimRun:
-    """Co-simulate ``ssp_path`` in libcosim in a child process; ``results.csv``/``summary.json`` in ``out_dir``.
+                 timeout_s: float | None = None, overwrite: bool = False) -> LibcosimRun:
+    """Co-simulate ``ssp_path`` in libcosim in a child process; ``results.csv``/``summary.json`` in ``out_dir``
+    (a new or empty folder, or a previous run's with ``overwrite``: :mod:`master.run_folder`).
 
     Raises:
         LibcosimError: libcosimpy is missing, or the run did not complete (the message carries the child's
@@ -73,10 +77,11 @@ def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_t
     if reason is not None:
         raise LibcosimError(reason)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, "-m", "coopfmu.libcosim_run", str(Path(ssp_path).resolve()), "--out", str(out.resolve())]
     if stop_time_s is not None:
         command += ["--stop-time", repr(float(stop_time_s))]
+    if overwrite:
+        command.append("--overwrite")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
                PYTHONUTF8="1")
     proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
@@ -220,7 +225,7 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None) ->
         execution.add_observer(series)
         for r in recorded:
             series.start_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
-        recorder = CsvRecorder(out_dir / "results.csv", [r.column for r in recorded], flush_every=1)
+        recorder = CsvRecorder(out_dir / "results.csv", [r.column for r in recorded])
         base_ticks = round(system.macro_step / system.base_step)
         for k in range(1, system.n_steps + 1):
             if not execution.step(base_ticks):
@@ -254,12 +259,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m coopfmu.libcosim_run",
                                      description="co-simulate an SSP system in libcosim, recording like coopfmu run")
     parser.add_argument("ssp", help=".ssp archive (or folder with SystemStructure.ssd)")
-    parser.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
-    parser.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default: the SSP's)")
+    parser.add_argument("--out", required=True, type=folder_path,
+                        help="output folder (results.csv, summary.json): new or empty (see --overwrite)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the files of a previous run in --out (never files no run wrote)")
+    parser.add_argument("--stop-time", type=positive_seconds, default=None,
+                        help="simulated time [s] (default: the SSP's)")
     args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = simulate(Path(args.ssp), out, args.stop_time)
+    try:
+        folder = RunFolder.claim(args.out, overwrite=args.overwrite, kind="libcosim-run")
+    except OutputFolderError as exc:
+        parser.exit(2, f"{parser.prog}: {exc}\n")
+    with folder:
+        for name in ("results.csv", "summary.json"):
+            folder.file(name)
+        summary = simulate(Path(args.ssp), folder.path, args.stop_time)
     print(json.dumps({k: summary.get(k) for k in ("engine", "system", "status", "error", "steps",
                                                   "simulated_time_s", "wall_time_s")}))
     sys.stdout.flush()

@@ -1,5 +1,6 @@
-"""Writing run results: a CSV that is flushed as the run goes; summaries are written atomically with
-the master's :func:`master.run.write_json_atomic` (re-exported here)."""
+"""Writing and reading run results outside the master: the references and the libcosim runner write
+``results.csv`` with the master's one writer (:class:`master.results.ResultsWriter`: the same header quoting
+and number format, each row whole with one write) and summaries atomically (:func:`write_json_atomic`)."""
 from __future__ import annotations
 
 import csv
@@ -9,60 +10,25 @@ from typing import Callable, Iterable, Sequence, TypeVar
 
 import numpy as np
 
-from master.run import write_json_atomic
+from master.results import ResultsWriter, write_json_atomic
 
 __all__ = ["CsvRecorder", "read_csv", "recorded_run", "write_json_atomic"]
 
 T = TypeVar("T")
 
 
-class CsvRecorder:
-    """``results.csv`` with first column ``time``, one row per sample, flushed every ``flush_every`` rows.
+class CsvRecorder(ResultsWriter):
+    """``results.csv`` with first column ``time`` and Real ``columns``, one row per sample (:meth:`write`),
+    each row on disk whole as soon as it is written: a run that fails or is interrupted keeps every
+    completed row and never a partial one."""
 
-    Rows are written only as whole lines at each flush, so the file is a valid CSV after every flush:
-    a run that fails or is interrupted keeps every completed row and never a partial one.
-    """
-
-    def __init__(self, path: Path, columns: Sequence[str], flush_every: int = 50):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+    def __init__(self, path: Path, columns: Sequence[str]):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
-        self._file = open(self.path, "w", newline="", encoding="utf-8")
-        self._file.write(",".join(_csv_name(c) for c in ["time", *self.columns]) + "\n")
-        self._file.flush()
-        self._flush_every = flush_every
-        self._lines: list[str] = []
-        self.rows = 0
+        super().__init__(path, ["time", *self.columns])
 
     def write(self, time_s: float, values: Iterable[float]) -> None:
-        self._lines.append(",".join([repr(float(time_s)), *(repr(float(v)) for v in values)]) + "\n")
-        self.rows += 1
-        if len(self._lines) >= self._flush_every:
-            self.flush()
-
-    def flush(self) -> None:
-        if self._lines and not self._file.closed:
-            self._file.write("".join(self._lines))
-            self._file.flush()
-            self._lines.clear()
-
-    def close(self) -> None:
-        if not self._file.closed:
-            self.flush()
-            self._file.close()
-
-    def __enter__(self) -> "CsvRecorder":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _csv_name(name: str) -> str:
-    """Quote a header name only when CSV requires it (FMI cross-check convention)."""
-    if any(ch in name for ch in ',"\n '):
-        return '"' + name.replace('"', '""') + '"'
-    return name
+        self.write_row([time_s, *values])
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

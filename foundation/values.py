@@ -152,20 +152,3 @@ def format_value(value: Any, type_: str) -> str:
     if type_ == "Boolean":
         return "true" if value else "false"
     return str(value)
-
-
-def positive_seconds(text: str) -> float:
-    """A command-line time (``--step-size``, ``--stop-time``, ``--real-time``): a finite number > 0.
-
-    Raises ``argparse.ArgumentTypeError`` so that argparse prints this message with the option's name.
-    """
-    import argparse
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value

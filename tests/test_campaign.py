@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from coopfmu.campaign import CampaignError, sweep
-from coopfmu.campaign.execute import dask_client, execute
+from coopfmu.campaign.execute import _row, dask_client, execute
 from coopfmu.campaign.plan import make_plan, split_values
 from coopfmu.campaign.store import RunsTable, open_campaign
 from coopfmu.cosim import DEFAULT_FMU_DIR, ensure_fmus, run_cosim
@@ -156,6 +156,19 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _wait_for_port(port: int, timeout_s: float = 60.0) -> None:
+    """Until something listens on the loopback ``port`` (a scheduler is started before a sweep uses it: a
+    refused port fails the sweep at once)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1).close()
+            return
+        except OSError:
+            assert time.monotonic() < deadline, f"no scheduler listening on port {port} after {timeout_s} s"
+            time.sleep(0.1)
+
+
 def test_scheduler_address_gives_the_same_rows(local_grid, tmp_path, fmu_dir):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
@@ -165,6 +178,7 @@ def test_scheduler_address_gives_the_same_rows(local_grid, tmp_path, fmu_dir):
                               cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)]
     try:
+        _wait_for_port(port)
         procs.append(subprocess.Popen([*dask, "worker", address, "--nworkers", "2", "--nthreads", "1",
                                        "--no-dashboard"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, start_new_session=True))
@@ -211,14 +225,37 @@ def test_bad_input_fails_before_any_run(tmp_path, params, kw, message):
     assert not out.exists()
 
 
-def test_unreachable_scheduler_fails_within_the_bounded_wait(tmp_path):
+def test_unreachable_scheduler_fails_at_once(tmp_path):
+    """A loopback port nobody listens on is refused at once: the sweep fails well within its 10 s wait (it
+    used to take all of it), before anything is written."""
     out = tmp_path / "never"
     t0 = time.monotonic()
-    with pytest.raises(CampaignError, match="no Dask scheduler reachable within 2 s"):
+    with pytest.raises(CampaignError, match="no Dask scheduler reachable.*refused"):
         sweep("circle", GRID, out=out, stop_time_s=STOP_S, scheduler=f"tcp://127.0.0.1:{_free_port()}",
-              connect_timeout_s=2, progress=False)
-    assert time.monotonic() - t0 < 20
+              connect_timeout_s=10, progress=False)
+    assert time.monotonic() - t0 < 5
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--scheduler", "bogus://x"], "unknown protocol 'bogus'"),
+    (["--scheduler", f"tcp://127.0.0.1:{_free_port()}"], "Connection refused"),
+    (["--connect-timeout", "-5"], "argument --connect-timeout: must be a finite number > 0, got '-5'"),
+    (["--workers", "0"], "argument --workers: must be at least 1"),
+    (["--samples", "x"], "argument --samples: expected an integer"),
+    (["--stop-time", "nan"], "argument --stop-time: must be a finite number > 0"),
+])
+def test_sweep_options_fail_once_quickly_naming_the_option(tmp_path, argv, message):
+    """A bad scheduler address or option value: one message naming it, exit code 2, no traceback, no hang (a
+    bogus address used to print its error, hang 20 s, then a Client.__del__ traceback)."""
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "sweep", "circle", "--param", "controller=baseline",
+                           "--stop-time", str(STOP_S), *argv, "--out", str(tmp_path / "c")], cwd=ROOT, env=_env(),
+                          capture_output=True, text=True, encoding="utf-8", timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert time.monotonic() - t0 < 15  # the interpreter and the plan; no connection wait
+    assert not (tmp_path / "c").exists()
 
 
 def test_cli_reports_bad_input_with_exit_code_2(tmp_path, capsys):
@@ -264,7 +301,7 @@ def test_a_row_cut_by_a_kill_is_dropped_on_resume(tmp_path):
     sc = get_scenario("circle")
     plan = make_plan(sc, ["controller=baseline,proposed"], stop_time_s=STOP_S)
     table = open_campaign(tmp_path, plan, resume=False)
-    table.append({"run_id": plan.runs[0].run_id, "status": "failed", "error": "boom, with a comma\nand a line"})
+    table.append(_row(plan, plan.runs[0], tmp_path, {"status": "failed", "error": "boom, with a comma\nand a line"}))
     whole = (tmp_path / "runs.csv").read_bytes()
     with open(tmp_path / "runs.csv", "ab") as f:
         f.write(whole.splitlines(keepends=True)[-1][:17])  # a partial second row, as a kill could leave
@@ -279,6 +316,36 @@ def test_a_row_cut_by_a_kill_is_dropped_on_resume(tmp_path):
     different = make_plan(sc, ["controller=baseline"], stop_time_s=STOP_S)
     with pytest.raises(CampaignError, match="plans other runs"):
         open_campaign(tmp_path, different, resume=True)
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda row, other: row.replace(f"{row.split(',')[0]},", "r000000000000,", 1), "'r000000000000' is not a run"),
+    (lambda row, other: row.replace(",20000.0,", ",12345.0,", 1), r"'12345.0' \(the plan: '20000.0'\)"),
+    (lambda row, other: other, "appears twice"),
+])
+def test_resume_refuses_an_edited_or_foreign_row_naming_its_line(tmp_path, edit, message):
+    """Issue 17: --resume accepted a runs.csv whose rows were edited (a changed id and mass): 7 rows for 6
+    planned runs. Every row must be a run of the plan, once, with the plan's values."""
+    sc = get_scenario("circle")
+    plan = make_plan(sc, ["controller=baseline,proposed", f"{STIFFNESS}=1e4,2e4"], stop_time_s=STOP_S)
+    table = open_campaign(tmp_path, plan, resume=False)
+    for run in plan.runs[:2]:
+        table.append(_row(plan, run, tmp_path, {"status": "failed", "error": "x"}))
+    lines = (tmp_path / "runs.csv").read_text(encoding="utf-8").splitlines(keepends=True)
+    assert ",20000.0," in lines[2]
+    lines[2] = edit(lines[2], lines[1])
+    (tmp_path / "runs.csv").write_text("".join(lines), encoding="utf-8")
+    with pytest.raises(CampaignError, match=rf"runs\.csv: line 3: .*{message}"):
+        open_campaign(tmp_path, plan, resume=True)
+
+
+def test_a_new_campaign_needs_an_empty_folder(tmp_path):
+    sc = get_scenario("circle")
+    plan = make_plan(sc, ["controller=baseline,proposed"], stop_time_s=STOP_S)
+    (tmp_path / "notes.txt").write_text("mine", encoding="utf-8")
+    with pytest.raises(CampaignError, match="is not empty .*notes.txt"):
+        open_campaign(tmp_path, plan, resume=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
 
 
 def test_a_worker_that_dies_is_replaced_and_its_run_failed(tmp_path, fmu_dir):

@@ -433,7 +433,7 @@ def test_missing_and_corrupt_fmu(fmus, tmp_path):
     probs = check_problems(ei)
     assert len(probs) == 4
     assert any("missing.fmu" in p and "a:" in p and "not found" in p for p in probs)
-    assert any("broken.fmu" in p and "b:" in p and "corrupt or truncated" in p for p in probs)
+    assert any("broken.fmu" in p and "b:" in p and "truncated or corrupt archive" in p for p in probs)
     assert any("notco.fmu" in p and "c:" in p and "not a co-simulation FMU" in p for p in probs)
     assert any("badxml.fmu" in p and "d:" in p and "invalid modelDescription.xml" in p for p in probs)
 

@@ -302,11 +302,12 @@ def test_second_ctrl_c_aborts_inside_the_fmu(fmus, tmp_path):
 # ---- messages name the component and the block's own label ----------------------------------------------
 
 def test_plant_failure_names_the_component_and_its_robot(built_fmus, tmp_path):
-    """The second robot's plant instance is the A465-default FMU bound to the A255: its own message must say
-    A255 (the label is bound per instance), the master's the SSP component."""
+    """The second robot's plant instance is the A465-default FMU bound to the A255, with a contact force of
+    1e308 N (finite: a NaN is refused before time zero) that makes its state non-finite: its own message must
+    say A255 (the label is bound per instance), the master's the SSP component."""
     spec = SystemSpec(components=[ComponentSpec(
         "plant_A255", str(built_fmus["CoopfmuPlant"]), use_start_values="all",
-        parameters=[ParameterValue("label", "String", "A255"), ParameterValue("Fc_x", "Real", float("nan"))])],
+        parameters=[ParameterValue("label", "String", "A255"), ParameterValue("Fc_x", "Real", 1e308)])],
         stop_time=0.009, step_size=0.001)
     ssp = write_ssp(tmp_path / "plant.ssp", spec)
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],

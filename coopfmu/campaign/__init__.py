@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+from master.run_folder import FolderLock
+
 from .execute import CampaignReport, dask_client, execute
 from .plan import CampaignError, CampaignPlan, make_plan
 from .plots import plot_campaign
@@ -48,7 +50,9 @@ def sweep(scenario: str, params: Sequence[str], *, out: Path, fixed: Sequence[st
     input or an unreachable scheduler fails before any run starts and before anything is written.
 
     Raises:
-        CampaignError: bad input, an unreachable scheduler, a folder that holds another campaign.
+        CampaignError: bad input, an unreachable scheduler, a folder that holds another campaign or other files,
+            a ``runs.csv`` row that is not the plan's (``resume``).
+        master.OutputFolderError: another sweep is writing into ``out``.
         foundation.params.ParameterError: an unknown scenario.
     """
     from coopfmu.cosim import DEFAULT_FMU_DIR, ensure_fmus
@@ -62,10 +66,10 @@ def sweep(scenario: str, params: Sequence[str], *, out: Path, fixed: Sequence[st
                             f"(its figures: {', '.join(plan.figure_names)})")
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else DEFAULT_FMU_DIR
     timeout = {} if connect_timeout_s is None else {"connect_timeout_s": connect_timeout_s}
-    with dask_client(workers=workers, scheduler=scheduler, **timeout) as client:
-        folder = Path(out)
+    folder = Path(out)
+    with dask_client(workers=workers, scheduler=scheduler, **timeout) as client, FolderLock(folder, "campaign"):
         table = open_campaign(folder, plan, resume=resume)
         ensure_fmus(fmu_dir)  # built once here, so that no two workers build them at the same time
         report = execute(plan, table, client, folder, fmu_dir.resolve(), progress=progress)
-    plots = plot_campaign(folder, plan, table.rows, plot_figures)
+        plots = plot_campaign(folder, plan, table.rows, plot_figures)
     return SweepResult(folder, plan, report, plots)

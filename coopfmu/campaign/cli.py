@@ -8,6 +8,8 @@ import math
 from pathlib import Path
 from typing import Any, Sequence
 
+from master.options import folder_path, positive_int, positive_seconds
+
 from .plan import CampaignError
 
 SWEEP_HELP = "run a parameter sweep or Monte-Carlo campaign of a scenario on Dask"
@@ -19,20 +21,22 @@ def add_sweep_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", default=[], metavar="NAME=V1,V2,...|NAME=LOW:HIGH",
                    help="a swept parameter: a parameter-file key (as for --set) or a scenario option such as "
                         "controller; a value list (full-factorial grid) or a LOW:HIGH range for --samples")
-    p.add_argument("--samples", type=int, default=None, metavar="N", help="random points drawn in the ranges")
+    p.add_argument("--samples", type=positive_int, default=None, metavar="N", help="random points drawn in the ranges")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="seed of the random points (default 0)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a parameter fixed for every run (repeatable)")
-    p.add_argument("--stop-time", type=float, default=None, help="simulated time of every run [s]")
+    p.add_argument("--stop-time", type=positive_seconds, default=None, help="simulated time of every run [s]")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None, metavar="K",
+    where.add_argument("--workers", type=positive_int, default=None, metavar="K",
                        help="worker processes of the local Dask cluster (default: the number of cores)")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786, instead of a local cluster")
-    p.add_argument("--connect-timeout", type=float, default=None, metavar="SECONDS",
+    p.add_argument("--connect-timeout", type=positive_seconds, default=None, metavar="SECONDS",
                    help="how long to wait for --scheduler and its first worker (default 10 s)")
     p.add_argument("--resume", action="store_true", help="finish an interrupted campaign in --out")
-    p.add_argument("--out", required=True, help="campaign folder (runs.csv, campaign.json, runs/, *.png)")
+    p.add_argument("--out", required=True, type=folder_path,
+                   help="campaign folder (runs.csv, campaign.json, runs/, *.png): new or empty, or with --resume "
+                        "the folder of an interrupted campaign")
     p.add_argument("--fmu-dir", default="build/fmus", help="where our FMUs are built (default build/fmus)")
     p.add_argument("--plot", default=None, metavar="FIGURE,...",
                    help="plot only these summary figures, and side by side in figures__vs__<param>.png")

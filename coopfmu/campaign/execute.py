@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import logging
+import math
 import os
 import shutil
 import tempfile
@@ -77,8 +78,9 @@ def run_in_worker(scenario_name: str, overrides: Mapping[str, Any], run_dir: str
         scenario = get_scenario(scenario_name)
         params = scenario.load_params(dict(overrides))
         with reusing(cache):
+            # overwrite: a run without a row in runs.csv may have left a partial folder (an interrupted campaign)
             result = run_cosim(scenario, params, Path(run_dir), fmu_dir=Path(fmu_dir), stop_time_s=stop_time_s,
-                               progress=False, plots=False)
+                               progress=False, plots=False, overwrite=True)
         status = result.summary.get("status")
         if status != "completed":
             raise RuntimeError(f"run ended with status {status!r}: {result.summary.get('error')}")
@@ -106,6 +108,31 @@ def _forget_fmu_cache() -> None:
         _worker_cache = None
 
 
+def _probe_scheduler(scheduler: str, timeout_s: float) -> None:
+    """Fail once and at once for an address Dask cannot use or a TCP port nobody listens on: ``Client()`` would
+    retry a refused port for the whole timeout, and one that failed on a bad address hangs in its ``__del__``."""
+    import socket
+
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, location = parse_address(scheduler)
+    except ValueError as exc:
+        raise CampaignError(f"--scheduler {scheduler}: not a Dask address ({exc})") from None
+    if scheme not in backends:
+        raise CampaignError(f"--scheduler {scheduler}: unknown protocol {scheme!r} (Dask knows "
+                            f"{', '.join(sorted(backends))}); e.g. tcp://10.0.0.5:8786")
+    if scheme not in ("tcp", "tls"):
+        return
+    try:
+        host, port = parse_host_port(location, default_port=8786)
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except (OSError, ValueError, TypeError) as exc:
+        raise CampaignError(f"--scheduler {scheduler}: no Dask scheduler reachable ({type(exc).__name__}: "
+                            f"{exc})") from None
+
+
 @contextlib.contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None,
                 connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Any]:
@@ -119,10 +146,13 @@ def dask_client(workers: int | None = None, scheduler: str | None = None,
     import dask
     from distributed import Client, LocalCluster
 
+    if not (isinstance(connect_timeout_s, (int, float)) and math.isfinite(connect_timeout_s) and connect_timeout_s > 0):
+        raise CampaignError(f"--connect-timeout {connect_timeout_s!r}: expected a number of seconds > 0")
     if scheduler is not None:
+        _probe_scheduler(scheduler, connect_timeout_s)
         try:
             client = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
-        except Exception as exc:  # OSError / TimeoutError / ValueError for a malformed address
+        except Exception as exc:  # OSError / TimeoutError
             raise CampaignError(f"--scheduler {scheduler}: no Dask scheduler reachable within "
                                 f"{connect_timeout_s:g} s ({type(exc).__name__}: {exc})") from None
         try:

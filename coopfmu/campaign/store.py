@@ -6,6 +6,11 @@ and ``run_dir``. Each row is written with one ``write`` call on a file opened in
 its run finishes, so a campaign that is killed keeps every finished row; a row cut by a kill while it was
 being written (no final newline) is removed when the campaign is resumed. Floats are written with
 ``repr`` so that they read back to the same binary value.
+
+A new campaign needs a new or empty folder. ``--resume`` checks every row of ``runs.csv`` against the
+stored plan -- a run id of the plan, met once, with the plan's parameter values and run folder -- and
+refuses a foreign or edited row, naming its line. While a campaign runs it holds the folder's lock
+(:class:`master.run_folder.FolderLock`): a second sweep into the same folder refuses at once.
 """
 from __future__ import annotations
 
@@ -16,7 +21,8 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from master.run import write_json_atomic
+from master.results import write_json_atomic
+from master.run_folder import FolderLock
 
 from .plan import CampaignError, CampaignPlan
 
@@ -74,10 +80,12 @@ class RunsTable:
         return table
 
     @classmethod
-    def open(cls, path: Path, header: Sequence[str]) -> "RunsTable":
-        """An existing table with this ``header``; a trailing partial row (cut by a kill) is removed."""
-        table = cls(path, header)
+    def open(cls, path: Path, plan: CampaignPlan) -> "RunsTable":
+        """The existing table of ``plan``, every row checked against it (:func:`_check_row`); a trailing
+        partial row (cut by a kill) is removed."""
+        table = cls(path, columns(plan))
         _drop_partial_last_line(table.path)
+        planned = {run.run_id: run for run in plan.runs}
         with open(table.path, encoding="utf-8", newline="") as f:
             reader = csv.reader(f)
             found = next(reader, None)
@@ -85,11 +93,7 @@ class RunsTable:
                 raise CampaignError(f"{table.path}: header {found} differs from the campaign's columns "
                                     f"{table.header}")
             for n, cells in enumerate(reader, start=2):
-                if len(cells) != len(header) or cells[1] not in STATUSES:
-                    raise CampaignError(f"{table.path}: line {n} is not a complete row of this campaign")
-                row = dict(zip(header, cells))
-                if row["run_id"] in table._ids:
-                    raise CampaignError(f"{table.path}: line {n}: run {row['run_id']} appears twice")
+                row = _check_row(table, planned, cells, f"{table.path}: line {n}")
                 table._rows.append(row)
                 table._ids.add(row["run_id"])
         return table
@@ -119,6 +123,26 @@ class RunsTable:
             raise OSError(f"{self.path}: short write ({written} of {len(line)} bytes) for run {run_id}")
         self._ids.add(run_id)
         self._rows.append({c: cell(row.get(c)) for c in self.header})
+
+
+def _check_row(table: RunsTable, planned: Mapping[str, Any], cells: Sequence[str], where: str) -> dict[str, str]:
+    """A finished row of ``table``: complete, a run of the plan met once, with the plan's values and folder."""
+    if len(cells) != len(table.header) or cells[1] not in STATUSES:
+        raise CampaignError(f"{where} is not a complete row of this campaign")
+    row = dict(zip(table.header, cells))
+    run_id = row["run_id"]
+    if run_id not in planned:
+        raise CampaignError(f"{where}: run id {run_id!r} is not a run of this campaign's plan ({PLAN_FILE}): the "
+                            "row was edited or comes from another campaign; remove it to run the plan's run again")
+    if run_id in table._ids:
+        raise CampaignError(f"{where}: run {run_id} appears twice")
+    expected = {**{c: cell(v) for c, v in planned[run_id].values.items()},
+                "run_dir": os.path.join(RUNS_DIR, run_id)}
+    edited = [f"{c}={row[c]!r} (the plan: {v!r})" for c, v in expected.items() if row[c] != v]
+    if edited:
+        raise CampaignError(f"{where}: run {run_id} has {', '.join(edited)}: the row was edited; remove it to run "
+                            "that run again")
+    return row
 
 
 def _drop_partial_last_line(path: Path) -> None:
@@ -153,6 +177,10 @@ def open_campaign(folder: Path, plan: CampaignPlan, resume: bool) -> RunsTable:
         if runs_csv.exists() or (folder / PLAN_FILE).exists():
             raise CampaignError(f"{folder}: already holds a campaign ({RUNS_FILE}); pass --resume to finish "
                                 "it or choose another --out")
+        others = sorted(e for e in os.listdir(folder) if e != FolderLock.NAME) if folder.is_dir() else []
+        if others:
+            raise CampaignError(f"{folder}: is not empty ({', '.join(others[:6])}); a campaign needs a new or "
+                                "empty --out")
         (folder / RUNS_DIR).mkdir(parents=True, exist_ok=True)
         write_plan(folder, plan)
         return RunsTable.create(runs_csv, columns(plan))
@@ -160,7 +188,7 @@ def open_campaign(folder: Path, plan: CampaignPlan, resume: bool) -> RunsTable:
         raise CampaignError(f"--resume: {folder} holds no campaign ({PLAN_FILE} and {RUNS_FILE})")
     stored = read_plan(folder)
     _check_same_plan(folder, stored, plan)
-    return RunsTable.open(runs_csv, columns(plan))
+    return RunsTable.open(runs_csv, plan)
 
 
 def _check_same_plan(folder: Path, stored: CampaignPlan, plan: CampaignPlan) -> None:

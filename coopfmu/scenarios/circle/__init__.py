@@ -60,10 +60,13 @@ class CircleScenario(Scenario):
         return float(stop_time_s if stop_time_s is not None else params["cell"]["stop_time_s"])
 
     def check_run(self, params: Mapping[str, Any], stop_time_s: float | None = None) -> None:
-        """The whole circle must be reachable (inverse kinematics at every sample) before time zero."""
+        """The whole circle must be reachable (inverse kinematics at every sample) before time zero; first, the
+        run must be one the master takes (its step limit), before a list of every sample time is made."""
         from controller.trajectory import CircleTask
+        from master.system import check_step_count
         h = float(params["cell"]["sample_time_s"])
         stop = self.stop_time_s(params, stop_time_s)
+        check_step_count(0.0, stop, float(params["cosimulation"]["plant_contact_step_s"]), self.name)
         CircleTask(params).check_reachable([k * h for k in range(round(stop / h) + 1)])
         if params["cosimulation"]["mechanics"] == "container":
             from ...container import fmucontainer_missing_reason
