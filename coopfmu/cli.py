@@ -248,11 +248,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 OVERWRITE_HELP = "replace the files of a previous run in --out (never files no run wrote)"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="coopfmu", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    names = scenario_names()
+def _add_reference_parser(sub: Any, names: list[str]) -> None:
     ref = sub.add_parser("reference", help="monolithic reference simulation (the ground truth)")
     ref.add_argument("scenario", choices=names)
     ref.add_argument("--out", required=True, type=folder_path,
@@ -264,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a parameter of the scenario's foundation/data/*.toml (repeatable)")
     ref.set_defaults(func=cmd_reference)
 
+
+def _add_demo_parser(sub: Any) -> None:
     demo = sub.add_parser("demo", help=f"build the FMUs, co-simulate the {DEMO_SCENARIO} task with each "
                                        f"{DEMO_OPTION} ({', '.join(DEMO_VALUES)}), write results, plots and "
                                        "the comparison")
@@ -276,6 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     demo.set_defaults(func=cmd_demo)
 
+
+def _add_run_parser(sub: Any, names: list[str]) -> None:
     run = sub.add_parser("run", help=f"co-simulate a scenario ({', '.join(names)}), any SSP system or one FMU")
     run.add_argument("target", help=f"a scenario ({', '.join(names)}), a .ssp archive / folder with "
                                     "SystemStructure.ssd, or one .fmu (all inputs at their start values, all "
@@ -301,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="SSP systems: override an FMU parameter after the SSP bindings; for one .fmu: VAR=VALUE")
     run.set_defaults(func=cmd_run)
 
+
+def _add_fmu_parsers(sub: Any, names: list[str]) -> None:
+    """export-ssp, inspect, build, doctor, validate."""
     exp = sub.add_parser("export-ssp", help="write a scenario as a complete SSP archive (FMUs + parameters)")
     exp.add_argument("scenario", choices=names)
     exp.add_argument("out", help="the .ssp file to write")
@@ -328,6 +331,16 @@ def build_parser() -> argparse.ArgumentParser:
     val = sub.add_parser("validate", help="fmpy validation plus coopfmu's checks (units, dependencies)")
     val.add_argument("dir", nargs="?", default="build/fmus", help="folder of FMUs, or one FMU")
     val.set_defaults(func=cmd_validate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="coopfmu", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    names = scenario_names()
+    _add_reference_parser(sub, names)
+    _add_demo_parser(sub)
+    _add_run_parser(sub, names)
+    _add_fmu_parsers(sub, names)
 
     from .campaign.cli import add_sweep_parser
     add_sweep_parser(sub)

@@ -34,9 +34,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from master.options import folder_path, positive_seconds
+from master.results import ResultsWriter
 from master.run_folder import OutputFolderError, RunFolder
 
-from .results import CsvRecorder, read_csv, write_json_atomic
+from .results import read_csv, write_json_atomic
 
 NS_PER_S = 1_000_000_000
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
@@ -187,61 +188,21 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None) ->
     The system is first checked and resolved by our own loader (:func:`master.system.load_system`), which
     gives the record list, the macro step and the number of steps; libcosim then loads the same file.
     """
-    from libcosimpy.CosimEnums import CosimVariableType
-    from libcosimpy.CosimExecution import CosimExecution
-    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-    from libcosimpy.CosimObserver import CosimObserver
-
-    from master.ssp import read_ssp
-    from master.system import load_system
-
     wall0 = time.perf_counter()
     summary: dict[str, Any] = {"engine": "libcosim", "ssp": str(ssp_path), "status": "failed", "error": None,
                                "steps": 0, "simulated_time_s": 0.0}
-    try:
-        spec = read_ssp(ssp_path)
-        try:
-            system = load_system(spec, stop_time=stop_time_s)
-        finally:
-            spec.cleanup()
-    except Exception as exc:  # SystemCheckError: every problem before time zero, nothing simulated
-        summary.update(error=f"{type(exc).__name__}: {exc}", wall_time_s=time.perf_counter() - wall0)
+    system = _checked_system(ssp_path, stop_time_s, summary)
+    if system is None:
+        summary["wall_time_s"] = time.perf_counter() - wall0
         write_json_atomic(out_dir / "summary.json", summary)
         return summary
-    summary.update(system=spec.name, start_time=system.start_time, stop_time=system.stop_time,
-                   step_size=system.macro_step, base_step_size=system.base_step, steps_planned=system.n_steps)
     recorder = None
     try:
-        log_output_level(CosimLogLevel.WARNING)
-        try:
-            execution = CosimExecution.from_ssp_file(str(ssp_path))
-        except AssertionError as exc:
-            raise LibcosimError(f"libcosim cannot load {ssp_path}: {_last_error()}") from exc
-        recorded = _recorded_outputs(execution, system.record, ssp_path)
-        groups = _groups(recorded)
-        last = CosimObserver.create_last_value()
-        series = CosimObserver.create_time_series()
-        execution.add_observer(last)
-        execution.add_observer(series)
-        for r in recorded:
-            series.start_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
-        recorder = CsvRecorder(out_dir / "results.csv", [r.column for r in recorded])
-        base_ticks = round(system.macro_step / system.base_step)
-        for k in range(1, system.n_steps + 1):
-            if not execution.step(base_ticks):
-                raise LibcosimError(f"libcosim step {k} (to t = {system.time_at(k * base_ticks)} s) of {ssp_path} "
-                                    f"failed: {_last_error()}")
-            if k == 1:
-                recorder.write(system.start_time, _initial_values(series, recorded))
-                for r in recorded:  # one sample was all it was for
-                    series.stop_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
-            t = system.time_at(k * base_ticks)
-            engine_ns = execution.status().current_time
-            if engine_ns != round(t * NS_PER_S):
-                raise LibcosimError(f"libcosim is at {engine_ns} ns after macro step {k}, expected t = {t} s: "
-                                    "its base step differs from the SSP's baseStepSize")
-            recorder.write(t, _last_values(last, groups, len(recorded)))
-            summary["steps"] = k
+        execution, recorded, last, series = _libcosim_execution(ssp_path, system)
+        # the writer of our master: the same columns, types and number format
+        recorder = ResultsWriter(out_dir / "results.csv", ["time", *(r.column for r in recorded)],
+                                 ["Real", *(r.type for r in recorded)])
+        _step(execution, system, recorded, last, series, recorder, summary, ssp_path)
         summary["status"] = "completed"
     except Exception as exc:
         summary["error"] = f"{type(exc).__name__}: {exc}"
@@ -253,6 +214,71 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None) ->
         summary["columns"] = ["time"] + [f"{c}.{v.name}" for c, v in system.record]
         write_json_atomic(out_dir / "summary.json", summary)
     return summary
+
+
+def _checked_system(ssp_path: Path, stop_time_s: float | None, summary: dict[str, Any]) -> Any:
+    """Our loader's checked system (``None``: the problems are in ``summary["error"]``, nothing simulated)."""
+    from master.ssp import read_ssp
+    from master.system import load_system
+
+    try:
+        spec = read_ssp(ssp_path)
+        try:
+            system = load_system(spec, stop_time=stop_time_s)
+        finally:
+            spec.cleanup()
+    except Exception as exc:  # SystemCheckError: every problem before time zero
+        summary["error"] = f"{type(exc).__name__}: {exc}"
+        return None
+    summary.update(system=spec.name, start_time=system.start_time, stop_time=system.stop_time,
+                   step_size=system.macro_step, base_step_size=system.base_step, steps_planned=system.n_steps)
+    return system
+
+
+def _libcosim_execution(ssp_path: Path, system: Any) -> tuple[Any, list[_Recorded], Any, Any]:
+    """libcosim's execution of ``ssp_path``, the recorded outputs, a last-value and a time-series observer."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    try:
+        execution = CosimExecution.from_ssp_file(str(ssp_path))
+    except AssertionError as exc:
+        raise LibcosimError(f"libcosim cannot load {ssp_path}: {_last_error()}") from exc
+    recorded = _recorded_outputs(execution, system.record, ssp_path)
+    last = CosimObserver.create_last_value()
+    series = CosimObserver.create_time_series()
+    execution.add_observer(last)
+    execution.add_observer(series)
+    for r in recorded:
+        series.start_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
+    return execution, recorded, last, series
+
+
+def _step(execution: Any, system: Any, recorded: list[_Recorded], last: Any, series: Any, recorder: ResultsWriter,
+          summary: dict[str, Any], ssp_path: Path) -> None:
+    """Every macro step, a row after each (and the start time's after the first, which libcosim needs first)."""
+    from libcosimpy.CosimEnums import CosimVariableType
+
+    groups = _groups(recorded)
+    base_ticks = round(system.macro_step / system.base_step)
+    for k in range(1, system.n_steps + 1):
+        if not execution.step(base_ticks):
+            raise LibcosimError(f"libcosim step {k} (to t = {system.time_at(k * base_ticks)} s) of {ssp_path} "
+                                f"failed: {_last_error()}")
+        if k == 1:
+            recorder.write_row([system.start_time, *_initial_values(series, recorded)])
+            for r in recorded:  # one sample was all it was for
+                series.stop_time_series(r.slave, r.reference, getattr(CosimVariableType, r.type.upper()))
+        t = system.time_at(k * base_ticks)
+        engine_ns = execution.status().current_time
+        if engine_ns != round(t * NS_PER_S):
+            raise LibcosimError(f"libcosim is at {engine_ns} ns after macro step {k}, expected t = {t} s: "
+                                "its base step differs from the SSP's baseStepSize")
+        recorder.write_row([t, *_last_values(last, groups, len(recorded))])
+        summary["steps"] = k
 
 
 def main(argv: Sequence[str] | None = None) -> int:

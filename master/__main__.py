@@ -26,7 +26,7 @@ from .run_folder import OutputFolderError
 from .ssp import parameter_overrides
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m master", description="FMI 2.0 co-simulation of SSP systems")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="co-simulate a system")
@@ -52,6 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     i = sub.add_parser("inspect", help="describe an FMU or a system")
     i.add_argument("path")
     i.add_argument("--json", action="store_true")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
     args = ap.parse_args(argv)
 
     if args.cmd == "inspect":

@@ -50,7 +50,7 @@ from fmpy.fmi2 import (
 
 from .errors import CheckReport, FmuLogMessage, MasterError, format_time
 
-__all__ = ["VariableInfo", "FmuModel", "FmuInstance", "load_fmu_model", "STATUS_LABELS"]
+__all__ = ["VariableInfo", "FmuModel", "FmuInstance", "load_fmu_model", "archive_problem", "STATUS_LABELS"]
 
 STATUS_LABELS = ["OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING"]
 _DISCARD = STATUS_LABELS.index("DISCARD")
@@ -117,6 +117,20 @@ def unit_of(v: Any) -> str | None:
     return getattr(dt, "unit", None) if dt is not None else None
 
 
+def archive_problem(zf: zipfile.ZipFile) -> str | None:
+    """Why an opened zip archive (an FMU, an SSP) is not whole, or ``None``: a member fails its CRC check, or
+    the directory zipfile found describes only the end of the file -- a cut archive whose last bytes are an
+    inner archive (an FMU stored uncompressed in an SSP), which zipfile reads as data prepended to a zip."""
+    members = zf.infolist()
+    if members and min(m.header_offset for m in members) > 0:
+        return (f"truncated or corrupt archive: its last {zf.fp.seek(0, 2) - min(m.header_offset for m in members)} "
+                "bytes are a zip archive of their own (an inner FMU's?): the file was cut")
+    bad = zf.testzip()
+    if bad is not None:
+        return f"truncated or corrupt archive: CRC check failed for member {bad!r}"
+    return None
+
+
 def _archive_members(path: Path, where: str, component: str, report: CheckReport) -> list[str] | None:
     """The member names of a readable FMU zip with a modelDescription.xml, or ``None`` (reported)."""
     if not path.exists():
@@ -128,9 +142,9 @@ def _archive_members(path: Path, where: str, component: str, report: CheckReport
     try:
         with zipfile.ZipFile(path) as zf:
             names = zf.namelist()
-            bad = zf.testzip()
-            if bad is not None:
-                report.add(f"truncated or corrupt archive: CRC check failed for FMU member {bad!r}", where, component)
+            problem = archive_problem(zf)
+            if problem is not None:
+                report.add(problem, where, component)
                 return None
             if "modelDescription.xml" not in names:
                 report.add("not an FMU: the zip archive has no modelDescription.xml", where, component)

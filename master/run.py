@@ -56,62 +56,42 @@ def run_system(
     overwrite: bool = False,
     summary_keys: Mapping[str, Any] | None = None,
 ) -> RunResult:
-    """Co-simulate an SSP system and record the results.
+    """Co-simulate an SSP system; ``results.csv`` and ``summary.json`` in ``out_dir`` (master/README.md).
 
     Parameters:
-        ssp_path: ``.ssp`` archive, folder with ``SystemStructure.ssd``, ``.ssd``
-            file, a :class:`~master.ssp.SystemSpec`, or one ``.fmu``
-            (:func:`~master.ssp.single_fmu_system`: all inputs at their start values).
-        out_dir: folder for ``results.csv`` and ``summary.json``: new or empty (created), or holding a
-            previous run with ``overwrite`` (:mod:`master.run_folder`), or a :class:`RunFolder` the caller
-            claimed; ``None`` = no files.
-        stop_time: stop time in s (default: SSP ``DefaultExperiment/@stopTime``).
-        step_size: base step in s, overriding the SSP; default: ``osp:FixedStepAlgorithm/@baseStepSize``,
-            else the FMUs' ``DefaultExperiment/@stepSize`` (the step rule in :mod:`master.system`).
-        algorithm: ``"gauss-seidel"`` or ``"jacobi"``; ``None`` = the system's ``cf:Algorithm``
-            annotation, else ``"gauss-seidel"`` (delay table: :mod:`master.algorithm`).
-        record: ``"component.variable"`` names or glob patterns; default all outputs.
-        progress: ``None`` = tqdm bar with ETA on a terminal (``sys.stderr.isatty()``),
-            quiet otherwise; ``True``/``False`` force it; a callable is called as
+        ssp_path: ``.ssp`` archive, folder with ``SystemStructure.ssd``, ``.ssd`` file, a
+            :class:`~master.ssp.SystemSpec`, or one ``.fmu`` (:func:`~master.ssp.single_fmu_system`).
+        out_dir: a new or empty folder, a previous run's with ``overwrite`` (:mod:`master.run_folder`), or a
+            :class:`RunFolder` the caller claimed; ``None`` = no files.
+        stop_time, step_size: s; default the SSP's ``DefaultExperiment``, the step rule of :mod:`master.system`.
+        algorithm, feedthrough: :data:`ALGORITHMS`, :data:`FEEDTHROUGH`; default the SSP's ``cf:Algorithm`` and
+            ``cf:Feedthrough``, else gauss-seidel and resolve (the delay table of :mod:`master.algorithm`).
+        record: ``"component.variable"`` names or glob patterns; default every output.
+        progress: ``None`` = a tqdm bar on a terminal only, ``True``/``False`` force it; a callable is called as
             ``progress(step, n_steps, t)`` after every macro step.
-        real_time: ``True`` paces the run to the wall clock (1 s simulated per 1 s
-            wall); a number is a speed factor (2.0 = twice as fast as real time).
-            Macro steps that end after their wall-clock deadline are counted as
-            overruns in the summary.
-        parameter_overrides: ``{"component.variable": value}``, applied after the SSP
-            parameter bindings.
-        feedthrough: ``"resolve"`` or ``"delay"`` (outputs read only after doStep, as libcosim;
-            :mod:`master.algorithm`); ``None`` = the SSP's ``cf:Feedthrough``, else ``"resolve"``.
-        observers: the caller's :class:`~master.observers.Observer` objects, told after the recorder and the
-            progress display.
-        keep_columns: keep the recorded columns in memory for :attr:`RunResult.columns` (they grow with the
-            stop time); ``False`` = ``results.csv`` only, and the run's memory does not grow with its length.
+        real_time: ``True`` paces the run to the wall clock, a number is a speed factor; late steps are counted.
+        parameter_overrides: ``{"component.variable": value}``, applied after the SSP bindings.
+        observers: the caller's :class:`~master.observers.Observer` objects (told after the recorder).
+        keep_columns: keep the columns for :attr:`RunResult.columns` (they grow with the stop time); ``False``:
+            ``results.csv`` only, and the run's memory does not grow with its length.
         overwrite: replace a previous run's files in ``out_dir`` (never files no run wrote).
         summary_keys: keys every ``summary.json`` of this run carries, whatever its ending (a scenario's).
 
     Returns:
-        :class:`RunResult` with ``summary`` (also in ``summary.json``) and ``columns``.
-        Summary keys: see master/README.md ("summary.json"); ``status`` is one of the run
-        outcomes of its FMI status table.  An FMU that ends the simulation itself (status
-        "terminated") is a normal end: the rows up to the last whole macro step are returned.
+        :class:`RunResult`; ``summary["status"]`` is an outcome of the README's FMI status table; an FMU that
+        ends the simulation itself ("terminated") is a normal end.
 
     Raises:
-        ValueError: an unknown ``algorithm``/``feedthrough``; :class:`~master.run_folder.OutputFolderError`
-            for an ``out_dir`` that is not new, empty or (with ``overwrite``) a previous run's.
-        SystemCheckError: before time zero, listing all problems (``summary.json``
-            with status "failed" is still written when ``out_dir`` is given).
-        MasterError: an FMU call failed, an output became NaN/Inf or ``results.csv`` could not be written
-            (status "failed"), or a discarded step could not be retried (:class:`~master.errors.StepDiscarded`,
-            status "discarded"); ``results.csv`` keeps the completed rows; the partial
-            :class:`RunResult` is attached as ``.result``.
-        KeyboardInterrupt: SIGINT/SIGTERM (:class:`~master.errors.RunInterrupted`, handled between
-            steps) or a KeyboardInterrupt from a callback, re-raised after writing the files
-            (status "interrupted"), with ``.result`` attached.
+        ValueError: an unknown algorithm or feedthrough; ``OutputFolderError`` for a refused ``out_dir``.
+        SystemCheckError: before time zero, listing all problems (``summary.json`` "failed" still written).
+        MasterError: an FMU call failed, an output became NaN/Inf, ``results.csv`` could not be written
+            ("failed"), or a discarded step could not be retried (``StepDiscarded``, "discarded").
+        KeyboardInterrupt: SIGINT/SIGTERM (``RunInterrupted``) or one from a callback ("interrupted"); each
+            with the partial :class:`RunResult` as ``.result``; ``results.csv`` keeps the completed rows.
     """
     check_choice("algorithm", algorithm, ALGORITHMS)
     check_choice("feedthrough", feedthrough, FEEDTHROUGH)
-    folder = out_dir if isinstance(out_dir, RunFolder) or out_dir is None else RunFolder.claim(
-        out_dir, overwrite=overwrite)
+    folder = out_dir if out_dir is None or isinstance(out_dir, RunFolder) else RunFolder.claim(out_dir, overwrite=overwrite)
     try:
         return _run(ssp_path, folder, dict(stop_time=stop_time, step_size=step_size, record=record,
                                            parameter_overrides=parameter_overrides),

@@ -85,7 +85,9 @@ from lxml import etree
 from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_literal, parse_typed
 
 from .errors import CheckReport
+from .fmu import archive_problem
 from .options import ALGORITHMS, FEEDTHROUGH
+from .results import atomic_output
 
 __all__ = [
     "NS",
@@ -361,14 +363,14 @@ def _locate_ssd(path: Path, report: CheckReport) -> tuple[Path | None, Path | No
 def _extract_archive(path: Path, report: CheckReport) -> tuple[Path | None, Path | None]:
     """Unpack an ``.ssp`` archive into a temporary folder: (its SSD, the folder), or (None, None) reported.
 
-    Every member is read and CRC-checked first: a truncated archive can end in an inner FMU's own zip
-    directory (an FMU is stored uncompressed inside), which zipfile would take for the archive's."""
+    The archive is checked whole first (:func:`~master.fmu.archive_problem`): a truncated one can end in an
+    inner FMU's own zip directory (FMUs stored uncompressed), which zipfile would take for the archive's."""
     tmp: Path | None = None
     try:
         with zipfile.ZipFile(path) as zf:
-            bad = zf.testzip()
-            if bad is not None:
-                report.add(f"truncated or corrupt archive: CRC check failed for member {bad!r}", str(path))
+            problem = archive_problem(zf)
+            if problem is not None:
+                report.add(problem, str(path))
                 return None, None
             if SSD_NAME not in zf.namelist():
                 report.add(f"SSP archive has no {SSD_NAME} (entries: {zf.namelist()[:10]})", str(path))
@@ -668,12 +670,10 @@ def write_ssp(
         _write_connections(sysel, system.connections)
     _write_default_experiment(root, system)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:  # no .tmp left
         zf.writestr(SSD_NAME, xml)
         for src, arc in copies.items():
             zf.write(src, arc)
-    os.replace(tmp, path)
     return path
 
 

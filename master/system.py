@@ -209,7 +209,8 @@ def load_system(
             report.warn(f"input is both bound (value {sv.value!r}) and connected; the connection wins after "
                         "initialization", sv.origin, cname, vname)
     check_unconnected_inputs(components, set(fed_by) | set(bound) | claimed, ssd, report)
-    grid = resolve_time_grid(spec, components, stop_time, step_size, ssd, report)
+    if not _grid_needs_missing_fmus(spec, components, stop_time, step_size):
+        grid = resolve_time_grid(spec, components, stop_time, step_size, ssd, report)
     rec = resolve_record(record, components, [c.name for c in spec.components], report)
     report.raise_if_problems()
     return System(
@@ -225,6 +226,15 @@ def load_system(
         record=rec,
         warnings=report.warnings,
     )
+
+
+def _grid_needs_missing_fmus(spec: SystemSpec, components: Mapping[str, Component], stop_time: float | None,
+                             step_size: float | None) -> bool:
+    """Whether the time grid would come from FMUs that failed to load (their problem is reported already:
+    a missing step or stop time would only repeat it)."""
+    if len(components) == len(spec.components):
+        return False
+    return (step_size is None and spec.step_size is None) or (stop_time is None and spec.stop_time is None)
 
 
 # ---- components / FMUs ----------------------------------------------------

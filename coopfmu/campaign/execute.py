@@ -213,6 +213,28 @@ def _lost_worker(exc: BaseException) -> str:
             f"ran out of memory); Dask replaced the worker: {exc}")
 
 
+def _outcome_of(future: Any, table: RunsTable) -> dict[str, Any]:
+    """What a finished task says of its run: its result, or a failed run for a dead worker or an error.
+
+    Raises:
+        CampaignError: the scheduler went away (the task was cancelled).
+    """
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
+
+    try:
+        return dict(future.result())
+    except (KilledWorker, CommClosedError) as exc:
+        return {"status": "failed", "error": _lost_worker(exc)}
+    except Exception as exc:
+        if type(exc).__name__ == "CancelledError":
+            raise CampaignError(f"the Dask scheduler went away; {table.path} keeps the "
+                                f"{len(table.finished_ids)} finished runs: finish with --resume") from exc
+        return {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+    finally:
+        future.release()
+
+
 def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu_dir: Path,
             progress: bool | None = None,
             run_fn: Callable[..., Mapping[str, Any]] = run_in_worker) -> CampaignReport:
@@ -226,8 +248,6 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
         CampaignError: the client lost the scheduler; the rows written so far are kept (``--resume``).
     """
     from distributed import as_completed
-    from distributed.comm.core import CommClosedError
-    from distributed.scheduler import KilledWorker
     from tqdm import tqdm
 
     folder = Path(folder)
@@ -257,16 +277,7 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
         submit_while_a_thread_is_free()
         for future in completed:
             run = futures.pop(future)
-            try:
-                out = dict(future.result())
-            except (KilledWorker, CommClosedError) as exc:
-                out = {"status": "failed", "error": _lost_worker(exc)}
-            except Exception as exc:
-                if type(exc).__name__ == "CancelledError":
-                    raise CampaignError(f"the Dask scheduler went away; {table.path} keeps the "
-                                        f"{len(table.finished_ids)} finished runs: finish with --resume") from exc
-                out = {"status": "failed", "error": f"{type(exc).__name__}: {exc}"}
-            future.release()
+            out = _outcome_of(future, table)
             row = _row(plan, run, folder, out)
             table.append(row)
             report.fmu_extractions += int(out.get("fmu_extractions") or 0)
