@@ -5,6 +5,12 @@ The reference couples plant and object exactly at every RK4 stage; the co-simula
 parameters, so their difference is the coupling error only. Acceptance (issue 4): normal-force RMS
 difference <= 0.05 N, tool-tip position RMS difference <= 0.1 mm, for both robots and controllers, and the
 §9.2 ordering of the indices holds on the co-simulation.
+
+The master is pinned much closer (issue 17: master errors up to 0.05 N passed the acceptance), near the
+agreement measured on the full 13.005 s runs of this module: normal force RMS 0.49-1.0 mN
+(tolerance 5 mN), tool-tip position RMS of |x - x_ref| 6-12.6 um (tolerance 20 um: the z component drifts to
+18 um at the end of the baseline run, so 10 um would fail on the measured coupling error), and 2.0 um along
+the grasp normal x (tolerance 5 um).
 """
 from __future__ import annotations
 
@@ -20,8 +26,11 @@ from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.circle.reference import run_reference
 from coopfmu.results import read_csv
 
-FORCE_RMS_TOL_N = 0.05
-POSITION_RMS_TOL_M = 1e-4
+ACCEPTANCE_FORCE_RMS_N = 0.05      # issue 4
+ACCEPTANCE_POSITION_RMS_M = 1e-4
+FORCE_RMS_TOL_N = 5e-3             # near the measured agreement (module docstring)
+POSITION_RMS_TOL_M = 2e-5
+NORMAL_POSITION_RMS_TOL_M = 5e-6   # along the grasp normal, world x
 ROBOTS = ("A465", "A255")
 
 
@@ -51,20 +60,36 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(a))))
 
 
-@pytest.mark.parametrize("controller", ["baseline", "proposed"])
-def test_cosimulation_matches_reference(runs, controller):
+def _differences(runs, controller) -> dict[str, tuple[float, float, float]]:
+    """Per robot: (normal-force RMS [N], tool-tip |x - x_ref| RMS [m], RMS along the grasp normal x [m])
+    of the co-simulation from the reference, on the same 9 ms samples."""
     cosim, reference, _ = runs[controller]
     assert cosim.summary["status"] == "completed"
     c, r = cosim.columns, reference.series
     # both record every 9 ms sample (the master counts 1 ms ticks, the reference 9 ms samples)
     assert c["time"].shape == r["time"].shape and np.allclose(c["time"], r["time"], rtol=0, atol=1e-12)
+    out = {}
     for robot in ROBOTS:
         i = P.load()["robots"][robot]["index"]
         lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
-        assert _rms(c[lam] - r[lam]) <= FORCE_RMS_TOL_N
         tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
         d = np.column_stack([c[n] - r[n] for n in tip])
-        assert _rms(np.linalg.norm(d, axis=1)) <= POSITION_RMS_TOL_M
+        out[robot] = (_rms(c[lam] - r[lam]), _rms(np.linalg.norm(d, axis=1)), _rms(d[:, 0]))
+    return out
+
+
+@pytest.mark.parametrize("controller", ["baseline", "proposed"])
+def test_cosimulation_matches_reference(runs, controller):
+    for robot, (force, position, normal) in _differences(runs, controller).items():
+        assert force <= FORCE_RMS_TOL_N, (robot, force)
+        assert position <= POSITION_RMS_TOL_M, (robot, position)
+        assert normal <= NORMAL_POSITION_RMS_TOL_M, (robot, normal)
+
+
+@pytest.mark.parametrize("controller", ["baseline", "proposed"])
+def test_cosimulation_meets_the_acceptance_of_issue_4(runs, controller):
+    for robot, (force, position, _) in _differences(runs, controller).items():
+        assert force <= ACCEPTANCE_FORCE_RMS_N and position <= ACCEPTANCE_POSITION_RMS_M, robot
 
 
 def test_proposed_beats_baseline_on_the_cosimulation(runs):
@@ -107,5 +132,5 @@ def test_stiff_contact_stays_stable_and_accurate(fmu_dir, tmp_path):
     for i in (1, 2):
         lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
         assert np.all(np.isfinite(cosim.columns[lam]))
-        assert _rms(cosim.columns[lam] - reference.series[lam]) <= FORCE_RMS_TOL_N
+        assert _rms(cosim.columns[lam] - reference.series[lam]) <= FORCE_RMS_TOL_N  # measured 4.1-4.4 mN
         assert np.min(cosim.columns[lam]) > 0.0

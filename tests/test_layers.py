@@ -63,3 +63,55 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     (fake / "fine.py").write_text("from .adapter import Adapter\nfrom foundation import params\n", encoding="utf-8")
     monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
     assert violations("fmus") == ["fmus/bad.py imports coopfmu", "fmus/worse.py imports coopfmu"]
+
+
+def master_import_graph(root: Path = REPO) -> dict[str, set[str]]:
+    """Module of master/ -> the modules of master/ it imports (at module level or inside a function)."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted((root / "master").glob("*.py")):
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                found.update([node.module] if node.module else [a.name for a in node.names])
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("master."):
+                found.add(node.module.split(".")[1])
+            elif isinstance(node, ast.Import):
+                found.update(a.name.split(".")[1] for a in node.names if a.name.startswith("master."))
+        graph[path.stem] = {m.split(".")[0] for m in found} - {path.stem}
+    return graph
+
+
+def import_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of ``graph`` (as a path that returns to its start), or None."""
+    state: dict[str, int] = {}  # 1 = on the path, 2 = done
+
+    def visit(node: str, path: list[str]) -> list[str] | None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if nxt not in state and (cycle := visit(nxt, path + [nxt])):
+                return cycle
+        state[node] = 2
+        return None
+
+    for start in sorted(graph):
+        if start not in state and (cycle := visit(start, [start])):
+            return cycle
+    return None
+
+
+def test_master_has_no_import_circle():
+    """Issue 18: algorithm.py, system.py and ssp.py were tied in a circle through two tuples of names (ssp.py
+    imported the algorithm's choices inside a function)."""
+    graph = master_import_graph()
+    assert {"algorithm", "system", "ssp", "run", "observers"} <= set(graph)
+    assert import_cycle(graph) is None, import_cycle(graph)
+
+
+def test_the_circle_check_sees_a_circle_inside_a_function(tmp_path):
+    (tmp_path / "master").mkdir()
+    (tmp_path / "master" / "a.py").write_text("from .b import x\n", encoding="utf-8")
+    (tmp_path / "master" / "b.py").write_text("def f():\n    from .a import y\n", encoding="utf-8")
+    (tmp_path / "master" / "c.py").write_text("from . import a\n", encoding="utf-8")
+    assert import_cycle(master_import_graph(tmp_path)) == ["a", "b", "a"]

@@ -38,10 +38,14 @@ from foundation.signals import circle as sig
 from master import run_system, write_ssp
 from coopfmu.container import fmucontainer_missing_reason
 
-_MISSING = libcosim_missing_reason() or fmucontainer_missing_reason()
-if _MISSING:
-    print(f"tests/test_libcosim.py skipped: {_MISSING}")
-pytestmark = pytest.mark.skipif(_MISSING is not None, reason=str(_MISSING))
+
+def test_libcosim_and_fmucontainer_are_installed():
+    """Both are installed with the project (fmu-manipulation-toolbox) and its test extra (libcosimpy): where
+    one is missing these tests fail, naming it -- they used to be skipped, and with them the only check that
+    caught a master ignoring --feedthrough delay."""
+    assert libcosim_missing_reason() is None, libcosim_missing_reason()
+    assert fmucontainer_missing_reason() is None, fmucontainer_missing_reason()
+
 
 CROSS_ENGINE_TOL = 1e-9          # libcosim against our master with delayed feedthrough, every output
 FORCE_RMS_TOL_N = 0.05           # co-simulation against the reference (tests/test_circle_cosim.py)

@@ -157,6 +157,113 @@ def test_feedback_ring_delays(fmus, tmp_path, algorithm):
         np.testing.assert_array_equal(b, k * 1.0)
 
 
+def ramp_gain_hold(fmus, **kw) -> SystemSpec:
+    """ramp r(t) = 1 + 2t -> gain (y = 3u, direct feedthrough) -> hold (y(t_k+1) = u held over the step)."""
+    return SystemSpec(
+        components=[comp(fmus, "src", "ramp", offset=1.0, slope=2.0), comp(fmus, "g", "gain", k=3.0),
+                    comp(fmus, "hold", "hold", y0=-1.0)],
+        connections=[conn("src.y", "g.u"), conn("g.y", "hold.u")], stop_time=1.0, step_size=0.1, **kw)
+
+
+def test_delayed_feedthrough_reads_outputs_after_dostep_only(fmus, tmp_path):
+    """--feedthrough delay (libcosim's semantics), exactly per step under Jacobi: the gain's output is read
+    after its doStep, computed from the input it held during that step, g(t_k+1) = 3 r(t_k) (g(t0) = 3 r(t0):
+    initialization is resolved); the hold receives that value at t_k+1 and shows it one step later,
+    hold(t_k+1) = g(t_k). With ``resolve`` the gain is re-evaluated at t_k+1: g(t_k) = 3 r(t_k).
+    Without the master honouring the mode the two runs are the same (only tests/test_libcosim.py caught it)."""
+    delayed = run_system(ramp_gain_hold(fmus), tmp_path / "delay", algorithm="jacobi", feedthrough="delay")
+    resolved = run_system(ramp_gain_hold(fmus), None, algorithm="jacobi", feedthrough="resolve")
+    t = delayed.time
+    r = 1.0 + 2.0 * t
+    np.testing.assert_array_equal(t, np.arange(11) * 0.1)
+    np.testing.assert_allclose(delayed["g.y"], 3.0 * np.concatenate([r[:1], r[:-1]]), rtol=1e-15)
+    np.testing.assert_array_equal(delayed["hold.y"][1:], delayed["g.y"][:-1])
+    assert delayed["hold.y"][0] == -1.0
+    np.testing.assert_allclose(resolved["g.y"], 3.0 * r, rtol=1e-15)
+    np.testing.assert_array_equal(resolved["hold.y"][1:], resolved["g.y"][:-1])
+    table = {d["connection"]: (d["delay_steps"], d["feedthrough_delayed"]) for d in delayed.summary["delays"]}
+    assert table == {"src.y -> g.u": (1, False), "g.y -> hold.u": (1, True)}  # the ramp has no feedthrough
+    assert {d["connection"]: d["feedthrough_delayed"] for d in resolved.summary["delays"]} == {
+        "src.y -> g.u": False, "g.y -> hold.u": False}
+    s = json.loads((tmp_path / "delay" / "summary.json").read_text(encoding="utf-8"))
+    assert s["feedthrough"] == "delay" and s["delays"] == delayed.summary["delays"]
+
+
+def test_delayed_feedthrough_under_gauss_seidel_sets_inputs_before_each_step(fmus):
+    """Under Gauss-Seidel every component's inputs are set from the components stepped before it, so the gain
+    steps with r(t_k+1) and its output read after the step is 3 r(t_k+1): the same values as ``resolve``, the
+    delay table still saying which outputs are read after doStep only."""
+    delayed = run_system(ramp_gain_hold(fmus), None, algorithm="gauss-seidel", feedthrough="delay")
+    r = 1.0 + 2.0 * delayed.time
+    np.testing.assert_allclose(delayed["g.y"], 3.0 * r, rtol=1e-15)
+    np.testing.assert_array_equal(delayed["hold.y"][1:], delayed["g.y"][1:])
+    table = {d["connection"]: (d["delay_steps"], d["feedthrough_delayed"]) for d in delayed.summary["delays"]}
+    assert table == {"src.y -> g.u": (0, False), "g.y -> hold.u": (0, True)}
+
+
+def test_the_ssp_start_time_is_the_first_communication_point(fmus, tmp_path):
+    """ssd:DefaultExperiment startTime = 0.5 s: rows from 0.5 s, and the FMUs set up at 0.5 s (the ramp
+    computes r(t) = 1 + 2t from the start time it is given)."""
+    body = """<ssd:Elements>
+      <ssd:Component name="src" source="resources/ramp.fmu">
+        <ssd:ParameterBindings><ssd:ParameterBinding><ssd:ParameterValues>
+          <ssv:ParameterSet version="1.0" name="p"><ssv:Parameters>
+            <ssv:Parameter name="offset"><ssv:Real value="1"/></ssv:Parameter>
+            <ssv:Parameter name="slope"><ssv:Real value="2"/></ssv:Parameter>
+          </ssv:Parameters></ssv:ParameterSet>
+        </ssd:ParameterValues></ssd:ParameterBinding></ssd:ParameterBindings>
+      </ssd:Component>
+    </ssd:Elements>"""
+    folder = ssd_folder(tmp_path / "sys", body, {"ramp.fmu": fmus["ramp"]}, experiment(0.5, 1.5, 0.1))
+    res = run_system(folder, None)
+    np.testing.assert_array_equal(res.time, 0.5 + np.arange(11) * 0.1)  # t0 + k*h from the integer k
+    np.testing.assert_allclose(res["src.y"], 1.0 + 2.0 * res.time, rtol=1e-15)
+    assert (res.summary["start_time"], res.summary["steps"], res.summary["simulated_time_s"]) == (0.5, 10, 1.0)
+
+
+def test_gauss_seidel_breaks_a_ring_at_the_component_without_feedthrough(fmus):
+    """A mass (outputs x, v: states) and a spring-damper with a second mass (output F depends directly on
+    x_in, v_in) in a ring, the spring declared first. The loop must be broken at the mass, whose outputs are
+    final after its step: order [mass, spring], the spring stepping with the mass's end-of-step x, v.
+    Reference: the same exchange computed here with both FMUs' documented integrators."""
+    p = dict(m1=1.0, m2=2.0, k=50.0, c=2.0, x10=0.1, n_sub=10)
+    spec = SystemSpec(
+        components=[comp(fmus, "spring", "springmass", m=p["m2"], k=p["k"], c=p["c"], n_sub=p["n_sub"]),
+                    comp(fmus, "mass", "mass", m=p["m1"], x0=p["x10"], F1=0.0)],
+        connections=[conn("mass.x", "spring.x_in"), conn("mass.v", "spring.v_in"), conn("spring.F", "mass.F2")],
+        stop_time=1.0, step_size=0.01)
+    res = run_system(spec, None, algorithm="gauss-seidel")
+    assert res.summary["order"] == ["mass", "spring"]
+    assert {d["connection"]: d["delay_steps"] for d in res.summary["delays"]} == {
+        "mass.x -> spring.x_in": 0, "mass.v -> spring.v_in": 0, "spring.F -> mass.F2": 1}
+    x1, v1, x2, v2 = p["x10"], 0.0, 0.0, 0.0
+    h, expected = 0.01, [(x1, v1, x2, v2)]
+    for _ in range(100):
+        a1 = (p["k"] * (x2 - x1) + p["c"] * (v2 - v1)) / p["m1"]  # F at t_k, consistent with x1(t_k)
+        x1, v1 = x1 + v1 * h + 0.5 * a1 * h * h, v1 + a1 * h
+        x2, v2 = _rk4_spring(x2, v2, x1, v1, h, p)  # the mass's end-of-step values, held over the step
+        expected.append((x1, v1, x2, v2))
+    expected = np.array(expected)
+    for j, name in enumerate(("mass.x", "mass.v", "spring.x", "spring.v")):
+        np.testing.assert_allclose(res[name], expected[:, j], rtol=1e-12, atol=1e-15, err_msg=name)
+
+
+def _rk4_spring(x: float, v: float, x_in: float, v_in: float, h: float, p: dict) -> tuple[float, float]:
+    """tests/master_fmus/coopfmu_test_springmass.py's integrator: RK4 on n_sub sub-steps, inputs held."""
+    def acc(x_: float, v_: float) -> float:
+        return (p["k"] * (x_in - x_) + p["c"] * (v_in - v_)) / p["m2"]
+
+    dt = h / p["n_sub"]
+    for _ in range(p["n_sub"]):
+        k1x, k1v = v, acc(x, v)
+        k2x, k2v = v + 0.5 * dt * k1v, acc(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v)
+        k3x, k3v = v + 0.5 * dt * k2v, acc(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v)
+        k4x, k4v = v + dt * k3v, acc(x + dt * k3x, v + dt * k3v)
+        x += dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x)
+        v += dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return x, v
+
+
 def test_initialization_uses_initial_unknowns(fmus):
     """Initial outputs are propagated in Initialization Mode in dependency order,
     using ModelStructure/InitialUnknowns: latch1 passes the source value (5)

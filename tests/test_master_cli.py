@@ -16,13 +16,19 @@ import master_test_support as support  # noqa: E402
 from master import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp  # noqa: E402
 from master.__main__ import main as master_main  # noqa: E402
 
-MAX_FUNCTION_LINES = 80
+MAX_FUNCTION_LINES = 60
 
 
-def test_no_function_in_master_is_longer_than_80_lines():
-    """Issue 8: every function of master/ reads at once (docstring and nested functions included)."""
+#: the modules outside master/ that run, record and store runs (issue 18: functions that read at once there too)
+RUN_MODULES = ["coopfmu/cosim.py", "coopfmu/cli.py", "coopfmu/results.py", "coopfmu/libcosim_run.py",
+               "coopfmu/campaign/store.py", "coopfmu/campaign/execute.py", "coopfmu/campaign/cli.py"]
+
+
+def test_no_function_of_the_master_and_the_run_modules_is_longer_than_60_lines():
+    """Issues 8 and 18: every function of master/ and of the modules that run and record runs reads at once
+    (docstring and nested functions included)."""
     too_long = []
-    for path in sorted((REPO / "master").glob("*.py")):
+    for path in [*sorted((REPO / "master").glob("*.py")), *(REPO / m for m in RUN_MODULES)]:
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 n = node.end_lineno - node.lineno + 1

@@ -124,6 +124,63 @@ def test_plot_circle_run_errors_name_the_file(tmp_path, params):
         plots.plot_circle_run(run, params)
 
 
+#: what one unit of each axis label's unit is in SI (the series are in m, N, rad/s)
+UNIT_SCALE = {"mm": 1e3, "N": 1.0, "rad/s": 1.0, "mrad/s": 1e3, "s": 1.0}
+
+
+def _unit(label: str) -> str:
+    import re
+    (unit,) = re.findall(r"\[([^\]]+)\]\s*$", label)
+    return unit
+
+
+def _drawn_figures(monkeypatch, params, series, tmp_path) -> dict:
+    """The figures of a circle run as drawn, before they are saved: {file name: figure}."""
+    drawn = {}
+    save = plots._save
+    monkeypatch.setattr(plots, "_save", lambda fig, path: (drawn.setdefault(path.name, fig), save(fig, path))[1])
+    plots.plot_circle_series(series, params, tmp_path)
+    return drawn
+
+
+def test_the_plotted_data_read_back_are_the_series_in_their_labels_units(tmp_path, params, monkeypatch):
+    """A plot drawing the position error in cm under an mm label passed every test. Known offsets -- the tool
+    tips off by (0, 2, -1) mm, the force by 0.5 N, the observer by 1 mrad/s on joint 2 -- are read back from
+    the drawn lines, scaled by the unit each axis label names."""
+    offset_m = np.array([0.0, 0.002, -0.001])
+    series = synthetic_series(params, tuple(offset_m), 0.5)
+    for r in robot_names(params):  # a new array: the synthetic observer shares the true velocity's
+        key = sig.column(sig.observer_component(r), sig.joint("qhatdot", 1))
+        series[key] = series[key] + 1e-3
+    drawn = _drawn_figures(monkeypatch, params, series, tmp_path)
+    t = series["time"]
+    for ax in drawn["position_error.png"].axes:
+        scale = UNIT_SCALE[_unit(drawn["position_error.png"].axes[0].get_ylabel())]
+        errors = [line for line in ax.get_lines() if line.get_label().startswith("$")]
+        assert len(errors) == 3
+        for line, off in zip(errors, offset_m):
+            np.testing.assert_allclose(line.get_xdata(), t)
+            np.testing.assert_allclose(line.get_ydata(), off * scale, atol=1e-9)
+    force_axes = drawn["normal_force.png"].axes
+    for ax in force_axes[len(force_axes) // 2:]:  # the bottom row: the force errors
+        (line,) = [ln for ln in ax.get_lines() if np.asarray(ln.get_xdata()).size == t.size]
+        np.testing.assert_allclose(line.get_ydata(), 0.5 * UNIT_SCALE[_unit(ax.get_ylabel())], atol=1e-12)
+    velocity_axes = drawn["joint_velocity.png"].axes
+    for ax in velocity_axes[-len(robot_names(params)):]:  # the bottom row: observer errors
+        lines = [ln for ln in ax.get_lines() if ln.get_label().startswith("joint")]
+        scale = UNIT_SCALE[_unit(ax.get_ylabel())]
+        for j, line in enumerate(lines):
+            np.testing.assert_allclose(line.get_ydata(), (1e-3 if j == 1 else 0.0) * scale, atol=1e-9)
+    path_ax = drawn["paths_yz.png"].axes[0]
+    scale = UNIT_SCALE[_unit(path_ax.get_ylabel())]
+    assert _unit(path_ax.get_xlabel()) == _unit(path_ax.get_ylabel())
+    for k, r in enumerate(robot_names(params)):
+        (line,) = [ln for ln in path_ax.get_lines() if ln.get_label().startswith(f"{r} tool tip")]
+        ee = plots._vec(series, sig.plant_component(r), sig.axes("ee"))
+        np.testing.assert_allclose(line.get_xdata(), ee[:, 1] * scale)
+        np.testing.assert_allclose(line.get_ydata(), ee[:, 2] * scale)
+
+
 def test_plot_comparison_draws_the_indices_and_their_changes(tmp_path, monkeypatch):
     """The bars are the summaries' indices (position in mm, force in N), labelled with the change from the
     first run; read back from the figure before it is saved."""

@@ -466,3 +466,51 @@ def test_cli_success_prints_the_summary(tmp_path, capsys):
     assert len(read_csv(out / "results.csv")["time"]) == 11
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert set(summary["robots"]) == set(robot_names(load("circle")))
+
+
+def _replay_sampled_blocks(params, series, previous_inputs: bool) -> dict[str, float]:
+    """Fresh observers and controllers driven by the reference's own recorded inputs (encoder angles and
+    measured forces), each block's outputs computed from the inputs of the previous sample
+    (``previous_inputs``: a master that reads outputs only after doStep) or of this one; the largest
+    relative difference of the replayed outputs from the recorded ones, per block."""
+    from controller.hybrid import HybridController
+    from observer.velocity import VelocityObserver
+
+    t, h = series["time"], float(params["cell"]["sample_time_s"])
+    task, worst = CircleTask(params), {"observer": 0.0, "controller": 0.0}
+
+    def col(component, names):
+        return np.column_stack([series[sig.column(component, n)] for n in names])
+
+    for r in robot_names(params):
+        p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
+        q = col(p, sig.joints("q"))
+        lam = series[sig.column(sig.CONTACT_COMPONENT, sig.contact_port(params["robots"][r]["index"], "lambda"))]
+        recorded_obs = [col(o, sig.joints(n)) for n in ("qhat", "qhatdot", "qodot")]
+        observer, controller = VelocityObserver.from_params(params, r, q[0]), HybridController(params, r, task)
+        inputs = []
+        for n in range(len(t)):
+            held = n - 1 if previous_inputs and n > 0 else n
+            for name, got, want in zip(("qhat", "qhatdot", "qodot"), observer.outputs(q[held]), recorded_obs):
+                worst["observer"] = max(worst["observer"], float(np.max(np.abs(got - want[n]) / (1e-12 + np.abs(want[n])))))
+            inputs.append((q[n], lam[n], *(x[n] for x in recorded_obs)))
+            out = controller.outputs(t[n], *inputs[held])
+            u = col(c, sig.joints("u"))[n]
+            worst["controller"] = max(worst["controller"], float(np.max(np.abs(out.u_V - u) / (1e-12 + np.abs(u)))))
+            observer.update(q[n], out.qrdd_rad_s2)
+            controller.update(h, lam[n])
+    return worst
+
+
+@pytest.mark.parametrize("feedthrough", ["delay", "resolve"])
+def test_the_references_feedthrough_mode_is_the_blocks_applied_to_the_right_sample(feedthrough):
+    """Issue 17: a reference whose delay mode computed resolved values was caught only by test_libcosim.py.
+    With cosimulation.feedthrough = delay every sampled block's outputs at t_k are its law applied to the
+    inputs of t_k-1 (t_0 at k = 0); with resolve, to those of t_k. Replayed from the recorded inputs, the
+    blocks must give the recorded outputs to round-off -- and not under the other mode's rule."""
+    params = load("circle", [f"cosimulation.feedthrough={feedthrough}"])
+    series = run_reference(params, None, 0.504).series
+    right = _replay_sampled_blocks(params, series, previous_inputs=feedthrough == "delay")
+    wrong = _replay_sampled_blocks(params, series, previous_inputs=feedthrough != "delay")
+    assert right["observer"] < 1e-12 and right["controller"] < 1e-12, right
+    assert wrong["controller"] > 1e-6, wrong

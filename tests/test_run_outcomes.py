@@ -9,11 +9,9 @@ completed macro step (t0 + k*h), each with every column.
 from __future__ import annotations
 
 import json
-import queue
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -235,30 +233,15 @@ def test_non_positive_times_are_rejected(fmus, tmp_path, argv, message):
 # ---- signals -------------------------------------------------------------------------------------------------
 
 def _blocking_run(fmus, tmp_path):
-    """``coopfmu run`` of a system whose FMU blocks inside its Python do_step from t = 0.3 s until released."""
+    """``coopfmu run`` of a system whose FMU blocks inside its Python do_step from t = 0.3 s until released,
+    in a child that handles SIGINT/SIGTERM whatever the test process ignores."""
     marker = tmp_path / "blocked"
     ssp = write_ssp(tmp_path / "blocking.ssp", system(fmus, "faulty", mode=7, fail_at=0.25, marker=str(marker)))
-    proc = subprocess.Popen([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8")
-    lines: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
+    proc, lines = support.start([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")])
     return proc, marker, lines
 
 
-def _wait_for(predicate, what: str, timeout_s: float = 60.0):
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
-def _wait_for_line(lines: queue.Queue, text: str) -> None:
-    while True:
-        line = lines.get(timeout=60)
-        if text in line:
-            return
+_wait_for, _wait_for_line = support.wait_for, support.wait_for_line
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])

@@ -17,6 +17,7 @@
  *   mode 5  nan: the step succeeds but y becomes NaN
  *   mode 6  sleep: every step sleeps sleep_s of wall time (for real-time overruns), then succeeds
  *   mode 7  warning: the step succeeds with fmi2Warning and a log message
+ *   mode 8  slow teardown: the steps succeed; fmi2Terminate sleeps sleep_s of wall time (signals during teardown)
  * A pythonfmu FMU cannot produce modes 1-4 faithfully: it maps an exception to fmi2Fatal and has no status
  * functions.  Built with fmus/c_observer/fmi2_common.c.  canHandleVariableCommunicationStepSize is set by the modelDescription the tests write.
  */
@@ -27,7 +28,8 @@
 #include <time.h>
 #include "fmi2Functions.h"
 
-enum { MODE_NONE, MODE_TERMINATE, MODE_DISCARD, MODE_ERROR, MODE_FATAL, MODE_NAN, MODE_SLEEP, MODE_WARNING };
+enum { MODE_NONE, MODE_TERMINATE, MODE_DISCARD, MODE_ERROR, MODE_FATAL, MODE_NAN, MODE_SLEEP, MODE_WARNING,
+       MODE_SLOW_TEARDOWN };
 enum { VR_Y = 0, VR_FAIL_AT = 1, VR_SLEEP_S = 2, VR_MAX_STEP_S = 3, VR_MODE = 10, VR_STEPS = 11 };
 
 typedef struct {
@@ -69,7 +71,12 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol, fm
     return fmi2OK;
 }
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) { (void)c; return fmi2OK; }
-fmi2Status fmi2Terminate(fmi2Component c) { (void)c; return fmi2OK; }
+static void sleep_wall(double seconds);
+fmi2Status fmi2Terminate(fmi2Component c) {
+    Instance* x = (Instance*)c;
+    if (x->mode == MODE_SLOW_TEARDOWN) sleep_wall(x->sleep_s);
+    return fmi2OK;
+}
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance* x = (Instance*)c;
     x->time_s = 0; x->y = 0; x->steps = 0; x->terminated = 0;

@@ -55,6 +55,7 @@ C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
     generationTool="coopfmu tests" variableNamingConvention="flat">
   <CoSimulation modelIdentifier="CoopfmuTestCfault" canHandleVariableCommunicationStepSize="{variable}"/>
   <UnitDefinitions><Unit name="s"><BaseUnit s="1"/></Unit></UnitDefinitions>
+  <TypeDefinitions><SimpleType name="WallTime"><Real unit="s" min="0"/></SimpleType></TypeDefinitions>
   <LogCategories>
     <Category name="logStatusWarning"/>
     <Category name="logStatusDiscard"/>
@@ -70,16 +71,16 @@ C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
       <Integer start="0"/>
     </ScalarVariable>
     <ScalarVariable name="mode" valueReference="10" causality="parameter" variability="fixed">
-      <Integer start="0"/>
+      <Integer start="0" min="0" max="8"/>
     </ScalarVariable>
     <ScalarVariable name="fail_at" valueReference="1" causality="parameter" variability="fixed">
       <Real start="1e300" unit="s"/>
     </ScalarVariable>
     <ScalarVariable name="sleep_s" valueReference="2" causality="parameter" variability="fixed">
-      <Real start="0" unit="s"/>
+      <Real declaredType="WallTime" start="0"/>
     </ScalarVariable>
     <ScalarVariable name="max_step_s" valueReference="3" causality="parameter" variability="fixed">
-      <Real start="0" unit="s"/>
+      <Real start="0" unit="s" min="0"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>
@@ -90,7 +91,8 @@ C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
   </ModelStructure>
 </fmiModelDescription>
 """
-C_FAULT_MODES = {"none": 0, "terminate": 1, "discard": 2, "error": 3, "fatal": 4, "nan": 5, "sleep": 6, "warning": 7}
+C_FAULT_MODES = {"none": 0, "terminate": 1, "discard": 2, "error": 3, "fatal": 4, "nan": 5, "sleep": 6, "warning": 7,
+                 "slow_teardown": 8}
 
 _BUILT_C: dict[str, dict[str, Path]] = {}
 
@@ -152,3 +154,46 @@ def build_all(dest: Path) -> dict[str, Path]:
     out["latch_noinit"] = _strip_initial_unknowns(out["latch"], dest / "latch_noinit.fmu")
     _BUILT[key] = out
     return out
+
+
+# ---- child processes of the signal and fault tests ---------------------------------------------------------
+
+def default_signals() -> None:
+    """``preexec_fn`` of a child that must handle SIGINT and SIGTERM itself: a pytest started with them ignored
+    (a background job, ``nohup``) passes SIG_IGN on, and Python installs no handler over an ignored signal."""
+    import signal
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_DFL)
+
+
+def start(command: list[str], **kwargs):
+    """``command`` in a child with default signal handling; (process, queue of its stderr lines)."""
+    import queue
+    import subprocess
+    import threading
+
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8",
+                            preexec_fn=default_signals, **kwargs)
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in proc.stderr], daemon=True).start()
+    return proc, lines
+
+
+def wait_for(predicate, what: str, timeout_s: float = 60.0) -> None:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def wait_for_line(lines, text: str, timeout_s: float = 60.0) -> list[str]:
+    """Read the child's stderr lines until one holds ``text``; the lines read."""
+    seen = []
+    while True:
+        line = lines.get(timeout=timeout_s)
+        seen.append(line)
+        if text in line:
+            return seen
