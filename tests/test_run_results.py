@@ -345,8 +345,9 @@ def test_step_size_for_a_scenario_is_refused_not_ignored(tmp_path):
 @pytest.mark.parametrize("fail_at", [0.4, 0.4 - 1e-13])
 def test_an_fmu_that_ends_at_the_end_of_a_step_keeps_that_row_as_fmpy_does(fmus, tmp_path, fail_at):
     """Stair (fmi2Discard + terminated, fmi2LastSuccessfulTime = 9.0 at the end of the step): fmpy records
-    t = 9.0, we stopped at 8.99. The C FMU here ends its model at 0.4 s, the end of its fourth step (0.4 s
-    or 1e-13 s before it: the end of a step within the grid's round-off)."""
+    t = 9.0, we stopped at 8.99. The C FMU ends its model at fail_at: 1e-13 s before 0.4 s it does so in the
+    step to 0.4 s, reporting the end of that step within the grid's round-off (Stair's case; the row at 0.4 s
+    was lost); at 0.4 s itself in the step from 0.4 s (the row at 0.4 s is a normal one)."""
     import fmpy
 
     spec = SystemSpec(components=[ComponentSpec("stair", str(fmus["cfault"]), parameters=[
