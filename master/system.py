@@ -7,9 +7,11 @@ listing *all* problems (file, component, variable, what was expected).
 Rules
 -----
 FMUs
-    Each component's FMU must exist, be a valid zip with a schema-valid FMI 2.0
-    ``modelDescription.xml``, offer ``<CoSimulation>`` and contain a binary for
-    this platform.
+    Each component's FMU must exist, be a whole zip archive (else "truncated or
+    corrupt archive") with a schema-valid FMI 2.0 ``modelDescription.xml`` (another
+    ``fmiVersion`` is named as not supported), offer ``<CoSimulation>`` and contain
+    a binary for this platform.  The time grid is not checked when it would come
+    from an FMU that did not load.
 
 Connections (``start -> end``)
     Both components and variables must exist in the FMUs' model descriptions.
