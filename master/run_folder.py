@@ -12,8 +12,9 @@ The rules (master/README.md, "The output folder"):
   it is killed.
 * The run record :data:`MANIFEST` (``.coopfmu-run``, in the folder) names the kind of run (``run``,
   ``reference``, ``demo``, ...) and every file the run wrote, one per line, each added (with one write)
-  *before* the file is created, so a run killed while writing a file still owns it.  A sub-folder that is
-  itself a run folder is listed as ``name/``.
+  *before* the file is created, so a run killed while writing a file still owns it -- and the temporary
+  ``NAME.xxxx.tmp`` of a recorded ``NAME`` it was replacing.  A sub-folder that is itself a run folder is
+  listed as ``name/``.
 
 A caller that writes files of its own into the folder (``coopfmu run SCENARIO``: the SSP archive and the
 plots) claims the folder, registers its files with :meth:`RunFolder.file`, and hands the claimed folder to
@@ -220,14 +221,19 @@ def _clear_previous(folder: Path, fd: int, kind: str, overwrite: bool, renew: bo
     if record is None:
         raise OutputFolderError(f"{folder}: is not empty ({_listing(entries)}) and no coopfmu run wrote it: "
                                 "give --out a new or empty folder")
-    foreign = [e for e in entries if e not in {n.rstrip("/") for n in record.names}]
+    owned = {n.rstrip("/") for n in record.names}
+    # a temporary file of a recorded file (master.results.atomic_output: NAME.xxxx.tmp) is the run's own too:
+    # a run killed while it replaced that file leaves it behind
+    temporary = [e for e in entries if any(e.startswith(f"{n}.") and e.endswith(".tmp") and len(e) > len(n) + 5
+                                           for n in owned)]
+    foreign = [e for e in entries if e not in owned and e not in temporary]
     if foreign:
         raise OutputFolderError(f"{folder}: holds files that no run recorded ({_listing(foreign)}); --overwrite "
                                 "removes only a previous run's own files: move them away or choose another --out")
     if not (overwrite or (renew and record.kind == kind)):
         raise OutputFolderError(f"{folder}: holds a previous {record.kind} ({_listing(entries)}): pass "
                                 "--overwrite to replace its files, or choose another --out")
-    for name in record.names:
+    for name in [*record.names, *temporary]:
         _remove_entry(folder, name)
 
 

@@ -146,7 +146,7 @@ def test_kill_then_resume_completes_without_redone_duplicate_or_partial_rows(tmp
     ids = [r["run_id"] for r in rows]
     assert len(ids) == len(set(ids)) == 6 == len(result.plan.runs)
     assert set(ids) == {r.run_id for r in result.plan.runs}
-    assert result.report.skipped == n_kept and result.report.ok == 6 - n_kept  # nothing redone
+    assert result.report.skipped == n_kept and result.report.ok == 6 - n_kept, [r["error"] for r in rows]  # nothing redone
     assert all(r["status"] == "ok" and r["A465.force_index_n"] for r in rows)
 
 

@@ -104,6 +104,21 @@ def test_a_folder_holding_a_previous_run_needs_overwrite_which_removes_only_its_
     assert summary_of(out)["status"] == "completed"
 
 
+def test_a_run_killed_while_it_replaced_a_file_still_owns_the_temporary_file(fmus, tmp_path):
+    """A SIGKILL while summary.json (or the SSP) was replaced leaves NAME.xxxx.tmp; it is the run's own, so a
+    rerun with --overwrite (a resumed campaign's run) removes it instead of refusing the folder."""
+    out = tmp_path / "out"
+    with RunFolder.claim(out, kind="run") as previous:
+        previous.file("summary.json").write_text("{}", encoding="utf-8")
+        (out / "summary.json.k2j3h4.tmp").write_text("half", encoding="utf-8")  # what atomic_output leaves
+    run_system(fmus["cfault"], out, overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == sorted([MANIFEST, "results.csv", "summary.json"])
+    (out / "results.csv.tmp").write_text("not a temporary file of atomic_output", encoding="utf-8")
+    (out / "notes.tmp").write_text("mine", encoding="utf-8")
+    with pytest.raises(OutputFolderError, match=r"no run recorded \(notes.tmp, results.csv.tmp\)"):
+        run_system(fmus["cfault"], out, overwrite=True)
+
+
 def test_files_no_run_wrote_are_never_removed(fmus, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
