@@ -136,6 +136,7 @@ class RunFolder(_Held):
     def __init__(self, path: Path, fd: int, kind: str):
         super().__init__(path, fd)
         self.kind = kind
+        self.created = False  # the claim made the folder
         self._names: list[str] = []
 
     @classmethod
@@ -156,7 +157,9 @@ class RunFolder(_Held):
         folder = Path(path)
         if folder.exists() and not folder.is_dir():
             raise OutputFolderError(f"{folder}: exists and is not a folder: give --out a new or empty folder")
+        created = not folder.exists()
         folder.mkdir(parents=True, exist_ok=True)
+        recorded = (folder / MANIFEST).exists()
         fd = os.open(folder / MANIFEST, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         if not _lock(fd):
             os.close(fd)
@@ -167,10 +170,15 @@ class RunFolder(_Held):
             os.ftruncate(fd, 0)
             os.lseek(fd, 0, os.SEEK_SET)
             os.write(fd, f"{_HEADER}\n{_KIND}{kind}\n".encode("utf-8"))
-        except BaseException:
+        except BaseException:  # refused: the folder is left as it was
+            if not recorded:
+                (folder / MANIFEST).unlink(missing_ok=True)
             os.close(fd)
+            _remove_if_unused(folder, created)
             raise
-        return cls(folder, fd, kind)
+        run = cls(folder, fd, kind)
+        run.created = created
+        return run
 
     def file(self, name: str) -> Path:
         """Register ``name`` as written by this run (before it is created) and return its path."""
@@ -198,18 +206,33 @@ class RunFolder(_Held):
             os.write(self._fd, f"{name}\n".encode("utf-8"))
 
     def release(self) -> None:
-        """Record the files written without registration, then release the lock (twice: nothing)."""
+        """Record the files written without registration, then release the lock (twice: nothing).  A run that
+        wrote nothing (it failed before its first file) leaves nothing: no record, no folder it made."""
+        held = self._fd is not None
         try:
-            if self._fd is not None and self.path.is_dir():
+            if held and self.path.is_dir():
                 self.record_new_files()
         finally:
             super().release()
+            if held:
+                _remove_if_unused(self.path, self.created)
 
     def __fspath__(self) -> str:
         return str(self.path)
 
     def __truediv__(self, name: str) -> Path:
         return self.path / name
+
+
+def _remove_if_unused(folder: Path, created: bool) -> None:
+    """Remove the run record of a folder that holds nothing else, and the folder when the claim made it."""
+    try:
+        if folder.is_dir() and os.listdir(folder) == [MANIFEST]:
+            (folder / MANIFEST).unlink()
+        if created and folder.is_dir() and not os.listdir(folder):
+            folder.rmdir()
+    except OSError:  # another process put something there meanwhile: leave it
+        pass
 
 
 def _clear_previous(folder: Path, fd: int, kind: str, overwrite: bool, renew: bool) -> None:

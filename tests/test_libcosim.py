@@ -212,7 +212,7 @@ def container_runs(exports, fmu_dir, tmp_path_factory) -> dict[str, dict]:
     for controller in ("baseline", "proposed"):
         out = tmp_path_factory.mktemp(f"container_{controller}")
         ssp = _export(fmu_dir, out / "circle.ssp", "circle", ["mechanics=container", f"controller={controller}"])
-        result = run_system(ssp, out, progress=False)
+        result = run_system(ssp, out / "run", progress=False)  # a run's folder holds that run's files only
         sc = get_scenario("circle")
         runs[controller] = {"columns": member_columns(result.columns),
                             "summary": sc.summarize(sc.load_params([f"controller={controller}"]), result.columns)}

@@ -126,6 +126,7 @@ def test_files_no_run_wrote_are_never_removed(fmus, tmp_path):
     for overwrite in (False, True):
         with pytest.raises(OutputFolderError, match="no coopfmu run wrote it"):
             run_system(fmus["cfault"], out, overwrite=overwrite)
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]  # refused: left as it was
     with RunFolder.claim(tmp_path / "run", kind="run") as previous:
         previous.file("results.csv").write_text("x", encoding="utf-8")
     (tmp_path / "run" / "notes.txt").write_text("mine", encoding="utf-8")
