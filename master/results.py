@@ -24,7 +24,7 @@ import contextlib
 import json
 import math
 import os
-import tempfile
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
@@ -168,15 +168,26 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """A temporary path in ``path``'s folder to write to; moved to ``path`` (``os.replace``) when the block ends
     normally, removed when any exception ends it (``KeyboardInterrupt`` too), so nothing ``.tmp`` is left."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=str(path.parent))
+    tmp = _new_temporary(path)
     try:
-        os.close(fd)
-        yield Path(tmp)
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _new_temporary(path: Path) -> Path:
+    """An empty new ``NAME.xxxxxxxx.tmp`` beside ``path``, with the permissions the umask gives a new file
+    (``tempfile.mkstemp`` makes it private, and the file keeps that when it is moved into place)."""
+    while True:
+        tmp = path.with_name(f"{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666))
+            return tmp
+        except FileExistsError:
+            continue
 
 
 def write_json_atomic(path: str | os.PathLike, data: Mapping[str, Any]) -> Path:
