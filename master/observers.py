@@ -100,13 +100,16 @@ _CHUNK_ROWS = 4096
 
 
 class _ColumnStore:
-    """Columns kept in memory: chunks of :data:`_CHUNK_ROWS` rows, added as rows arrive."""
+    """Columns kept in memory: chunks of :data:`_CHUNK_ROWS` rows, added as rows arrive; :meth:`columns` joins
+    them once, a column at a time, letting go of each column's chunks as it goes (so the peak is the
+    columns and one column's chunks, not twice the columns)."""
 
     def __init__(self, names: Sequence[str], types: Sequence[str]):
         self.names = list(names)
         self.dtypes = [_DTYPES[t] for t in types]
-        self.chunks: list[list[np.ndarray]] = []
+        self.chunks: list[list[np.ndarray | None]] = []
         self.fill = _CHUNK_ROWS
+        self._joined: dict[str, np.ndarray] | None = None
 
     def append(self, row: Sequence[Any]) -> None:
         if self.fill == _CHUNK_ROWS:
@@ -118,11 +121,17 @@ class _ColumnStore:
         self.fill = k + 1
 
     def columns(self) -> dict[str, np.ndarray]:
-        out = {}
-        for j, (name, dtype) in enumerate(zip(self.names, self.dtypes)):
-            parts = [chunk[j] for chunk in self.chunks[:-1]] + ([self.chunks[-1][j][: self.fill]] if self.chunks else [])
-            out[name] = np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
-        return out
+        if self._joined is None:
+            out = {}
+            for j, (name, dtype) in enumerate(zip(self.names, self.dtypes)):
+                parts = [chunk[j] for chunk in self.chunks]
+                if parts:
+                    parts[-1] = parts[-1][: self.fill]
+                out[name] = np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
+                for chunk in self.chunks:
+                    chunk[j] = None
+            self._joined, self.chunks = out, []
+        return self._joined
 
 
 class Recorder(Observer):

@@ -318,6 +318,17 @@ def test_without_kept_columns_a_run_holds_no_rows_in_memory(fmus, tmp_path):
     assert res.summary["results_rows"] == 11 and len(rows_of(tmp_path / "out")[1]) == 11
 
 
+def test_kept_columns_are_the_rows_of_the_file_across_chunks(fmus, tmp_path):
+    """The recorder keeps columns in chunks of 4096 rows as they come (not preallocated for the stop time):
+    10001 rows, joined, are the file's rows, with the FMU's types."""
+    res = run_system(fmus["cfault"], tmp_path / "out", step_size=1e-4)
+    header, data = rows_of(tmp_path / "out")
+    assert len(res.time) == len(data) == 10001 and res["cfault.steps"].dtype == np.int64
+    for k, name in enumerate(header):
+        np.testing.assert_array_equal(res[name], data[:, k])
+    np.testing.assert_array_equal(res["cfault.steps"], np.arange(10001))
+
+
 # ---- 5. exact values ------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("param,message", [
