@@ -73,15 +73,17 @@ def load_ecospy() -> Any:
 
 
 def run_ecos(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
-             timeout_s: float | None = None) -> EngineRun:
-    """Co-simulate ``ssp_path`` in ecos in a child process; ``results.csv``/``summary.json`` in ``out_dir``.
+             timeout_s: float | None = None, overwrite: bool = False) -> EngineRun:
+    """Co-simulate ``ssp_path`` in ecos in a child process; ``results.csv``/``summary.json`` in ``out_dir``
+    (a new or empty folder, or a previous run's with ``overwrite``: :mod:`master.run_folder`).
 
     Raises:
         EcosError: ecos is missing or the run did not complete (the message carries the child's error; the
             rows completed before it stay in ``results.csv``).
     """
     try:
-        return run_in_child("coopfmu.ecos_run", "ecos", ssp_path, out_dir, stop_time_s, timeout_s)
+        return run_in_child("coopfmu.ecos_run", "ecos", ssp_path, out_dir, stop_time_s, timeout_s,
+                            overwrite=overwrite)
     except EngineError as exc:
         raise EcosError(str(exc)) from None
 
@@ -125,8 +127,7 @@ def _readers(simulation: Any, record: Sequence[tuple[str, Any]]) -> list:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    engine_main("python -m coopfmu.ecos_run", "co-simulate an SSP system in ecos, recording like coopfmu run",
-                simulate, argv)
+    engine_main("python -m coopfmu.ecos_run", "ecos", simulate, argv)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,11 @@ So a run of any engine compares column by column with our master's and with the 
 Our own loader (:func:`master.system.load_system`) checks and resolves the system first (:func:`plan_run`):
 it gives the record list, the macro step and the number of steps; the engine then loads the same file.
 
+Each run owns its output folder, under the master's rules (:mod:`master.run_folder`): ``--out`` new or
+empty, or a previous run's with ``--overwrite`` (which removes only that run's own files); locked while the
+engine runs; ``results.csv`` is written with the master's one writer (:class:`master.results.ResultsWriter`:
+each row whole, a failed write names the file and ends the run ``failed``) and ``summary.json`` atomically.
+
 Engines that run the FMUs in the calling process (libcosim, ecos) run in a child Python
 (:func:`run_in_child`): every pythonfmu FMU of a process shares one interpreter and ``sys.modules``.
 """
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -26,7 +32,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .results import CsvRecorder, read_csv, write_json_atomic
+from master.options import folder_path, positive_seconds
+from master.results import ResultsWriter
+from master.run_folder import OutputFolderError, RunFolder
+
+from .results import read_csv, write_json_atomic
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
@@ -63,7 +73,8 @@ def plan_run(ssp_path: Path, stop_time_s: float | None) -> tuple[str, Any]:
 class Recording:
     """``results.csv`` and ``summary.json`` of one engine run in ``out_dir``: :meth:`start` once the system is
     planned, :meth:`write` one row per macro step, :meth:`finish` always (also after a failure: the summary
-    then says so and the rows written so far stay)."""
+    then says so and the rows written so far stay).  The columns are typed as our master's: an Integer output
+    is written as digits."""
 
     def __init__(self, engine: str, ssp_path: Path, out_dir: Path):
         self.out_dir = Path(out_dir)
@@ -71,7 +82,7 @@ class Recording:
         self.summary: dict[str, Any] = {"engine": engine, "ssp": str(ssp_path), "status": "failed", "error": None,
                                         "steps": 0, "simulated_time_s": 0.0}
         self.system: Any = None
-        self._recorder: CsvRecorder | None = None
+        self._writer: ResultsWriter | None = None
 
     @property
     def columns(self) -> list[str]:
@@ -83,45 +94,71 @@ class Recording:
         self.summary.update(system=name, start_time=system.start_time, stop_time=system.stop_time,
                             step_size=system.macro_step, base_step_size=system.base_step,
                             steps_planned=system.n_steps)
-        self._recorder = CsvRecorder(self.out_dir / "results.csv", self.columns, flush_every=1)
+        self._writer = ResultsWriter(self.out_dir / "results.csv", ["time", *self.columns],
+                                     ["Real", *(var.type for _, var in system.record)])
 
     def write(self, step: int, values: Sequence[float]) -> None:
         """The row of macro step ``step`` (0 = the start time)."""
-        self._recorder.write(self.system.time_at(step * self.system.macro_decimation), values)
+        self._writer.write_row([self.system.time_at(step * self.system.macro_decimation), *values])
         self.summary["steps"] = step
 
     def fail(self, exc: BaseException) -> None:
+        self.summary["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
         self.summary["error"] = f"{type(exc).__name__}: {exc}"
 
     def finish(self, **extra: Any) -> dict[str, Any]:
-        if self._recorder is not None:
-            self._recorder.close()
+        """Close ``results.csv`` and write ``summary.json``; when that fails too (a full disk), say so on stderr."""
+        if self._writer is not None:
+            self._writer.close()
         if self.system is not None:
             self.summary["simulated_time_s"] = self.summary["steps"] * self.system.macro_step
             self.summary["columns"] = ["time"] + self.columns
         self.summary["wall_time_s"] = time.perf_counter() - self.wall0
         self.summary.update(extra)
-        write_json_atomic(self.out_dir / "summary.json", self.summary)
+        try:
+            write_json_atomic(self.out_dir / "summary.json", self.summary)
+        except Exception as exc:
+            print(f"{self.summary['engine']}: cannot write {self.out_dir / 'summary.json'}: "
+                  f"{type(exc).__name__}: {exc}", file=sys.stderr)
         return self.summary
 
 
 def recorded_run(engine: str, ssp_path: Path, out_dir: Path, stop_time_s: float | None,
                  body: Callable[[Recording, Any], dict[str, Any] | None]) -> dict[str, Any]:
     """Plan the run, then ``body(recording, system)`` runs the engine and writes the rows; the summary says
-    ``completed`` when it returns (its dict, if any, is added to the summary) and carries the error otherwise."""
+    ``completed`` when it returns (its dict, if any, is added to the summary) and carries the error otherwise
+    (``failed``; ``interrupted`` after Ctrl-C, whose ``KeyboardInterrupt`` goes on once the summary is written)."""
     recording = Recording(engine, ssp_path, out_dir)
     try:
-        name, system = plan_run(ssp_path, stop_time_s)
-    except Exception as exc:  # SystemCheckError: every problem before time zero, nothing simulated
-        recording.fail(exc)
-        return recording.finish()
-    try:
-        recording.start(name, system)
-        recording.summary.update(body(recording, system) or {})
+        recording.start(*plan_run(ssp_path, stop_time_s))  # SystemCheckError: every problem before time zero
+        recording.summary.update(body(recording, recording.system) or {})
         recording.summary["status"] = "completed"
-    except Exception as exc:
+    except KeyboardInterrupt as exc:
+        recording.fail(exc)
+        recording.finish()
+        raise
+    except Exception as exc:  # ResultsWriteError too: the file and the OS error
         recording.fail(exc)
     return recording.finish()
+
+
+#: what every engine run writes into its folder (registered before it is written: master.run_folder)
+ENGINE_FILES = ("results.csv", "summary.json")
+
+
+def run_in_folder(out_dir: str | os.PathLike, overwrite: bool, engine: str,
+                  simulate: Callable[[Path], dict[str, Any]], files: Sequence[str] = ()) -> dict[str, Any]:
+    """``simulate(folder)`` in ``out_dir`` claimed for the run (:class:`master.run_folder.RunFolder`: new or
+    empty, or a previous run's with ``overwrite``; locked until it returns), having registered
+    :data:`ENGINE_FILES` and the engine's own ``files``.
+
+    Raises:
+        master.run_folder.OutputFolderError: the folder is refused (nothing in it changed).
+    """
+    with RunFolder.claim(out_dir, overwrite=overwrite, kind=f"{engine} run") as folder:
+        for name in (*ENGINE_FILES, *files):
+            folder.file(name)
+        return simulate(folder.path)
 
 
 def read_run(ssp_path: str | os.PathLike, out: Path, engine: str, stderr: str = "") -> EngineRun:
@@ -139,41 +176,64 @@ def read_run(ssp_path: str | os.PathLike, out: Path, engine: str, stderr: str = 
 
 def run_in_child(module: str, engine: str, ssp_path: str | os.PathLike, out_dir: str | os.PathLike,
                  stop_time_s: float | None = None, timeout_s: float | None = None,
-                 extra_args: Sequence[str] = ()) -> EngineRun:
-    """``python -m <module> SSP --out OUT [--stop-time T]`` in a child process; its run (:func:`read_run`)."""
+                 extra_args: Sequence[str] = (), overwrite: bool = False) -> EngineRun:
+    """``python -m <module> SSP --out OUT [--stop-time T] [--overwrite]`` in a child process (which claims
+    ``out_dir``: :func:`run_in_folder`); its run (:func:`read_run`)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, "-m", module, str(Path(ssp_path).resolve()), "--out", str(out.resolve()), *extra_args]
     if stop_time_s is not None:
         command += ["--stop-time", repr(float(stop_time_s))]
+    if overwrite:
+        command.append("--overwrite")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
                PYTHONUTF8="1")
     proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
                           cwd=str(_PACKAGE_ROOT))
+    if proc.returncode == 2:  # the folder or an option refused: what is in out_dir is not this run's
+        raise EngineError(f"{engine} run of {ssp_path} refused:\n{proc.stderr[-4000:]}")
     return read_run(ssp_path, out, engine, proc.stderr)
 
 
-def engine_main(prog: str, description: str, simulate: Callable[..., dict[str, Any]],
-                argv: Sequence[str] | None = None, add_arguments: Callable[[Any], None] | None = None) -> None:
-    """The command line of an engine runner: ``SSP --out DIR [--stop-time T]``; exits 0 when completed.
+def engine_main(prog: str, engine: str, simulate: Callable[..., dict[str, Any]], argv: Sequence[str] | None = None,
+                add_arguments: Callable[[Any], None] | None = None, files: Sequence[str] = ()) -> None:
+    """The command line of an engine runner: ``SSP --out DIR [--overwrite] [--stop-time T]``, the folder
+    claimed by :func:`run_in_folder`; exits 0 when completed, 1 when the run failed, 2 for a refused folder or
+    option (argparse names the option), 130 after Ctrl-C (its summary written, no traceback).
 
     Leaves without finalizing the interpreter: everything is written and flushed, and the FMUs' embedded
     Python (pinocchio, scipy) can crash while an interpreter that hosted them finalizes.
     """
     import argparse
 
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser = argparse.ArgumentParser(prog=prog, description=f"co-simulate an SSP system in {engine}, recording "
+                                                            "like coopfmu run")
     parser.add_argument("ssp", help=".ssp archive (or folder with SystemStructure.ssd)")
-    parser.add_argument("--out", required=True, help="output folder (results.csv, summary.json)")
-    parser.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default: the SSP's)")
+    parser.add_argument("--out", required=True, type=folder_path,
+                        help="output folder (results.csv, summary.json): new or empty (see --overwrite)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the files of a previous run in --out (never files no run wrote)")
+    parser.add_argument("--stop-time", type=positive_seconds, default=None,
+                        help="simulated time [s] (default: the SSP's)")
     if add_arguments is not None:
         add_arguments(parser)
     args = vars(parser.parse_args(argv))
-    out = Path(args.pop("out"))
-    out.mkdir(parents=True, exist_ok=True)
-    summary = simulate(Path(args.pop("ssp")), out, args.pop("stop_time"), **args)
+    ssp, out, overwrite, stop_time_s = (Path(args.pop("ssp")), args.pop("out"), args.pop("overwrite"),
+                                        args.pop("stop_time"))
+    try:
+        summary = run_in_folder(out, overwrite, engine, lambda folder: simulate(ssp, folder, stop_time_s, **args),
+                                files)
+    except OutputFolderError as exc:
+        parser.exit(2, f"{prog}: {exc}\n")
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; results.csv and summary.json in {out} hold the completed steps",
+              file=sys.stderr)
+        _leave(128 + signal.SIGINT)
     print(json.dumps({k: summary.get(k) for k in ("engine", "system", "status", "error", "steps",
                                                   "simulated_time_s", "wall_time_s")}))
+    _leave(0 if summary["status"] == "completed" else 1)
+
+
+def _leave(exit_code: int) -> None:
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0 if summary["status"] == "completed" else 1)
+    os._exit(exit_code)

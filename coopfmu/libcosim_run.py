@@ -48,8 +48,9 @@ def libcosim_missing_reason() -> str | None:
 
 
 def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
-                 timeout_s: float | None = None) -> EngineRun:
-    """Co-simulate ``ssp_path`` in libcosim in a child process; ``results.csv``/``summary.json`` in ``out_dir``.
+                 timeout_s: float | None = None, overwrite: bool = False) -> EngineRun:
+    """Co-simulate ``ssp_path`` in libcosim in a child process; ``results.csv``/``summary.json`` in ``out_dir``
+    (a new or empty folder, or a previous run's with ``overwrite``: :mod:`master.run_folder`).
 
     Raises:
         LibcosimError: libcosimpy is missing, or the run did not complete (the message carries the child's
@@ -59,7 +60,8 @@ def run_libcosim(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_t
     if reason is not None:
         raise LibcosimError(reason)
     try:
-        return run_in_child("coopfmu.libcosim_run", "libcosim", ssp_path, out_dir, stop_time_s, timeout_s)
+        return run_in_child("coopfmu.libcosim_run", "libcosim", ssp_path, out_dir, stop_time_s, timeout_s,
+                            overwrite=overwrite)
     except LibcosimError:
         raise
     except EngineError as exc:
@@ -193,8 +195,7 @@ def _run(ssp_path: Path, recording: Recording, system: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    engine_main("python -m coopfmu.libcosim_run",
-                "co-simulate an SSP system in libcosim, recording like coopfmu run", simulate, argv)
+    engine_main("python -m coopfmu.libcosim_run", "libcosim", simulate, argv)
 
 
 if __name__ == "__main__":

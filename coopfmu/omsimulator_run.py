@@ -34,11 +34,13 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from .engines import EngineError, EngineRun, Recording, engine_main, read_run, recorded_run
+from .engines import EngineError, EngineRun, Recording, engine_main, read_run, recorded_run, run_in_folder
 
 #: environment variable naming the OMSimulator executable (else ``OMSimulator`` on PATH)
 OMSIMULATOR_ENV = "COOPFMU_OMSIMULATOR"
 RESULT_FILE, LOG_FILE = "omsimulator.csv", "omsimulator.log"
+#: what OMSimulator itself writes into the run folder, beside results.csv and summary.json
+OMSIMULATOR_FILES = (RESULT_FILE, LOG_FILE)
 _TIME_TOLERANCE_S = 1e-9
 
 
@@ -96,15 +98,20 @@ def unpack_omsimulator(tarball: str | os.PathLike, cache_root: str | os.PathLike
 
 
 def run_omsimulator(ssp_path: str | os.PathLike, out_dir: str | os.PathLike, stop_time_s: float | None = None,
-                    timeout_s: float | None = None, executable: str | os.PathLike | None = None) -> EngineRun:
-    """Co-simulate ``ssp_path`` in OMSimulator; ``results.csv``/``summary.json`` in ``out_dir``.
+                    timeout_s: float | None = None, executable: str | os.PathLike | None = None,
+                    overwrite: bool = False) -> EngineRun:
+    """Co-simulate ``ssp_path`` in OMSimulator; ``results.csv``/``summary.json`` (and OMSimulator's own CSV and
+    log) in ``out_dir``, a new or empty folder, or a previous run's with ``overwrite`` (:mod:`master.run_folder`).
 
     Raises:
         OmsimulatorError: OMSimulator is missing, or the run did not complete (with its log).
+        master.run_folder.OutputFolderError: ``out_dir`` is refused (nothing in it changed).
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    simulate(Path(ssp_path), out, stop_time_s, executable=str(find_omsimulator(executable)), timeout_s=timeout_s)
+    program = str(find_omsimulator(executable))
+    run_in_folder(out, overwrite, "OMSimulator",
+                  lambda folder: simulate(Path(ssp_path), folder, stop_time_s, executable=program, timeout_s=timeout_s),
+                  OMSIMULATOR_FILES)
     try:
         return read_run(ssp_path, out, "OMSimulator")
     except EngineError as exc:
@@ -190,9 +197,8 @@ def _add_arguments(parser: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    engine_main("python -m coopfmu.omsimulator_run",
-                "co-simulate an SSP system in OMSimulator, recording like coopfmu run", simulate, argv,
-                _add_arguments)
+    engine_main("python -m coopfmu.omsimulator_run", "OMSimulator", simulate, argv, _add_arguments,
+                OMSIMULATOR_FILES)
 
 
 if __name__ == "__main__":

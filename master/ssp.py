@@ -108,6 +108,9 @@ from lxml import etree
 from foundation.values import FMI_TYPES, ValueTypeError, format_value, infer_type, parse_literal, parse_typed
 
 from .errors import CheckReport
+from .fmu import archive_problem
+from .options import ALGORITHMS, FEEDTHROUGH
+from .results import atomic_output
 
 __all__ = [
     "NS",
@@ -379,23 +382,41 @@ def _locate_ssd(path: Path, report: CheckReport) -> tuple[Path | None, Path | No
         return None, None
     if path.suffix.lower() == ".ssd":
         return path, None
-    # an .ssp archive
+    return _extract_archive(path, report)
+
+
+def _extract_archive(path: Path, report: CheckReport) -> tuple[Path | None, Path | None]:
+    """Unpack an ``.ssp`` archive into a temporary folder: (its SSD, the folder), or (None, None) reported.
+
+    The archive is checked whole first (:func:`~master.fmu.archive_problem`): a truncated one can end in an
+    inner FMU's own zip directory (FMUs stored uncompressed), which zipfile would take for the archive's."""
+    tmp: Path | None = None
     try:
         with zipfile.ZipFile(path) as zf:
+            problem = archive_problem(zf)
+            if problem is not None:
+                report.add(problem, str(path))
+                return None, None
             if SSD_NAME not in zf.namelist():
                 report.add(f"SSP archive has no {SSD_NAME} (entries: {zf.namelist()[:10]})", str(path))
                 return None, None
             tmp = Path(tempfile.mkdtemp(prefix="coopfmu_ssp_"))
             root = tmp.resolve()
-            for name in zf.namelist():  # refuse entries escaping the folder
-                if not (root / name).resolve().is_relative_to(root):
-                    report.add(f"SSP archive entry {name!r} points outside the archive", str(path))
-                    shutil.rmtree(tmp, ignore_errors=True)
-                    return None, None
+            outside = [n for n in zf.namelist() if not (root / n).resolve().is_relative_to(root)]
+            if outside:  # refuse entries escaping the folder
+                report.add(f"SSP archive entry {outside[0]!r} points outside the archive", str(path))
+                shutil.rmtree(tmp, ignore_errors=True)
+                return None, None
             zf.extractall(tmp)
             return tmp / SSD_NAME, tmp
     except zipfile.BadZipFile as e:
-        report.add(f"not a valid SSP archive (zip): {e}", str(path))
+        report.add(f"truncated or corrupt archive: not a valid SSP (zip) file ({e})", str(path))
+    except OSError as e:  # reading it, or unpacking it (a full disk)
+        report.add(f"cannot read or unpack the SSP archive: {e}", str(path))
+    except Exception as e:  # EOFError, zlib.error on a damaged member
+        report.add(f"truncated or corrupt archive: {type(e).__name__}: {e}", str(path))
+    if tmp is not None:
+        shutil.rmtree(tmp, ignore_errors=True)
     return None, None
 
 
@@ -507,7 +528,7 @@ def _read_default_experiment(de: etree._Element, spec: SystemSpec, label: Path, 
                 else:
                     report.add(f"unknown OSP algorithm {alg.tag!r}", _where(label, alg))
     for el in _coopfmu_master_annotations(de):
-        for tag, (attribute, field_name, allowed) in _experiment_choices().items():
+        for tag, (attribute, field_name, allowed) in _EXPERIMENT_CHOICES.items():
             if el.tag == _q("cf", tag):
                 value = el.get(attribute)
                 if value not in allowed:
@@ -526,12 +547,8 @@ def _coopfmu_master_annotations(de: etree._Element) -> list[etree._Element]:
     return out
 
 
-def _experiment_choices() -> dict[str, tuple[str, str, tuple[str, ...]]]:
-    """``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values),
-    the values being those :mod:`master.algorithm` runs (imported here: it imports this module)."""
-    from .algorithm import ALGORITHMS, FEEDTHROUGH
-
-    return {"Algorithm": ("name", "algorithm", ALGORITHMS), "Feedthrough": ("mode", "feedthrough", FEEDTHROUGH)}
+#: ``cf:`` annotations of ``ssd:DefaultExperiment``: tag -> (attribute, SystemSpec field, allowed values)
+_EXPERIMENT_CHOICES = {"Algorithm": ("name", "algorithm", ALGORITHMS), "Feedthrough": ("mode", "feedthrough", FEEDTHROUGH)}
 
 
 def _read_system(root: etree._Element, spec: SystemSpec, where: str, label: Path, report: CheckReport) -> None:
@@ -689,12 +706,10 @@ def write_ssp(
         _write_omsimulator_annotation(sysel, system.step_size)
     _write_default_experiment(root, system)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:  # no .tmp left
         zf.writestr(SSD_NAME, xml)
         for src, arc in copies.items():
             zf.write(src, arc)
-    os.replace(tmp, path)
     return path
 
 

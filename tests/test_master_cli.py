@@ -16,30 +16,11 @@ import master_test_support as support  # noqa: E402
 from master import ComponentSpec, ConnectionSpec, ParameterValue, SystemSpec, write_ssp  # noqa: E402
 from master.__main__ import main as master_main  # noqa: E402
 
-MAX_FUNCTION_LINES = 80
-
-
-def test_no_function_in_master_is_longer_than_80_lines():
-    """Issue 8: every function of master/ reads at once (docstring and nested functions included)."""
-    too_long = []
-    for path in sorted((REPO / "master").glob("*.py")):
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                n = node.end_lineno - node.lineno + 1
-                if n > MAX_FUNCTION_LINES:
-                    too_long.append(f"{path.name}:{node.lineno} {node.name} ({n} lines)")
-    assert not too_long, too_long
-
-
-#: issue 18: the functions of fmus/ and coopfmu/ read at once, too
-MAX_APP_FUNCTION_LINES = 60
+#: issues 8 and 18: every function of master/, fmus/ and coopfmu/ reads at once (docstring and nested functions
+#: included)
+MAX_FUNCTION_LINES = 60
 #: (file, function) allowed over that, and why; an entry that is no longer over is an error (the list stays true)
-LONG_FUNCTION_EXEMPTIONS = {
-    ("coopfmu/cli.py", "build_parser"): "a flat list of argparse declarations, one statement per option; its "
-                                        "options are being checked and changed concurrently (issue 17 item 8)",
-    ("coopfmu/campaign/execute.py", "execute"): "the campaign loop; --resume is being reworked concurrently "
-                                                "(issue 17 item 7)",
-}
+LONG_FUNCTION_EXEMPTIONS: dict[tuple[str, str], str] = {}
 
 
 def long_functions(folders: tuple[str, ...], limit: int) -> dict[tuple[str, str], int]:
@@ -56,13 +37,21 @@ def long_functions(folders: tuple[str, ...], limit: int) -> dict[tuple[str, str]
     return found
 
 
-def test_no_function_in_fmus_or_coopfmu_is_longer_than_60_lines():
-    too_long = long_functions(("fmus", "coopfmu"), MAX_APP_FUNCTION_LINES)
+def test_no_function_in_master_fmus_or_coopfmu_is_longer_than_60_lines():
+    too_long = long_functions(("master", "fmus", "coopfmu"), MAX_FUNCTION_LINES)
     unexplained = {f"{file}: {name} ({n} lines)" for (file, name), n in too_long.items()
                    if (file, name) not in LONG_FUNCTION_EXEMPTIONS}
     assert not unexplained, sorted(unexplained)
     stale = set(LONG_FUNCTION_EXEMPTIONS) - set(too_long)
-    assert not stale, f"no longer over {MAX_APP_FUNCTION_LINES} lines, drop the exemption: {sorted(stale)}"
+    assert not stale, f"no longer over {MAX_FUNCTION_LINES} lines, drop the exemption: {sorted(stale)}"
+
+
+def test_the_length_check_sees_a_long_function(tmp_path, monkeypatch):
+    (tmp_path / "pkg").mkdir()
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "pkg" / "m.py").write_text(f"def short():\n    pass\n\n\ndef long():\n{body}", encoding="utf-8")
+    monkeypatch.setattr(sys.modules[__name__], "REPO", tmp_path)
+    assert long_functions(("pkg",), MAX_FUNCTION_LINES) == {("pkg/m.py", "long"): MAX_FUNCTION_LINES + 1}
 
 
 @pytest.fixture(scope="module")

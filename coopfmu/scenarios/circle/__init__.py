@@ -71,9 +71,12 @@ class CircleScenario(Scenario):
         return float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
 
     def check_run(self, params: CircleParameters, stop_time_s: float | None = None) -> None:
-        """The whole circle must be reachable (inverse kinematics at every sample) before time zero."""
+        """The whole circle must be reachable (inverse kinematics at every sample) before time zero; first, the
+        run must be one the master takes (its step limit), before a list of every sample time is made."""
+        from master.system import check_step_count
         h = params.run.sample_time_s
         stop = self.stop_time_s(params, stop_time_s)
+        check_step_count(0.0, stop, params.run.plant_contact_step_s, self.name)
         params.circle_task().check_reachable([k * h for k in range(round(stop / h) + 1)])
         if params.run.mechanics == "container":
             from ...container import fmucontainer_missing_reason
