@@ -288,3 +288,57 @@ def test_omsimulator_refuses_the_multi_rate_export_naming_why(exports, omsimulat
 
     with pytest.raises(OmsimulatorError, match='Unexpected tag "ssd:Annotations"'):
         run_omsimulator(exports["multi"], tmp_path / "oms", 0.018, 300, omsimulator)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# every runner owns its output folder (issue 17's rules, as coopfmu run)
+# ---------------------------------------------------------------------------------------------------------------
+
+RUNNER_MODULES = {"omsimulator": "coopfmu.omsimulator_run", "ecos": "coopfmu.ecos_run",
+                  "libcosim": "coopfmu.libcosim_run"}
+
+
+def _runner(engine: str, ssp: Path, omsimulator: Path) -> Callable[..., object]:
+    return {"omsimulator": lambda out, overwrite=False: run_omsimulator(ssp, out, 0.018, 300, omsimulator,
+                                                                         overwrite=overwrite),
+            "ecos": lambda out, overwrite=False: run_ecos(ssp, out, 0.018, 300, overwrite=overwrite),
+            "libcosim": lambda out, overwrite=False: run_libcosim(ssp, out, 0.018, 300, overwrite=overwrite)}[engine]
+
+
+@pytest.mark.parametrize("engine", list(RUNNER_MODULES))
+def test_each_engine_runner_owns_its_run_folder(exports, omsimulator, tmp_path, engine):
+    """``--out`` is new or empty, or a previous run's with ``--overwrite``, which removes that run's files (all
+    recorded in the folder's run record, the engine's own ones too) and nothing else; a refused folder is left
+    as it was, and never read back as this run's results; a folder holding a file no run wrote is refused."""
+    from coopfmu.engines import EngineError
+    from master.run_folder import MANIFEST, OutputFolderError
+
+    run, out = _runner(engine, exports["uniform"], omsimulator), tmp_path / "run"
+    first = run(out)
+    assert first.summary["status"] == "completed" and len(first.columns["time"]) == 19   # t0 and 18 steps of 1 ms
+    recorded = (out / MANIFEST).read_text(encoding="utf-8").splitlines()[2:]
+    assert sorted(recorded) == sorted(set(p.name for p in out.iterdir()) - {MANIFEST}), recorded
+    written = (out / "results.csv").read_bytes()
+    with pytest.raises((OutputFolderError, EngineError), match=r"holds a previous .* run .*--overwrite"):
+        run(out)
+    assert (out / "results.csv").read_bytes() == written
+    (out / "results.csv").write_text("a damaged file of the previous run\n", encoding="utf-8")
+    assert run(out, overwrite=True).summary["status"] == "completed"
+    assert (out / "results.csv").read_bytes() == written          # rewritten: the engine is deterministic
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine\n", encoding="utf-8")
+    with pytest.raises((OutputFolderError, EngineError), match=r"\(notes.txt\) and no coopfmu run wrote it"):
+        run(foreign, overwrite=True)
+    assert [p.name for p in foreign.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize("module", list(RUNNER_MODULES.values()))
+@pytest.mark.parametrize("argv, message", [(["--out", ""], "--out: expected a folder, got an empty path"),
+                                           (["--out", "x", "--stop-time", "-1"],
+                                            "--stop-time: must be a finite number > 0, got '-1'")])
+def test_each_engine_runner_checks_its_options_naming_them(exports, tmp_path, module, argv, message):
+    proc = subprocess.run([sys.executable, "-m", module, str(exports["uniform"]), *argv], capture_output=True,
+                          text=True, encoding="utf-8", timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert list(tmp_path.iterdir()) == []
