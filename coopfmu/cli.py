@@ -129,7 +129,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         sc = get_scenario(args.target)
         if args.step_size is not None:
             raise P.ParameterError(f"--step-size applies to SSP systems and FMUs; the steps of scenario {sc.name} "
-                                   f"are parameters of foundation/data/{sc.parameter_file}.toml: set them with "
+                                   f"are parameters of {sc.parameter_path()}: set them with "
                                    "--set KEY=VALUE")
         params = _scenario_params(sc, args)
         result = run_cosim(sc, params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,

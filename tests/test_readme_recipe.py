@@ -128,6 +128,18 @@ def test_sweep_runs_every_point_and_the_internal_step_converges(project):
     assert abs(drops[0] - drops[1]) < 1e-5 * abs(drops[0])
 
 
+def test_a_step_size_for_the_scenario_is_refused_naming_its_own_parameter_file(project):
+    """Its steps are parameters of its own file (issue 17: --step-size for a scenario is refused, not ignored),
+    which is not one of foundation/data/."""
+    folder, env = project
+    proc = subprocess.run([sys.executable, "-m", "coopfmu", "run", "arm-drop", "--step-size", "0.001", "--out",
+                           "runs/stepped"], cwd=str(folder), env=env, capture_output=True, text=True,
+                          encoding="utf-8", timeout=120)
+    assert proc.returncode == 2 and f"parameters of {folder / 'arm_drop' / 'arm_drop.toml'}:" in proc.stderr, \
+        proc.stderr
+    assert not (folder / "runs" / "stepped").exists()
+
+
 def test_the_test_that_iterates_the_registered_scenarios_still_passes(project):
     folder, env = project
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
