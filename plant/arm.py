@@ -6,12 +6,14 @@ Inputs: amplifier command u (3) [V], held over a step; contact force F_c on the 
 from __future__ import annotations
 
 import math
+import struct
+from array import array
 from typing import Any, Mapping
 
 import numpy as np
 import pinocchio as pin
 
-from .integrate import rk4_step, substep_count
+from .integrate import rk4_step_floats, substep_count
 from .motor import MotorParams, Motors
 from .robot import RobotModel, RobotParams
 from .sensors import Encoder
@@ -19,14 +21,32 @@ from .sensors import Encoder
 STATE_SIZE = 9
 
 
+class ArmWorkspace:
+    """Preallocated Pinocchio inputs of one arm's right-hand side, written in place at every evaluation (as
+    Pinocchio's Data holds the outputs): q, v and tau are (3,) numpy arrays over the array.array buffers
+    ``q_buf``, ``v_buf`` and ``tau_buf``, because an array.array item is cheaper to write than a numpy one."""
+
+    __slots__ = ("q_buf", "v_buf", "tau_buf", "q", "v", "tau")
+
+    def __init__(self) -> None:
+        self.q_buf, self.v_buf, self.tau_buf = (array("d", (0.0, 0.0, 0.0)) for _ in range(3))
+        self.q, self.v, self.tau = (np.frombuffer(b, dtype=float) for b in (self.q_buf, self.v_buf, self.tau_buf))
+
+
+#: the translational rows of Pinocchio's (6, 3) frame Jacobian, row-major as 9 floats (its arrays are C-ordered;
+#: an array that is not raises ValueError)
+_translational_rows = struct.Struct("9d").unpack_from
+_LWA = pin.LOCAL_WORLD_ALIGNED
+
+
 class ArmDynamics:
     """Right-hand side of one arm; no state of its own.
 
-    Split in two phases because the contact force depends on both arms' tool tips: ``tip`` gives the
-    tool-tip state (and the Jacobian, reused by ``derivative`` for J^T F_c). This is the innermost loop of
-    every simulation, and numpy's per-call overhead on 3-vectors, not Pinocchio, is its cost; so the work
-    is done by ``tip_floats`` and ``derivative_floats`` on Python floats between one Pinocchio Jacobian and
-    one ABA call, and ``tip``/``derivative`` wrap them for array callers.
+    Split in two phases because the contact force depends on both arms' tool tips: ``tip_floats`` gives the
+    tool-tip state and the Jacobian, which ``derivative_floats`` reuses for J^T F_c. This is the innermost loop
+    of every simulation, and Python's per-call overhead, not Pinocchio, is its cost; so both work on Python
+    floats around one Pinocchio Jacobian and one ABA call into preallocated inputs (:class:`ArmWorkspace`),
+    and ``tip`` gives the tool-tip state to array callers.
     """
 
     def __init__(self, robot: RobotModel, motors: Motors):
@@ -45,6 +65,7 @@ class ArmDynamics:
         self._mode_v = (mp.armature_resistance_ohm, mp.back_emf_V_s_per_rad * mp.gear_ratio, mp.armature_inductance_H)
         # Pinocchio's data.oMf[frame], an internal reference that every kinematics call updates in place.
         self._tip_placement = self._data.oMf[self._frame]
+        self._ws = ArmWorkspace()
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], name: str) -> "ArmDynamics":
@@ -57,44 +78,50 @@ class ArmDynamics:
                                      pin.LOCAL_WORLD_ALIGNED)[:3]
         return self._tip_placement.translation.copy(), J @ state[3:6], J
 
-    def tip_floats(self, q: np.ndarray, v: list) -> tuple[list, list, list]:
-        """Tool-tip (position [m], velocity [m/s], Jacobian rows) as Python floats.
+    def jacobian_floats(self, q) -> tuple:
+        """The translational tool-tip Jacobian J(q) [m/rad], world frame, row-major as 9 floats (J_00, J_01, J_02,
+        J_10, ...), for the joint angles ``q`` (3 floats)."""
+        ws = self._ws
+        ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q
+        return _translational_rows(pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, _LWA))
 
-        Args:
-            q: joint angles (3,) array (Pinocchio needs an array).
-            v: joint velocities as 3 floats.
-
-        Returns:
-            (position: 3 floats, velocity J v: 3 floats, J: the 6 rows of Pinocchio's frame Jacobian, of
-            which the first 3 are the translational Jacobian), world frame.
-        """
-        r0, r1, r2, _, _, _ = J = pin.computeFrameJacobian(self._model, self._data, q, self._frame,
-                                                           pin.LOCAL_WORLD_ALIGNED).tolist()
-        v0, v1, v2 = v
+    def tip_floats(self, s) -> tuple[list, list, tuple]:
+        """Tool-tip (position [m], velocity J qdot [m/s], the Jacobian of :meth:`jacobian_floats`) as Python floats,
+        world frame, for the arm state ``s`` (9 floats: q, qdot, i; the currents are not used)."""
+        q0, q1, q2, v0, v1, v2, _, _, _ = s
+        J = j00, j01, j02, j10, j11, j12, j20, j21, j22 = self.jacobian_floats((q0, q1, q2))
         return (self._tip_placement.translation.tolist(),
-                [r0[0] * v0 + r0[1] * v1 + r0[2] * v2, r1[0] * v0 + r1[1] * v1 + r1[2] * v2,
-                 r2[0] * v0 + r2[1] * v1 + r2[2] * v2], J)
+                [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2], J)
 
-    def derivative_floats(self, q: np.ndarray, v: np.ndarray, sl: list, held: list, tau_ext: list) -> list:
-        """:meth:`derivative` on Python floats, the innermost loop of every simulation.
+    def derivative_floats(self, s, held, J: tuple, F) -> list:
+        """d/dt of the arm state on Python floats, the innermost loop of every simulation.
+
+        Eq. (1.1) solved for qddot by Pinocchio's ABA (H + r^2 J_m, C, g in the model) with the joint torque
+        tau = eta r K_t i + J^T F_c - (D qdot + f_c tanh(qdot / v_s)) (2.2, §1.3); the currents follow the
+        mode-C current loop tau_c di/dt = i_ref - i or the mode-V armature circuit (2.1) (§2.1).
 
         Args:
-            q, v: joint angles and velocities (3,) arrays (for Pinocchio).
-            sl: the state as floats; its first 9 entries are used (q, qdot, i).
+            s: the state, 9 floats (q, qdot, i).
             held: amplifier input for the step (i_ref or v_a), 3 floats.
-            tau_ext: external joint torque J^T F_c [N m], 3 floats.
+            J: the tool-tip Jacobian at q (:meth:`jacobian_floats`, 9 floats).
+            F: the contact force F_c on the tool tip [N], world frame, 3 floats.
 
         Returns:
             the 9 state derivatives (qdot, qddot, di/dt) as floats.
         """
-        kt, inv_vs = self._kt_joint, self._inv_vs
+        kt, inv_vs, ws = self._kt_joint, self._inv_vs, self._ws
         b0, b1, b2 = self._viscous_f
         c0, c1, c2 = self._coulomb_f
-        _, _, _, v0, v1, v2, i0, i1, i2 = sl[0:9]
-        tau = np.array([(kt * i0 + tau_ext[0]) - (b0 * v0 + c0 * math.tanh(v0 * inv_vs)),
-                        (kt * i1 + tau_ext[1]) - (b1 * v1 + c1 * math.tanh(v1 * inv_vs)),
-                        (kt * i2 + tau_ext[2]) - (b2 * v2 + c2 * math.tanh(v2 * inv_vs))])
-        a0, a1, a2 = pin.aba(self._model, self._data, q, v, tau).tolist()
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
+        F0, F1, F2 = F
+        q0, q1, q2, v0, v1, v2, i0, i1, i2 = s
+        q, v, tau = ws.q_buf, ws.v_buf, ws.tau_buf
+        q[0], q[1], q[2] = q0, q1, q2
+        v[0], v[1], v[2] = v0, v1, v2
+        tau[0] = (kt * i0 + (F0 * j00 + F1 * j10 + F2 * j20)) - (b0 * v0 + c0 * math.tanh(v0 * inv_vs))
+        tau[1] = (kt * i1 + (F0 * j01 + F1 * j11 + F2 * j21)) - (b1 * v1 + c1 * math.tanh(v1 * inv_vs))
+        tau[2] = (kt * i2 + (F0 * j02 + F1 * j12 + F2 * j22)) - (b2 * v2 + c2 * math.tanh(v2 * inv_vs))
+        a0, a1, a2 = pin.aba(self._model, self._data, ws.q, ws.v, ws.tau).tolist()
         h0, h1, h2 = held
         if self._mode_c:
             inv_tau = self._inv_tau_c
@@ -102,20 +129,6 @@ class ArmDynamics:
         ra, kbr, la = self._mode_v
         return [v0, v1, v2, a0, a1, a2,
                 (h0 - ra * i0 - kbr * v0) / la, (h1 - ra * i1 - kbr * v1) / la, (h2 - ra * i2 - kbr * v2) / la]
-
-    @staticmethod
-    def joint_torque_floats(J: list, F: list) -> list:
-        """J^T F [N m] for the Jacobian rows ``J`` of :meth:`tip_floats` and a tool-tip force ``F`` (3 floats)."""
-        r0, r1, r2 = J[0], J[1], J[2]
-        F0, F1, F2 = F
-        return [F0 * r0[0] + F1 * r1[0] + F2 * r2[0], F0 * r0[1] + F1 * r1[1] + F2 * r2[1],
-                F0 * r0[2] + F1 * r1[2] + F2 * r2[2]]
-
-    def derivative(self, state: np.ndarray, held: np.ndarray, tau_ext: np.ndarray) -> np.ndarray:
-        """d/dt of the state for amplifier input ``held`` (i_ref or v_a) and external joint torque
-        ``tau_ext`` = J^T F_c [N m]."""
-        return np.array(self.derivative_floats(state[0:3], state[3:6], state.tolist(),
-                                               np.asarray(held, float).tolist(), np.asarray(tau_ext, float).tolist()))
 
     def gravity_balanced_state(self, q0: np.ndarray) -> np.ndarray:
         """At rest at ``q0`` with currents balancing gravity, i(0) = g(q0) / (eta r K_t) (spec §3.6)."""
@@ -144,21 +157,19 @@ class ArmPlant:
         n = substep_count(dt, self.internal_step_s, f"plant {self.name}")
         h = dt / n
         dyn = self.dynamics
-        held = np.asarray(dyn.motors.held_input(self.command_V), float).tolist()
+        held = dyn.motors.held_input_floats(np.asarray(self.command_V, float).tolist())
         F = np.asarray(self.contact_force_N, float).reshape(3).tolist()
+        jacobian, derivative = dyn.jacobian_floats, dyn.derivative_floats
 
-        def f(_t: float, x: np.ndarray) -> np.ndarray:
-            xl = x.tolist()
-            q = x[0:3]
-            _, _, J = dyn.tip_floats(q, xl[3:6])
-            return np.array(dyn.derivative_floats(q, x[3:6], xl, held, dyn.joint_torque_floats(J, F)))
+        def f(_t: float, x: list) -> list:
+            return derivative(x, held, jacobian(x[0:3]), F)
 
-        x = self.state
+        x = self.state.tolist()
         for k in range(n):
-            x = rk4_step(f, k * h, x, h)
-        if not np.isfinite(x).all():
+            x = rk4_step_floats(f, k * h, x, h)
+        if not all(map(math.isfinite, x)):
             raise FloatingPointError(f"plant {self.name}: state became non-finite")
-        self.state = x
+        self.state = np.array(x)
 
     def outputs(self) -> dict[str, np.ndarray]:
         """Encoder angles, true joint velocity (logging only), tool-tip state, currents, joint torques."""

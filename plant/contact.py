@@ -27,7 +27,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .integrate import rk4_step, substep_count
+from .integrate import rk4_step_floats, substep_count
 from .sensors import ForceSensor
 
 SIGMA = np.array([-1.0, 1.0])          # contact side: A465 (robot index 1) then A255 (index 2)
@@ -236,11 +236,14 @@ class ObjectContact:
 
     def outputs(self):
         """(F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,), x_o, v_o)."""
-        _, F_c, lam, delta, stick = self.model.evaluate(self.state, self.tips_x, self.tips_v)
-        slip = self.model.slip_flags(lam, stick)
+        model, state = self.model, self.state
+        _, F_c, lam, delta, stick = model.evaluate_floats(state.tolist(), self.tips_x.reshape(6).tolist(),
+                                                          self.tips_v.reshape(6).tolist())
+        slip = [model.slip_flag(lam_i, stick_i) for lam_i, stick_i in zip(lam, stick)]
         if self.force_sensors is not None:
-            lam = np.array([s.read(float(v)) for s, v in zip(self.force_sensors, lam)])
-        return F_c, lam, delta, slip, self.state[0:3].copy(), self.state[3:6].copy()
+            lam = [s.read(v) for s, v in zip(self.force_sensors, lam)]
+        return (np.array(F_c).reshape(2, 3), np.array(lam), np.array(delta), np.array(slip), state[0:3].copy(),
+                state[3:6].copy())
 
     def step(self, dt: float) -> None:
         """Advance the object state by ``dt`` [s] with the current tool-tip inputs."""
@@ -251,19 +254,19 @@ class ObjectContact:
         x0l, v0l = x0.reshape(6).tolist(), v0.reshape(6).tolist()
         evaluate = self.model.evaluate_floats
 
-        def f(s: float, state: np.ndarray) -> np.ndarray:
+        def f(s: float, state: list) -> list:
             tips = [a + b * s for a, b in zip(x0l, v0l)] if extrapolate else x0l   # x_i(t_k) + v_i(t_k) s
-            return np.array(evaluate(state.tolist(), tips, v0l)[0])
+            return evaluate(state, tips, v0l)[0]
 
-        state = self.state
+        state = self.state.tolist()
         for k in range(n):
-            state = rk4_step(f, k * h, state, h)
+            state = rk4_step_floats(f, k * h, state, h)
         if self.force_sensors is not None:
             for sensor in self.force_sensors:
                 sensor.draw()
-        if not np.isfinite(state).all():
+        if not all(map(math.isfinite, state)):
             raise FloatingPointError("object/contact state became non-finite")
-        self.state = state
+        self.state = np.array(state)
         if extrapolate:
             self.tips_x = x0 + v0 * dt
 

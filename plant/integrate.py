@@ -7,13 +7,27 @@ from typing import Callable
 import numpy as np
 
 
-def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float) -> np.ndarray:
-    """One classical Runge-Kutta step of x' = f(t, x) from t to t + h."""
+def rk4_step_floats(f: Callable[[float, list], list], t: float, x: list, h: float) -> list:
+    """One classical Runge-Kutta step of x' = f(t, x) from t to t + h, on lists of Python floats.
+
+    The models' states have 9 to 33 entries: on lists the step costs less than numpy's per-call overhead
+    on arrays that small, and the arithmetic is the same element by element (one rounding per + and *).
+    """
+    hh = 0.5 * h
     k1 = f(t, x)
-    k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
-    k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    k2 = f(t + hh, [a + hh * b for a, b in zip(x, k1)])
+    k3 = f(t + hh, [a + hh * b for a, b in zip(x, k2)])
+    k4 = f(t + h, [a + h * b for a, b in zip(x, k3)])
+    h6 = h / 6.0
+    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+
+
+def rk4_step(f: Callable[[float, np.ndarray], np.ndarray], t: float, x: np.ndarray, h: float) -> np.ndarray:
+    """:func:`rk4_step_floats` for an array state and a right-hand side on arrays (the same arithmetic)."""
+    def f_floats(s: float, y: list) -> list:
+        return np.asarray(f(s, np.array(y)), float).tolist()
+
+    return np.array(rk4_step_floats(f_floats, t, np.asarray(x, float).tolist(), h))
 
 
 def substep_count(step_s: float, max_internal_step_s: float, what: str = "step") -> int:

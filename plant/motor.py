@@ -43,6 +43,11 @@ class MotorParams:
         return self.gear_efficiency * self.gear_ratio * self.torque_constant_N_m_per_A
 
 
+def _saturate(x: float, limit: float) -> float:
+    """``x`` clipped to [-limit, limit], as np.clip does it (NaN passes through)."""
+    return -limit if x < -limit else (limit if x > limit else x)
+
+
 class Motors:
     """The three joint drives of one robot. State: motor currents i [A] (3,)."""
 
@@ -54,16 +59,32 @@ class Motors:
         self._kt_joint = params.torque_per_amp_N_m_per_A
 
     def clip_command(self, u_V: np.ndarray) -> np.ndarray:
-        """Hard saturation of the analog command to ±u_max [V]."""
-        return np.clip(u_V, -self.p.command_max_V, self.p.command_max_V)
+        """Hard saturation of the analog command to ±u_max [V], (3,)."""
+        return np.array(self.clip_command_floats(np.asarray(u_V, float).tolist()))
 
     def current_reference(self, u_V: np.ndarray) -> np.ndarray:
-        """Mode C: i_ref = sat(K_amp u) [A]."""
-        return np.clip(self.p.amp_gain_A_per_V * self.clip_command(u_V), -self.p.current_max_A, self.p.current_max_A)
+        """Mode C: i_ref = sat(K_amp u) [A], (3,)."""
+        return np.array(self.current_reference_floats(np.asarray(u_V, float).tolist()))
 
     def armature_voltage(self, u_V: np.ndarray) -> np.ndarray:
-        """Mode V: v_a = sat(K_v u, ±V_bus) [V]."""
-        return np.clip(self.p.voltage_gain_V_per_V * self.clip_command(u_V), -self.p.bus_voltage_V, self.p.bus_voltage_V)
+        """Mode V: v_a = sat(K_v u, ±V_bus) [V], (3,)."""
+        return np.array(self.armature_voltage_floats(np.asarray(u_V, float).tolist()))
+
+    # On Python floats: the plants call these once per step, where numpy's per-call overhead is the cost.
+    def clip_command_floats(self, u_V: list) -> list:
+        """:meth:`clip_command` on 3 floats."""
+        u_max = self.p.command_max_V
+        return [_saturate(u, u_max) for u in u_V]
+
+    def current_reference_floats(self, u_V: list) -> list:
+        """:meth:`current_reference` on 3 floats."""
+        gain, i_max = self.p.amp_gain_A_per_V, self.p.current_max_A
+        return [_saturate(gain * u, i_max) for u in self.clip_command_floats(u_V)]
+
+    def armature_voltage_floats(self, u_V: list) -> list:
+        """:meth:`armature_voltage` on 3 floats."""
+        gain, v_bus = self.p.voltage_gain_V_per_V, self.p.bus_voltage_V
+        return [_saturate(gain * u, v_bus) for u in self.clip_command_floats(u_V)]
 
     def joint_torque(self, current_A: np.ndarray) -> np.ndarray:
         """tau = eta r K_t i [N m]."""
@@ -79,7 +100,11 @@ class Motors:
 
     def held_input(self, u_V: np.ndarray) -> np.ndarray:
         """What the amplifier holds over a step for command ``u_V``: i_ref (mode C) or v_a (mode V)."""
-        return self.current_reference(u_V) if self.mode == "C" else self.armature_voltage(u_V)
+        return np.array(self.held_input_floats(np.asarray(u_V, float).tolist()))
+
+    def held_input_floats(self, u_V: list) -> list:
+        """:meth:`held_input` on 3 floats."""
+        return self.current_reference_floats(u_V) if self.mode == "C" else self.armature_voltage_floats(u_V)
 
     def current_after(self, current_A: np.ndarray, i_ref: np.ndarray, dt: float) -> np.ndarray:
         """Mode C exact solution of the current loop over ``dt`` with i_ref held (no stiffness left)."""

@@ -306,7 +306,7 @@ def energy_balance_mismatch(internal_step_s: float, duration_s: float) -> tuple[
 
         def augmented(tt, yy):
             p, _ = power(yy[:-2])
-            return np.concatenate([f(tt, yy[:-2]), [p, abs(p)]])
+            return np.concatenate([f(tt, yy[:-2].tolist()), [p, abs(p)]])
 
         for m in range(n_sub):
             y = rk4_step(augmented, t + m * dt, y, dt)

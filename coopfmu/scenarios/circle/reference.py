@@ -31,7 +31,7 @@ from controller.trajectory import CircleTask
 from observer.velocity import VelocityObserver
 from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
 from plant.contact import ContactModel, ContactParams, STATE_SIZE as OBJECT_STATE
-from plant.integrate import rk4_step, substep_count
+from plant.integrate import rk4_step_floats, substep_count
 from plant.grasp import initial_joint_angles
 from plant.sensors import Encoder, force_sensors
 from foundation.params import robot_names
@@ -102,30 +102,24 @@ class CircleReference:
         self._arm_slices = [slice(k * ARM_STATE, (k + 1) * ARM_STATE) for k in range(len(self.robots))]
         self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
 
-    def _rhs(self, held: list[np.ndarray]) -> Callable[[float, np.ndarray], np.ndarray]:
-        """The coupled ODE for commands ``held`` over one sample: both arms, then the object.
+    def _rhs(self, held: list) -> Callable[[float, list], list]:
+        """The coupled ODE on lists of floats for commands ``held`` over one sample: both arms, then the object.
 
         The innermost loop of the reference: Python floats between the Pinocchio calls (one Jacobian and one
         ABA per arm and stage), because numpy's per-call overhead on 3-vectors is the cost.
         """
         (arm1, arm2), contact = self.arms, self.contact
         s1, s2, so = self._arm_slices[0], self._arm_slices[1], self._obj_slice
-        q1s, v1s = slice(s1.start, s1.start + 3), slice(s1.start + 3, s1.start + 6)
-        q2s, v2s = slice(s2.start, s2.start + 3), slice(s2.start + 3, s2.start + 6)
         held1, held2 = (np.asarray(h, float).tolist() for h in held)
         tip1, tip2, deriv1, deriv2 = arm1.tip_floats, arm2.tip_floats, arm1.derivative_floats, arm2.derivative_floats
-        evaluate, torque = contact.evaluate_floats, ArmDynamics.joint_torque_floats
+        evaluate = contact.evaluate_floats
 
-        def f(_t: float, x: np.ndarray) -> np.ndarray:
-            xl = x.tolist()
-            a1, a2 = xl[s1], xl[s2]
-            q1, q2 = x[q1s], x[q2s]
-            p1, w1, J1 = tip1(q1, a1[3:6])
-            p2, w2, J2 = tip2(q2, a2[3:6])
-            d_obj, F_c, _, _, _ = evaluate(xl[so], p1 + p2, w1 + w2)
-            # J^T F_c, the joint torque of the contact force on each tool tip
-            tau1, tau2 = torque(J1, F_c[0:3]), torque(J2, F_c[3:6])
-            return np.array(deriv1(q1, x[v1s], a1, held1, tau1) + deriv2(q2, x[v2s], a2, held2, tau2) + d_obj)
+        def f(_t: float, x: list) -> list:
+            x1, x2 = x[s1], x[s2]
+            p1, w1, J1 = tip1(x1)
+            p2, w2, J2 = tip2(x2)
+            d_obj, F_c, _, _, _ = evaluate(x[so], p1 + p2, w1 + w2)
+            return deriv1(x1, held1, J1, F_c[0:3]) + deriv2(x2, held2, J2, F_c[3:6]) + d_obj
 
         return f
 
@@ -133,8 +127,7 @@ class CircleReference:
         """Evaluate sensors, observers and controllers at sample time ``t``; return the log row."""
         x = self.state
         xl = x.tolist()
-        tips = [arm.tip_floats(x[sl.start:sl.start + 3], xl[sl.start + 3:sl.start + 6])
-                for arm, sl in zip(self.arms, self._arm_slices)]
+        tips = [arm.tip_floats(xl[sl]) for arm, sl in zip(self.arms, self._arm_slices)]
         obj = xl[self._obj_slice]
         _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0] + tips[1][0],
                                                                  tips[0][1] + tips[1][1])
@@ -195,7 +188,7 @@ class CircleReference:
         for n in range(n_steps + 1):
             t = n * h  # t0 + n h on the integer grid, never accumulated
             row, commands, _ = self._sample(t)
-            if not np.isfinite(row).all():
+            if not all(map(math.isfinite, row)):
                 bad = [c for c, v in zip(_columns(self.robots), row) if not math.isfinite(v)]
                 raise SimulationError(f"non-finite signal at t = {t:.6f} s: {', '.join(bad[:5])}")
             rows.append([t, *row])
@@ -208,14 +201,14 @@ class CircleReference:
             for k, (q_meas, qrdd, lam_meas) in enumerate(self._pending_updates):
                 self.observers[k].update(q_meas, qrdd)
                 self.controllers[k].update(h, lam_meas)
-            held = [arm.motors.held_input(commands[k]) for k, arm in enumerate(self.arms)]
+            held = [arm.motors.held_input_floats(commands[k].tolist()) for k, arm in enumerate(self.arms)]
             f = self._rhs(held)
-            x = self.state
+            x = self.state.tolist()
             for m in range(n_sub):
-                x = rk4_step(f, t + m * dt, x, dt)
-            if not np.isfinite(x).all():
+                x = rk4_step_floats(f, t + m * dt, x, dt)
+            if not all(map(math.isfinite, x)):
                 raise SimulationError(f"state became non-finite between t = {t:.6f} s and {t + h:.6f} s")
-            self.state = x
+            self.state = np.array(x)
             for sensor in self.force_sensors:  # a new noise draw per sample, as the contact FMU does
                 sensor.draw()
         return np.array(rows, float)
