@@ -1,65 +1,84 @@
-"""Per-call cost of the two per-sample equation blocks: the contact model and the hybrid controller law.
+"""Per-call cost of the pure-model blocks that the FMU adapters and the reference call, against another revision.
 
-    python benchmarks/bench_equations.py [--against REV [--whole-runs N]] [--rounds 31] [--calls 4000]
+    python benchmarks/bench_equations.py [--against REV] [--rounds 21] [--calls 300] [--blocks NAME ...]
+    python benchmarks/bench_equations.py --against REV --callgrind [--calls 100]
 
-Times ``ContactModel.evaluate_floats`` (the innermost call of every simulation with the object; 56 358
-calls per circle run) and ``HybridController.outputs`` (one per robot and sample) on fixed inputs that
-visit every branch: contacts sticking, sliding at the Coulomb limit and separated; both controller
-variants at rest and with perturbed inputs.
+Blocks, each on fixed inputs cycled over a few cases that visit its branches (both robots, both controller
+variants, contacts sticking, sliding at the Coulomb limit and separated, saturated commands):
 
-With ``--against REV`` the same two files as they are at git revision REV (``plant/contact.py``,
-``controller/hybrid.py``) are loaded side by side under private module names, the rounds alternate
-between the two versions, and the script prints the ratio of the median per-call times (this tree /
-REV) and the largest difference of their results, all measured in one process. ``--whole-runs N`` adds
-N alternating monolithic circle references per controller (13.005 s each) with this tree's and REV's
-contact model and controller swapped into ``coopfmu.scenarios.circle.reference``: the median main-thread CPU time
-(``time.thread_time``, which does not count time the process spends descheduled) and wall time of each,
-and their ratios. Nothing is asserted.
+    contact law        ContactModel.evaluate_floats, the innermost call of every simulation with the object
+    arm step           ArmPlant.step over one plant-contact step (cosimulation.plant_contact_step_s, 1 ms)
+    arm outputs        ArmPlant.outputs
+    contact step       ObjectContact.set_tips + step over one plant-contact step, as the contact FMU calls them
+    contact outputs    ObjectContact.set_tips + outputs
+    controller         HybridController.outputs + update; its task is built as the controller FMU builds it
+                       (no reachability check, so the inverse kinematics runs every sample)
+    observer           VelocityObserver.outputs + update
+    trajectory         CircleTask.robot_reference (IK, J^-1 xd_dot, J^-1 (xd_ddot - Jdot qd_dot))
+
+With ``--against REV`` the tree of git revision REV is exported and imported beside this one
+(``revision_trees.py``); the rounds alternate between the two trees and the script prints the median
+per-call times, their ratio (this tree / REV) and whether each block's results are bit-identical (else
+the largest relative difference). With ``--callgrind`` each tree runs once more under valgrind's callgrind
+and the script prints instructions per call instead (repeatable on a loaded machine). Nothing is asserted.
 """
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import math
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable, NamedTuple
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from revision_trees import ROOT, callgrind_counts, describe_revision, export_revision, import_tree, measured
 
-from foundation.params import load  # noqa: E402
-
-FILES = {"contact": ("plant/contact.py", "plant"), "hybrid": ("controller/hybrid.py", "controller")}
-
-
-def load_at_revision(rev: str, key: str, folder: Path):
-    """The module ``FILES[key]`` as it is at ``rev``, imported as ``<package>._bench_<key>`` (so its
-    relative imports resolve to this tree's siblings)."""
-    rel, package = FILES[key]
-    source = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{rel}"], check=True,
-                            capture_output=True, text=True, encoding="utf-8").stdout
-    path = folder / f"{key}_{rev.replace('/', '_')}.py"
-    path.write_text(source, encoding="utf-8")
-    name = f"{package}._bench_{key}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+MODULES = ("foundation.params", "plant.arm", "plant.contact", "plant.sensors", "plant.grasp", "controller.hybrid",
+           "controller.trajectory", "observer.velocity")
+ROBOTS = ("A465", "A255")
+VARIANTS = ("baseline", "proposed")
+THIS = "this tree"
 
 
-def contact_cases(contact_module, params):
-    """(model, [(state, tips_x, tips_v)]) visiting stick, Coulomb-limited slide and separation."""
-    model = contact_module.ContactModel(contact_module.ContactParams.from_params(params))
+class Block(NamedTuple):
+    """``run(k)``: one call of the block on case ``k``; ``result(k)``: its outputs on case ``k`` as floats."""
+
+    run: Callable[[int], object]
+    result: Callable[[int], list]
+    cases: int
+
+
+def _floats(*values) -> list:
+    out: list = []
+    for v in values:
+        if isinstance(v, dict):
+            out += _floats(*v.values())
+        elif isinstance(v, (tuple, list)) and not isinstance(v, np.ndarray):
+            out += _floats(*v)
+        else:
+            out += np.asarray(v, float).ravel().tolist()
+    return out
+
+
+def contact_law(m, params_by_variant) -> Block:
+    contact = m["plant.contact"]
+    model = contact.ContactModel(contact.ContactParams.from_params(params_by_variant["proposed"]))
+    cases = [(s.tolist(), x.reshape(6).tolist(), v.reshape(6).tolist()) for s, x, v in contact_states(model)]
+    return Block(lambda k: model.evaluate_floats(*cases[k]), lambda k: _floats(model.evaluate_floats(*cases[k])),
+                 len(cases))
+
+
+def contact_states(model) -> list:
+    """(state, tips_x, tips_v) visiting stick, Coulomb-limited slide and separation."""
     state0, tips0 = model.initial_state()
     rng = np.random.default_rng(8)
     cases = []
-    for k in range(24):
+    for k in range(12):
         state = state0 + np.concatenate([1e-4 * rng.normal(size=6), np.zeros(9)])
         state[6:12] += 1e-5 * rng.normal(size=6)
         state[6] = state[9] = 0.0
@@ -69,140 +88,244 @@ def contact_cases(contact_module, params):
             state[7:9] -= 2e-3
         if k % 4 == 2:    # robot 2 separated from the face
             tips[1, 0] += 2e-3
-        cases.append((state.tolist(), tips.reshape(6).tolist(), vel.reshape(6).tolist()))
-    return model, cases
+        cases.append((state, tips, vel))
+    return cases
 
 
-def controller_cases(hybrid_module, params_by_variant):
-    """([controllers], [(controller index, inputs)]) for both variants and both robots."""
-    ctrls, cases = [], []
+def _arms(m, params):
+    arm, grasp = m["plant.arm"], m["plant.grasp"]
+    rng = np.random.default_rng(5)
+    plants, cases = [], []
+    for name in ROBOTS:
+        plant = arm.ArmPlant(params, name)
+        plants.append(plant)
+        rest = plant.dynamics.gravity_balanced_state(grasp.initial_joint_angles(params, name))
+        for j in range(4):
+            state = rest + np.concatenate([0.05 * rng.normal(size=3), 0.2 * rng.normal(size=3), 0.2 * rng.normal(size=3)])
+            command = rng.uniform(-3.0, 3.0, 3) if j != 3 else np.array([12.0, -0.5, -11.0])   # saturated
+            force = np.array([10.0 if name == "A465" else -10.0, 0.5, -2.0]) + rng.normal(size=3)
+            cases.append((len(plants) - 1, state, command, force))
+    return plants, cases
+
+
+def arm_step(m, params_by_variant) -> Block:
+    params = params_by_variant["proposed"]
+    plants, cases = _arms(m, params)
+    dt = float(params["cosimulation"]["plant_contact_step_s"])
+
+    def run(k):
+        i, state, command, force = cases[k]
+        plant = plants[i]
+        plant.state, plant.command_V, plant.contact_force_N = state, command, force
+        plant.step(dt)
+        return plant
+
+    return Block(run, lambda k: _floats(run(k).state), len(cases))
+
+
+def arm_outputs(m, params_by_variant) -> Block:
+    plants, cases = _arms(m, params_by_variant["proposed"])
+
+    def run(k):
+        i, state, _, _ = cases[k]
+        plants[i].state = state
+        return plants[i].outputs()
+
+    return Block(run, lambda k: _floats(run(k)), len(cases))
+
+
+def _contact_block(m, params):
+    contact, sensors = m["plant.contact"], m["plant.sensors"]
+    block = contact.ObjectContact(contact.ContactParams.from_params(params), params["simulation"]["internal_step_s"],
+                                  extrapolate=True, force_sensors=sensors.force_sensors(params))
+    return block, contact_states(block.model)
+
+
+def contact_step(m, params_by_variant) -> Block:
+    params = params_by_variant["proposed"]
+    block, cases = _contact_block(m, params)
+    dt = float(params["cosimulation"]["plant_contact_step_s"])
+
+    def run(k):
+        state, tips, vel = cases[k]
+        block.state = state
+        block.set_tips(tips, vel)
+        block.step(dt)
+
+    def result(k):
+        run(k)
+        return _floats(block.state, block.tips_x)
+
+    return Block(run, result, len(cases))
+
+
+def contact_outputs(m, params_by_variant) -> Block:
+    block, cases = _contact_block(m, params_by_variant["proposed"])
+
+    def run(k):
+        state, tips, vel = cases[k]
+        block.state = state
+        block.set_tips(tips, vel)
+        return block.outputs()
+
+    return Block(run, lambda k: _floats(run(k)), len(cases))
+
+
+def controller(m, params_by_variant) -> Block:
+    hybrid = m["controller.hybrid"]
     rng = np.random.default_rng(9)
+    ctrls, cases = [], []
     for variant, params in params_by_variant.items():
-        for name in ("A465", "A255"):
-            ctrl = hybrid_module.HybridController(params, name)
-            ctrl.dF_N_s = 0.05 * rng.normal()
-            ctrls.append(ctrl)
+        h = float(params["cell"]["sample_time_s"])
+        for name in ROBOTS:
+            ctrls.append(hybrid.HybridController(params, name))
             for t in (0.3, 2.0, 5.5, 9.1):
-                ref = ctrl.task.robot_reference(name, t)
+                ref = ctrls[-1].task.robot_reference(name, t)
                 q = ref.q_d + 1e-3 * rng.normal(size=3)
-                cases.append((len(ctrls) - 1, (t, q, 10.0 + rng.normal(), q + 1e-4 * rng.normal(size=3),
-                                               ref.qd_dot + 0.01 * rng.normal(size=3),
-                                               ref.qd_dot + 0.01 * rng.normal(size=3))))
-    return ctrls, cases
+                inputs = (t, q, 10.0 + rng.normal(), q + 1e-4 * rng.normal(size=3),
+                          ref.qd_dot + 0.01 * rng.normal(size=3), ref.qd_dot + 0.01 * rng.normal(size=3))
+                cases.append((len(ctrls) - 1, 0.05 * rng.normal(), inputs, h))
+
+    def run(k):
+        i, dF, inputs, h = cases[k]
+        ctrl = ctrls[i]
+        ctrl.dF_N_s = dF
+        out = ctrl.outputs(*inputs)
+        ctrl.update(h, inputs[2])
+        return out, ctrl.dF_N_s
+
+    def result(k):
+        o, dF = run(k)
+        return _floats(o.u_V, o.usat, o.tau_cmd_N_m, o.qrdd_rad_s2, o.qr_dot_rad_s, o.s_o_rad_s, o.x_m, o.x_d_m,
+                       o.xd_dot_m_s, o.q_d_rad, o.qd_dot_rad_s, o.qd_ddot_rad_s2, o.lambda_d_N, o.delta_lambda_N,
+                       o.dF_N_s, o.delta_p_m, o.normal_force_cmd_N, dF)
+
+    return Block(run, result, len(cases))
 
 
-def time_contact(model, cases, calls: int) -> float:
-    evaluate = model.evaluate_floats
-    n = len(cases)
-    t0 = time.perf_counter()
-    for k in range(calls):
-        state, x, v = cases[k % n]
-        evaluate(state, x, v)
-    return (time.perf_counter() - t0) / calls
+def observer(m, params_by_variant) -> Block:
+    velocity, grasp = m["observer.velocity"], m["plant.grasp"]
+    params = params_by_variant["proposed"]
+    rng = np.random.default_rng(7)
+    observers, cases = [], []
+    for name in ROBOTS:
+        q0 = grasp.initial_joint_angles(params, name)
+        observers.append(velocity.VelocityObserver.from_params(params, name, q0))
+        for _ in range(4):
+            state = np.concatenate([q0 + 1e-3 * rng.normal(size=3), 0.1 * rng.normal(size=3)])
+            cases.append((len(observers) - 1, state, q0 + 1e-3 * rng.normal(size=3), rng.normal(size=3)))
+
+    def run(k):
+        i, state, q, qrdd = cases[k]
+        obs = observers[i]
+        obs.set_state(state)
+        out = obs.outputs(q)
+        obs.update(q, qrdd)
+        return out, obs
+
+    def result(k):
+        out, obs = run(k)
+        return _floats(out, obs.get_state())
+
+    return Block(run, result, len(cases))
 
 
-def time_controller(ctrls, cases, calls: int) -> float:
-    n = len(cases)
-    t0 = time.perf_counter()
-    for k in range(calls):
-        i, inputs = cases[k % n]
-        ctrls[i].outputs(*inputs)
-    return (time.perf_counter() - t0) / calls
+def trajectory(m, params_by_variant) -> Block:
+    task = m["controller.trajectory"].CircleTask(params_by_variant["proposed"])
+    cases = [(name, t) for name in ROBOTS for t in (0.3, 2.0, 3.7, 5.5, 7.2, 9.1)]
+    return Block(lambda k: task.robot_reference(*cases[k]), lambda k: _floats(task.robot_reference(*cases[k])),
+                 len(cases))
 
 
-def contact_results(model, cases) -> np.ndarray:
-    out = []
-    for state, x, v in cases:
-        dstate, F, lam, delta, stick = model.evaluate_floats(state, x, v)
-        out.extend([*dstate, *F, *lam, *delta, *stick])
-    return np.array(out, float)
+BLOCKS = {"contact law": contact_law, "arm step": arm_step, "arm outputs": arm_outputs, "contact step": contact_step,
+          "contact outputs": contact_outputs, "controller": controller, "observer": observer, "trajectory": trajectory}
 
 
-def controller_results(ctrls, cases) -> np.ndarray:
-    out = []
-    for i, inputs in cases:
-        o = ctrls[i].outputs(*inputs)
-        out.extend(np.concatenate([o.u_V, o.tau_cmd_N_m, o.qrdd_rad_s2, o.qr_dot_rad_s, o.s_o_rad_s,
-                                   [o.delta_p_m, o.normal_force_cmd_N]]).tolist())
-    return np.array(out, float)
+def build(m) -> dict[str, Block]:
+    params_by_variant = {v: m["foundation.params"].load("circle", {"controller.variant": v}) for v in VARIANTS}
+    return {name: make(m, params_by_variant) for name, make in BLOCKS.items()}
 
 
-def whole_run_times(versions: dict, params_by_variant: dict, runs: int) -> dict:
-    """{label: {variant: (median CPU s, median wall s)}} of alternating reference runs with each version's
-    ContactModel, ContactParams and HybridController in ``coopfmu.scenarios.circle.reference``."""
-    import coopfmu.scenarios.circle.reference as reference
-    names = ("ContactModel", "ContactParams", "HybridController")
-    saved = tuple(getattr(reference, n) for n in names)
-    samples = {label: {v: [] for v in params_by_variant} for label in versions}
-    try:
-        for _ in range(runs):
-            for label, (contact, hybrid) in versions.items():
-                for name, cls in zip(names, (contact.ContactModel, contact.ContactParams, hybrid.HybridController)):
-                    setattr(reference, name, cls)
-                for variant, params in params_by_variant.items():
-                    cpu0, wall0 = time.thread_time(), time.perf_counter()
-                    reference.run_reference(params)
-                    samples[label][variant].append((time.thread_time() - cpu0, time.perf_counter() - wall0))
-    finally:
-        for name, cls in zip(names, saved):
-            setattr(reference, name, cls)
-    return {label: {v: tuple(statistics.median(x[i] for x in s) for i in (0, 1)) for v, s in d.items()}
-            for label, d in samples.items()}
+def tree_modules(rev: str | None, folder: Path) -> dict:
+    """This tree's modules (``rev`` None) or those of the tree at git revision ``rev``."""
+    return import_tree(ROOT if rev is None else export_revision(rev, folder), MODULES)
 
 
-def max_relative_difference(a: np.ndarray, b: np.ndarray) -> float:
-    scale = np.maximum(np.abs(a), np.abs(b))
-    diff = np.abs(a - b)
-    return float(np.max(np.where(scale > 0.0, diff / np.where(scale > 0.0, scale, 1.0), 0.0)))
+def per_call_times(blocks: dict[str, dict[str, Block]], names: list[str], rounds: int, calls: int) -> dict:
+    """{tree: {block: median seconds per call}} over ``rounds`` rounds alternating the trees."""
+    samples = {label: {name: [] for name in names} for label in blocks}
+    for _ in range(rounds):
+        for name in names:
+            for label, tree_blocks in blocks.items():
+                block = tree_blocks[name]
+                indices = [k % block.cases for k in range(calls)]
+                t0 = time.perf_counter()
+                measured(block.run, indices)
+                samples[label][name].append((time.perf_counter() - t0) / calls)
+    return {label: {name: statistics.median(v) for name, v in d.items()} for label, d in samples.items()}
+
+
+def max_relative_difference(a: list, b: list) -> float:
+    x, y = np.array(a, float), np.array(b, float)
+    if x.shape != y.shape:
+        return math.inf
+    scale = np.maximum(np.abs(x), np.abs(y))
+    return float(np.max(np.where(scale > 0.0, np.abs(x - y) / np.where(scale > 0.0, scale, 1.0), 0.0), initial=0.0))
+
+
+def agreement(blocks: dict[str, dict[str, Block]], name: str) -> str:
+    """'bit-identical' when every case gives the same bits in both trees, else the largest relative difference."""
+    (_, a), (_, b) = blocks.items()
+    ra = [np.array(a[name].result(k), float) for k in range(a[name].cases)]
+    rb = [np.array(b[name].result(k), float) for k in range(b[name].cases)]
+    if all(x.tobytes() == y.tobytes() for x, y in zip(ra, rb)):
+        return "bit-identical"
+    return f"max rel. difference {max(max_relative_difference(x, y) for x, y in zip(ra, rb)):.3g}"
+
+
+def callgrind_child(rev: str | None, names: list[str], calls: int) -> None:
+    """Under callgrind: the blocks of one tree, one measured region per block."""
+    with tempfile.TemporaryDirectory() as folder:
+        blocks = build(tree_modules(rev, Path(folder)))
+        for name in names:
+            measured(blocks[name].run, [k % blocks[name].cases for k in range(calls)])
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--against", help="git revision to compare with (e.g. main, HEAD~1)")
-    parser.add_argument("--rounds", type=int, default=31, help="timing rounds per version (median shown)")
-    parser.add_argument("--calls", type=int, default=4000, help="calls per round")
-    parser.add_argument("--whole-runs", type=int, default=0,
-                        help="with --against: alternating full reference runs per version and controller")
+    parser.add_argument("--against", help="git revision to compare with (e.g. bf20c29, main, HEAD~1)")
+    parser.add_argument("--rounds", type=int, default=21, help="timing rounds per tree (median shown)")
+    parser.add_argument("--calls", type=int, default=300, help="calls per round and block")
+    parser.add_argument("--blocks", nargs="+", choices=list(BLOCKS), default=list(BLOCKS), metavar="NAME",
+                        help=f"blocks to measure (default all: {', '.join(BLOCKS)})")
+    parser.add_argument("--callgrind", action="store_true", help="instructions per call under valgrind instead of time")
+    parser.add_argument("--callgrind-child", help=argparse.SUPPRESS)   # "this tree" or a revision
     args = parser.parse_args(argv)
 
-    import controller.hybrid as hybrid_now
-    import plant.contact as contact_now
-
-    params_by_variant = {v: load("circle", {"controller.variant": v}) for v in ("baseline", "proposed")}
-    versions = {"this tree": (contact_now, hybrid_now)}
+    if args.callgrind_child:
+        callgrind_child(None if args.callgrind_child == THIS else args.callgrind_child, args.blocks, args.calls)
+        return 0
     with tempfile.TemporaryDirectory() as folder:
-        if args.against:
-            versions[args.against] = (load_at_revision(args.against, "contact", Path(folder)),
-                                      load_at_revision(args.against, "hybrid", Path(folder)))
-        if args.against and args.whole_runs > 0:
-            whole = whole_run_times(versions, params_by_variant, args.whole_runs)
-            for variant in params_by_variant:
-                (c_now, w_now), (c_old, w_old) = whole["this tree"][variant], whole[args.against][variant]
-                print(f"reference run, {variant}: CPU {c_now:.3f} s vs {c_old:.3f} s (ratio {c_now / c_old:.3f}), "
-                      f"wall {w_now:.3f} s vs {w_old:.3f} s (ratio {w_now / w_old:.3f}); median of "
-                      f"{args.whole_runs} alternating runs, this tree vs {args.against}")
-        setups = {label: (contact_cases(c, params_by_variant["proposed"]), controller_cases(h, params_by_variant))
-                  for label, (c, h) in versions.items()}
-        per_call = {label: {"contact": [], "controller": []} for label in setups}
-        for _ in range(args.rounds):
-            for label, ((model, ccases), (ctrls, hcases)) in setups.items():
-                per_call[label]["contact"].append(time_contact(model, ccases, args.calls))
-                per_call[label]["controller"].append(time_controller(ctrls, hcases, max(1, args.calls // 10)))
-    medians = {label: {k: statistics.median(v) for k, v in d.items()} for label, d in per_call.items()}
-    for label, m in medians.items():
-        print(f"{label:>12}: ContactModel.evaluate_floats {m['contact'] * 1e6:7.2f} us/call, "
-              f"HybridController.outputs {m['controller'] * 1e6:7.2f} us/call "
-              f"(median of {args.rounds} rounds)")
-    if args.against:
-        now, old = medians["this tree"], medians[args.against]
-        print(f"ratio this tree / {args.against}: contact {now['contact'] / old['contact']:.3f}, "
-              f"controller {now['controller'] / old['controller']:.3f}")
-        (m_now, c_now), (ctrls_now, h_now) = setups["this tree"]
-        (m_old, c_old), (ctrls_old, h_old) = setups[args.against]
-        print(f"largest relative difference of the results: contact "
-              f"{max_relative_difference(contact_results(m_now, c_now), contact_results(m_old, c_old)):.3g}, "
-              f"controller "
-              f"{max_relative_difference(controller_results(ctrls_now, h_now), controller_results(ctrls_old, h_old)):.3g}")
+        revs = {THIS: None} | ({describe_revision(args.against): args.against} if args.against else {})
+        blocks = {label: build(tree_modules(rev, Path(folder))) for label, rev in revs.items()}
+        labels = list(blocks)
+        if args.callgrind:
+            per_call = {}
+            for label, rev in revs.items():
+                counts = callgrind_counts([sys.executable, __file__, "--callgrind-child", rev or THIS, "--calls",
+                                           str(args.calls), "--blocks", *args.blocks])
+                per_call[label] = dict(zip(args.blocks, (c / args.calls for c in counts)))
+            unit, scale = f"instructions per call (callgrind, {args.calls} calls)", 1.0
+        else:
+            per_call = per_call_times(blocks, args.blocks, args.rounds, args.calls)
+            unit, scale = f"us per call, median of {args.rounds} alternating rounds of {args.calls} calls", 1e6
+        print(f"{unit}; {' vs '.join(labels)}")
+        for name in args.blocks:
+            values = [per_call[label][name] * scale for label in labels]
+            text = "  ".join(f"{v:10.2f}" if scale != 1.0 else f"{v:10.0f}" for v in values)
+            if len(labels) == 2:
+                text += f"  ratio {values[0] / values[1]:.3f}  {agreement(blocks, name)}"
+            print(f"  {name:16s} {text}")
     return 0
 
 

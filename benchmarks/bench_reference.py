@@ -1,19 +1,28 @@
-"""Speed of the monolithic reference (coopfmu.scenarios.circle.reference) and where its time goes.
+"""Speed of the monolithic reference (coopfmu.scenarios.circle.reference), against another revision, and where
+its time goes.
 
-    python benchmarks/bench_reference.py [--stop-time 13.005] [--repeat 1] [--no-breakdown]
+    python benchmarks/bench_reference.py [--against REV] [--stop-time 13.005] [--repeat 3] [--no-breakdown]
+    python benchmarks/bench_reference.py --against REV --callgrind [--stop-time 1.503]
 
-For each controller (baseline, proposed) over the full task (13.005 s, 1445 samples), in one process:
+For each controller (baseline, proposed) over the full task (13.005 s, 1445 samples of 9 ms, 13 005 RK4 steps
+of 1 ms: the "ticks"), in one process:
 
-1. a plain run: wall time (``time.perf_counter``) and main-thread CPU time (``time.thread_time``; it does
-   not count BLAS worker threads nor time the process spends descheduled, so it does not depend on how
-   OpenBLAS/OpenMP threads are configured or on other load), per simulated second, and the real-time
-   factor (simulated time / wall time);
-2. an instrumented run of the same task: every Pinocchio call, the contact model, the arm right-hand-side
+1. plain runs of ``run_reference``, alternating between this tree and, with ``--against REV``, the tree of git
+   revision REV (exported and imported beside this one, ``revision_trees.py``): per tick, the wall time of the
+   whole call (set-up, reachability check, run), its main-thread CPU time (``time.thread_time``: it does not
+   count BLAS worker threads nor time the process spends descheduled) and the wall time of the run loop alone
+   (the ``wall_time_s`` that ``coopfmu reference`` writes into summary.json); the real-time factors; the
+   ratios this tree / REV (medians of ``--repeat`` runs); and whether the two trees' results are
+   bit-identical (else the largest absolute and relative difference per column);
+2. an instrumented run of this tree: every Pinocchio call, the contact model, the arm right-hand-side
    helpers, the coupled right-hand side, the RK4 step, the controllers, the trajectory references and the
    observers are wrapped by an exclusive-time stack timer (a nested call pauses its caller's clock), with
    Pinocchio calls split by who makes them (plant ODE, controllers). The wrappers cost about as much as a
    Pinocchio call; that cost is calibrated on a no-op with the same wrappers and taken out of each
    category and its caller. The shares are ratios, not absolute claims.
+
+With ``--callgrind`` each tree runs ``run_reference`` once per controller under valgrind's callgrind and the
+script prints instructions per tick (repeatable on a loaded machine) instead.
 
 Nothing is asserted; the environment is left alone (thread settings are printed, never changed).
 """
@@ -23,22 +32,22 @@ import argparse
 import functools
 import math
 import os
+import statistics
 import sys
+import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
+import pinocchio as pin
 
-import pinocchio as pin  # noqa: E402
+from revision_trees import ROOT, callgrind_counts, describe_revision, export_revision, import_tree, measured
 
-import coopfmu.scenarios.circle.reference as reference  # noqa: E402
-from controller.hybrid import HybridController  # noqa: E402
-from controller.trajectory import CircleTask  # noqa: E402
-from foundation.params import load  # noqa: E402
-from observer.velocity import VelocityObserver  # noqa: E402
-from plant.arm import ArmDynamics  # noqa: E402
-from plant.contact import ContactModel  # noqa: E402
+MODULES = ("foundation.params", "coopfmu.scenarios.circle.reference", "controller.hybrid", "controller.trajectory",
+           "observer.velocity", "plant.arm", "plant.contact")
+CONTROLLERS_VARIANTS = ("baseline", "proposed")
+THIS = "this tree"
 
 PINOCCHIO_FUNCTIONS = ("aba", "rnea", "crba", "computeFrameJacobian", "computeJointJacobians",
                        "computeJointJacobiansTimeVariation", "getFrameJacobian", "getFrameJacobianTimeVariation",
@@ -48,8 +57,8 @@ PINOCCHIO_FUNCTIONS = ("aba", "rnea", "crba", "computeFrameJacobian", "computeJo
 PINOCCHIO_PLANT = "Pinocchio calls: plant ODE (Jacobian + ABA)"
 PINOCCHIO_CONTROL = "Pinocchio calls: controllers' nominal model + references"
 PINOCCHIO_OTHER = "Pinocchio calls: other (setup, reachability check, sampling)"
-ARM = "arm RHS helpers (float math, conversions)"
-RHS = "coupled RHS glue (J^T F, state packing)"
+ARM = "arm RHS helpers (float math, J^T F, Pinocchio inputs)"
+RHS = "coupled RHS glue (state slicing and packing)"
 RK4 = "integrator: RK4 stage combination"
 CONTACT = "contact + object model"
 CONTROLLERS = "controllers (hybrid law)"
@@ -116,10 +125,12 @@ class StackTimer:
 
 
 class Instrumentation:
-    """Install and remove the wrappers (class and module attributes, restored afterwards)."""
+    """Install and remove the wrappers in the modules ``m`` of one tree (class and module attributes, restored
+    afterwards)."""
 
-    def __init__(self, timer: StackTimer):
+    def __init__(self, timer: StackTimer, m: dict):
         self.timer = timer
+        self.m = m
         self._saved: list[tuple[object, str, object]] = []
 
     def _patch(self, owner, name: str, category: str | None) -> None:
@@ -128,16 +139,21 @@ class Instrumentation:
         setattr(owner, name, self.timer.wrap(original, category))
 
     def install(self) -> None:
+        m = self.m
+        arm, contact = m["plant.arm"].ArmDynamics, m["plant.contact"].ContactModel
+        reference = m["coopfmu.scenarios.circle.reference"]
+        hybrid, task = m["controller.hybrid"].HybridController, m["controller.trajectory"].CircleTask
+        observer = m["observer.velocity"].VelocityObserver
         for name in PINOCCHIO_FUNCTIONS:
             if hasattr(pin, name):
                 self._patch(pin, name, None)
         for owner, name, category in (
-                (ArmDynamics, "tip_floats", ARM), (ArmDynamics, "derivative_floats", ARM),
-                (ContactModel, "evaluate_floats", CONTACT), (ContactModel, "slip_flag", CONTACT),
-                (HybridController, "outputs", CONTROLLERS), (HybridController, "update", CONTROLLERS),
-                (CircleTask, "robot_reference_floats", TRAJECTORY), (CircleTask, "check_reachable", CHECK),
-                (VelocityObserver, "outputs", OBSERVERS), (VelocityObserver, "update", OBSERVERS),
-                (reference, "rk4_step", RK4)):
+                (arm, "jacobian_floats", ARM), (arm, "tip_floats", ARM), (arm, "derivative_floats", ARM),
+                (contact, "evaluate_floats", CONTACT), (contact, "slip_flag", CONTACT),
+                (hybrid, "outputs", CONTROLLERS), (hybrid, "update", CONTROLLERS),
+                (task, "robot_reference_floats", TRAJECTORY), (task, "check_reachable", CHECK),
+                (observer, "outputs", OBSERVERS), (observer, "update", OBSERVERS),
+                (reference, "rk4_step_floats", RK4)):
             self._patch(owner, name, category)
         original_rhs = reference.CircleReference._rhs
         wrap = self.timer.wrap
@@ -192,20 +208,24 @@ def corrected(timer: StackTimer, cost: dict[bool, tuple[float, float]]) -> dict[
     return {cat: max(0.0, t) for cat, t in out.items()}
 
 
-def plain_run(params, stop: float) -> tuple[float, float, dict]:
+def plain_run(reference, params, stop: float) -> dict:
+    """One ``run_reference``: wall and main-thread CPU time of the call [s], the run loop's wall time [s], the
+    logged data and the summary."""
     wall0, cpu0 = time.perf_counter(), time.thread_time()
     result = reference.run_reference(params, stop_time_s=stop)
-    return time.perf_counter() - wall0, time.thread_time() - cpu0, result.summary
+    wall, cpu = time.perf_counter() - wall0, time.thread_time() - cpu0
+    return {"wall": wall, "cpu": cpu, "loop": result.summary["wall_time_s"], "data": result.data,
+            "columns": result.columns, "summary": result.summary}
 
 
-def instrumented_run(params, stop: float) -> tuple[float, StackTimer]:
+def instrumented_run(m: dict, params, stop: float) -> tuple[float, StackTimer]:
     timer = StackTimer(CONTEXT)
-    inst = Instrumentation(timer)
+    inst = Instrumentation(timer, m)
     inst.install()
     try:
         timer.enter(REST)
         wall0 = time.perf_counter()
-        reference.run_reference(params, stop_time_s=stop)
+        m["coopfmu.scenarios.circle.reference"].run_reference(params, stop_time_s=stop)
         wall = time.perf_counter() - wall0
         timer.leave()
     finally:
@@ -213,45 +233,116 @@ def instrumented_run(params, stop: float) -> tuple[float, StackTimer]:
     return wall, timer
 
 
+def differences(a: dict, b: dict) -> str:
+    """'bit-identical', or the columns whose values differ with their largest absolute and relative difference."""
+    if a["columns"] != b["columns"] or a["data"].shape != b["data"].shape:
+        return "different columns or sample counts"
+    if a["data"].tobytes() == b["data"].tobytes():
+        return "bit-identical"
+    diff = np.abs(a["data"] - b["data"])
+    scale = np.maximum(np.abs(a["data"]), np.abs(b["data"]))
+    rel = np.where(scale > 0, diff / np.where(scale > 0, scale, 1.0), 0.0)
+    cols = ["time", *a["columns"]]
+    worst = sorted(range(len(cols)), key=lambda j: -rel[:, j].max())
+    return "differ: " + "; ".join(f"{cols[j]} abs {diff[:, j].max():.3g} rel {rel[:, j].max():.3g}"
+                                  for j in worst[:5] if diff[:, j].max() > 0)
+
+
+def tick_count(params, stop: float) -> int:
+    """RK4 steps of the run: samples times internal steps per sample."""
+    h = params["cell"]["sample_time_s"]
+    n_sub = max(1, math.ceil(h / params["simulation"]["internal_step_s"] * (1.0 - 1e-9)))
+    return round(stop / h) * n_sub
+
+
+def callgrind_child(rev: str | None, stop: float | None) -> None:
+    """Under callgrind: one measured run_reference per controller of one tree."""
+    with tempfile.TemporaryDirectory() as folder:
+        m = import_tree(ROOT if rev is None else export_revision(rev, Path(folder)), MODULES)
+        for controller in CONTROLLERS_VARIANTS:
+            params = m["foundation.params"].load("circle", {"controller.variant": controller})
+            measured(lambda p: m["coopfmu.scenarios.circle.reference"].run_reference(p, stop_time_s=stop), [params])
+
+
+def print_breakdown(m: dict, params, stop: float, cost) -> None:
+    iwall, timer = instrumented_run(m, params, stop)
+    times = corrected(timer, cost)
+    total = sum(times.values())
+    n_calls = sum(n for c, n in timer.calls.items() if c != REST)
+    calib = "; ".join(f"{'Pinocchio' if k else 'other'} {a * 1e9:.0f} + {b * 1e9:.0f} ns"
+                      for k, (a, b) in sorted(cost.items()))
+    print(f"   instrumented run ({THIS}): wall {iwall:.3f} s, {n_calls} timed calls; less the wrapper cost "
+          f"(callee + caller per call: {calib}) {total:.3f} s")
+    for cat in sorted(times, key=times.get, reverse=True):
+        print(f"     {100 * times[cat] / total:5.1f} %  {times[cat]:7.3f} s  {timer.calls[cat]:8d} calls  {cat}")
+    shares = {label: sum(t for c, t in times.items() if c.startswith(prefixes)) for label, prefixes in GROUPS}
+    print("   summary: " + "; ".join(f"{k} {100 * v / total:.0f} %" for k, v in shares.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--stop-time", type=float, default=None, help="simulated time [s] (default: cell.stop_time_s)")
-    parser.add_argument("--repeat", type=int, default=1, help="plain runs per controller (the fastest is shown)")
+    parser.add_argument("--against", help="git revision to compare with (e.g. bf20c29, main, HEAD~1)")
+    parser.add_argument("--stop-time", type=float, default=None,
+                        help="simulated time [s] (default: cell.stop_time_s; 1.503 with --callgrind)")
+    parser.add_argument("--repeat", type=int, default=3, help="plain runs per tree and controller (median shown)")
     parser.add_argument("--no-breakdown", action="store_true", help="skip the instrumented run")
+    parser.add_argument("--callgrind", action="store_true", help="instructions per tick under valgrind instead of time")
+    parser.add_argument("--callgrind-child", help=argparse.SUPPRESS)   # "this tree" or a revision
     args = parser.parse_args(argv)
+    if args.callgrind_child:
+        callgrind_child(None if args.callgrind_child == THIS else args.callgrind_child, args.stop_time)
+        return 0
 
     threads = {k: os.environ.get(k, "(unset)") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
     print(f"python {sys.version.split()[0]}, pinocchio {pin.__version__}, thread settings {threads}, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    cost = wrapper_cost_s() if not args.no_breakdown else {}
-    for controller in ("baseline", "proposed"):
-        params = load("circle", {"controller.variant": controller})
-        stop = float(args.stop_time if args.stop_time is not None else params["cell"]["stop_time_s"])
-        h = params["cell"]["sample_time_s"]
-        n_sub = max(1, math.ceil(h / params["simulation"]["internal_step_s"] * (1.0 - 1e-9)))
-        runs = [plain_run(params, stop) for _ in range(max(1, args.repeat))]
-        wall, cpu, summary = min(runs, key=lambda r: r[0])
-        print(f"\n== {controller}: {stop:.3f} s simulated, {round(stop / h)} samples of {h * 1e3:g} ms, "
-              f"RK4 step {h / n_sub * 1e3:.3g} ms")
-        print(f"   plain run: wall {wall:.3f} s = {wall / stop * 1e3:.1f} ms per simulated s, real-time factor "
-              f"{stop / wall:.2f}x; main-thread CPU {cpu:.3f} s = {cpu / stop * 1e3:.1f} ms per simulated s "
-              f"({stop / cpu:.2f}x)" + (f" [fastest of {len(runs)}]" if len(runs) > 1 else ""))
-        print("   force index (A465, A255): " + ", ".join(f"{r['force_index_n']:.4f} N"
-                                                          for r in summary["robots"].values()))
-        if args.no_breakdown:
-            continue
-        iwall, timer = instrumented_run(params, stop)
-        times = corrected(timer, cost)
-        total = sum(times.values())
-        n_calls = sum(n for c, n in timer.calls.items() if c != REST)
-        calib = "; ".join(f"{'Pinocchio' if k else 'other'} {a * 1e9:.0f} + {b * 1e9:.0f} ns"
-                          for k, (a, b) in sorted(cost.items()))
-        print(f"   instrumented run: wall {iwall:.3f} s, {n_calls} timed calls; less the wrapper cost "
-              f"(callee + caller per call: {calib}) {total:.3f} s")
-        for cat in sorted(times, key=times.get, reverse=True):
-            print(f"     {100 * times[cat] / total:5.1f} %  {times[cat]:7.3f} s  {timer.calls[cat]:8d} calls  {cat}")
-        shares = {label: sum(t for c, t in times.items() if c.startswith(prefixes)) for label, prefixes in GROUPS}
-        print("   summary: " + "; ".join(f"{k} {100 * v / total:.0f} %" for k, v in shares.items()))
+    with tempfile.TemporaryDirectory() as folder:
+        revs = {THIS: None} | ({describe_revision(args.against): args.against} if args.against else {})
+        trees = {label: import_tree(ROOT if rev is None else export_revision(rev, Path(folder)), MODULES)
+                 for label, rev in revs.items()}
+        params = {label: {c: m["foundation.params"].load("circle", {"controller.variant": c})
+                          for c in CONTROLLERS_VARIANTS} for label, m in trees.items()}
+        if args.callgrind:
+            stop = args.stop_time if args.stop_time is not None else 1.503
+            print(f"instructions per tick (callgrind), {stop:.3f} s simulated, {' vs '.join(revs)}")
+            counts = {label: callgrind_counts([sys.executable, __file__, "--callgrind-child", rev or THIS,
+                                               "--stop-time", repr(stop)]) for label, rev in revs.items()}
+            for k, controller in enumerate(CONTROLLERS_VARIANTS):
+                ticks = tick_count(params[THIS][controller], stop)
+                per_tick = [counts[label][k] / ticks for label in revs]
+                ratio = f"  ratio {per_tick[0] / per_tick[1]:.3f}" if len(per_tick) == 2 else ""
+                print(f"  {controller:9s} " + "  ".join(f"{v:9.0f}" for v in per_tick) + ratio
+                      + " (whole run_reference call: set-up, reachability check, run)")
+            return 0
+        cost = wrapper_cost_s() if not args.no_breakdown else {}
+        for controller in CONTROLLERS_VARIANTS:
+            p0 = params[THIS][controller]
+            stop = float(args.stop_time if args.stop_time is not None else p0["cell"]["stop_time_s"])
+            ticks = tick_count(p0, stop)
+            runs: dict[str, list[dict]] = {label: [] for label in trees}
+            for _ in range(max(1, args.repeat)):
+                for label, m in trees.items():
+                    runs[label].append(plain_run(m["coopfmu.scenarios.circle.reference"], params[label][controller],
+                                                 stop))
+            h = p0["cell"]["sample_time_s"]
+            print(f"\n== {controller}: {stop:.3f} s simulated, {round(stop / h)} samples of {h * 1e3:g} ms, "
+                  f"{ticks} ticks (RK4 steps of {stop / ticks * 1e3:.3g} ms); medians of {len(runs[THIS])} "
+                  f"alternating runs")
+            medians = {label: {key: statistics.median(r[key] for r in rs) for key in ("wall", "cpu", "loop")}
+                       for label, rs in runs.items()}
+            for label, med in medians.items():
+                print(f"   {label:>22s}: whole call {med['wall'] / ticks * 1e6:6.1f} us/tick (RTF "
+                      f"{stop / med['wall']:5.2f}), CPU {med['cpu'] / ticks * 1e6:6.1f} us/tick, run loop "
+                      f"{med['loop'] / ticks * 1e6:6.1f} us/tick (RTF {stop / med['loop']:5.2f})")
+            if len(trees) == 2:
+                (now, old), other = medians.values(), list(trees)[1]
+                print(f"   {'ratio this tree / ' + other:>22s}: whole call {now['wall'] / old['wall']:.3f}, "
+                      f"CPU {now['cpu'] / old['cpu']:.3f}, run loop {now['loop'] / old['loop']:.3f}")
+                print(f"   results: {differences(runs[THIS][-1], runs[other][-1])}")
+            print("   force index (A465, A255): " + ", ".join(
+                f"{r['force_index_n']:.4f} N" for r in runs[THIS][-1]["summary"]["robots"].values()))
+            if not args.no_breakdown:
+                print_breakdown(trees[THIS], p0, stop, cost)
     return 0
 
 
