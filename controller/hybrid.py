@@ -30,14 +30,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from controller.trajectory import CircleTask
 from plant.motor import MotorParams, Motors
-from plant.robot import RobotModel, RobotParams
+from plant.robot import LWA, RobotModel, RobotParams, translational_rows
 
 N_JOINTS = 3
 VARIANTS = ("baseline", "proposed")
@@ -92,12 +92,12 @@ class ScalarConstraint:
         self.pinv_dot = [b0 / aa - c2 * a0, b1 / aa - c2 * a1, b2 / aa - c2 * a2]   # J_phi^+dot
 
     @classmethod
-    def of_jacobians(cls, jacobian: list, jacobian_dot: list, normal) -> "ScalarConstraint":
-        """From J(q) and Jdot(q, v) (nested lists, world-frame translation rows first) and the unit normal n:
-        a = J^T n, a_dot = Jdot^T n."""
+    def of_jacobians(cls, jacobian, jacobian_dot, normal) -> "ScalarConstraint":
+        """From J(q) and Jdot(q, v) (the world-frame translational rows, 9 floats each, row-major) and the unit
+        normal n: a = J^T n, a_dot = Jdot^T n."""
         n0, n1, n2 = normal
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = jacobian[0:3]
-        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = jacobian_dot[0:3]
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = jacobian
+        d00, d01, d02, d10, d11, d12, d20, d21, d22 = jacobian_dot
         return cls([n0 * j00 + n1 * j10 + n2 * j20, n0 * j01 + n1 * j11 + n2 * j21, n0 * j02 + n1 * j12 + n2 * j22],
                    [n0 * d00 + n1 * d10 + n2 * d20, n0 * d01 + n1 * d11 + n2 * d21, n0 * d02 + n1 * d12 + n2 * d22])
 
@@ -120,9 +120,10 @@ class ScalarConstraint:
                 -((b2 * s + a2 * sd) / aa - c2 * s * a2)]
 
 
-@dataclass(frozen=True)
-class ControllerOutput:
-    """Everything one sample of the controller computes (world frame for Cartesian vectors)."""
+class ControllerOutput(NamedTuple):
+    """Everything one sample of the controller computes (world frame for Cartesian vectors). A named tuple,
+    not a frozen dataclass: it is built once per sample and a frozen dataclass's constructor costs as much as
+    the control law's arithmetic."""
 
     u_V: np.ndarray               # saturated amplifier command, held over the sample (3,)
     usat: np.ndarray              # True where the command was clipped (3,)
@@ -263,8 +264,8 @@ class HybridController:
         model, data, frame = self.model.model, self.model.data, self.model.tip_frame
         pin.computeJointJacobiansTimeVariation(model, data, q, qo_dot)
         x = pin.updateFramePlacement(model, data, frame).translation.tolist()
-        J = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
-        J_dot = pin.getFrameJacobianTimeVariation(model, data, frame, pin.LOCAL_WORLD_ALIGNED).tolist()
+        J = translational_rows(pin.getFrameJacobian(model, data, frame, LWA))
+        J_dot = translational_rows(pin.getFrameJacobianTimeVariation(model, data, frame, LWA))
         (n0, n1, n2), (f0, f1, f2) = self._normal_f, self._face_f
         delta_p = (n0 * (x[0] - f0) + n1 * (x[1] - f1) + n2 * (x[2] - f2)) - self.p_d_m
         return x, ScalarConstraint.of_jacobians(J, J_dot, self._normal_f), delta_p
@@ -304,10 +305,10 @@ class HybridController:
 
     def _command(self, tau: list, qhat_dot_rad_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(u [V] clipped to +-command_max_V, True where clipped) for the torque ``tau`` (§2.1)."""
-        if self._mode_c:   # u = tau / (K_t K_a); np.clip semantics on floats
-            k, u_max = self._volts_per_N_m, self._u_max
+        if self._mode_c:   # u = tau / (K_t K_a)
+            k = self._volts_per_N_m
             u_raw = [tau[0] / k, tau[1] / k, tau[2] / k]
-            u = [-u_max if v < -u_max else (u_max if v > u_max else v) for v in u_raw]
+            u = self.motors.clip_command_floats(u_raw)
             return np.array(u), np.array([a != b for a, b in zip(u, u_raw)])
         u_raw_arr = self.motors.command_for_torque(np.array(tau), np.asarray(qhat_dot_rad_s, float))
         u_arr = self.motors.clip_command(u_raw_arr)

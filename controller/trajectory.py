@@ -125,7 +125,7 @@ class CircleTask:
                                       * (0.5 * self.grasp_length_m - self.penetration_desired_m))
                           for name in self.robot_names}
         # IK solutions found by the last check_reachable, reused by robot_reference at the same times.
-        self._ik_memo: dict[tuple[str, float], list[float]] = {}
+        self._ik_memo: dict[tuple[str, float], np.ndarray] = {}
 
     # --- geometry -------------------------------------------------------------------------------
     def face_sign(self, name: str) -> float:
@@ -182,7 +182,7 @@ class CircleTask:
     def _inverse_kinematics(self, name: str, t_s: float, x_d: list) -> np.ndarray:
         q = self._ik_memo.get((name, t_s))
         if q is not None:
-            return np.array(q)
+            return q.copy()
         try:
             return self.models[name].ik(np.array(x_d))
         except InverseKinematicsError as exc:
@@ -194,13 +194,13 @@ class CircleTask:
         x_d, xd_dot, xd_ddot = self._tool_tip_path_floats(name, t_s)
         model = self.models[name]
         q_d = self._inverse_kinematics(name, t_s, x_d)
-        solve = _Solve3(model.jacobian(q_d))
+        solve = _Solve3(model.jacobian_rows(q_d))
         qd_dot = solve(xd_dot)
-        (k0, k1, k2) = model.jacobian_dot(q_d, np.array(qd_dot)).tolist()
+        k00, k01, k02, k10, k11, k12, k20, k21, k22 = model.jacobian_dot_rows(q_d, np.array(qd_dot))
         v0, v1, v2 = qd_dot
-        rhs = [xd_ddot[0] - (k0[0] * v0 + k0[1] * v1 + k0[2] * v2),
-               xd_ddot[1] - (k1[0] * v0 + k1[1] * v1 + k1[2] * v2),
-               xd_ddot[2] - (k2[0] * v0 + k2[1] * v1 + k2[2] * v2)]
+        rhs = [xd_ddot[0] - (k00 * v0 + k01 * v1 + k02 * v2),
+               xd_ddot[1] - (k10 * v0 + k11 * v1 + k12 * v2),
+               xd_ddot[2] - (k20 * v0 + k21 * v1 + k22 * v2)]
         return x_d, xd_dot, xd_ddot, q_d, qd_dot, solve(rhs)
 
     def robot_reference(self, name: str, t_s: float) -> RobotReference:
@@ -230,7 +230,7 @@ class CircleTask:
             times_s = np.arange(n_samples) * self.sample_time_s
         times = [float(t) for t in np.asarray(times_s, float).ravel()]
         self._ik_memo = {}
-        memo: dict[tuple[str, float], list[float]] = {}
+        memo: dict[tuple[str, float], np.ndarray] = {}
         for name in self.robot_names:
             model = self.models[name]
             jacobians, solutions, ik_error = [], [], None
@@ -256,20 +256,20 @@ class CircleTask:
                         f"{np.round(solutions[k], 4).tolist()} rad")
             if ik_error is not None:
                 raise ik_error
-            memo.update({(name, t): q.tolist() for t, q in zip(times, solutions)})
+            memo.update({(name, t): q for t, q in zip(times, solutions)})
         self._ik_memo = memo
 
 
 class _Solve3:
-    """b -> J^-1 b for a 3x3 array ``J`` and 3 floats ``b``, by the cofactor inverse (J is well conditioned
-    on the task: check_reachable bounds its condition number). A singular J falls back to LAPACK, which
-    raises as np.linalg.solve does."""
+    """b -> J^-1 b for a 3x3 matrix ``J`` given as 9 floats, row-major, and 3 floats ``b``, by the cofactor
+    inverse (J is well conditioned on the task: check_reachable bounds its condition number). A singular J
+    falls back to LAPACK, which raises as np.linalg.solve does."""
 
     __slots__ = ("J", "inverse")
 
-    def __init__(self, J: np.ndarray):
+    def __init__(self, J: tuple):
         self.J = J
-        (a, b, c), (d, e, f), (g, h, i) = J.tolist()
+        a, b, c, d, e, f, g, h, i = J
         A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
         det = a * A + b * B + c * C
         if not (det != 0.0 and math.isfinite(det)):
@@ -282,6 +282,6 @@ class _Solve3:
 
     def __call__(self, rhs: list) -> list:
         if self.inverse is None:
-            return np.linalg.solve(self.J, np.array(rhs)).tolist()
+            return np.linalg.solve(np.array(self.J).reshape(3, 3), np.array(rhs)).tolist()
         x, y, z = rhs
         return [r0 * x + r1 * y + r2 * z for r0, r1, r2 in self.inverse]

@@ -76,23 +76,28 @@ class VelocityObserver:
     def outputs(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(q_hat [rad], q_hat_dot [rad/s], q_o_dot [rad/s]) from the state and the current reading q.
 
-        Pure: does not change the state.
+        Pure: does not change the state. On Python floats per joint (numpy's per-call overhead dominates on
+        3-vectors): z = q - q_hat, q_hat_dot = w + (Lambda_z + k_d) z, q_o_dot = w + k_d z.
         """
-        z = self._joint_vector(q_rad, "q") - self.q_hat_rad
-        qhat_dot = self.w_rad_s + self._gain_hat * z
-        qo_dot = self.w_rad_s + self.k_d_per_s * z
-        return self.q_hat_rad.copy(), qhat_dot, qo_dot
+        q0, q1, q2 = self._joint_vector(q_rad, "q").tolist()
+        (h0, h1, h2), (w0, w1, w2) = self.q_hat_rad.tolist(), self.w_rad_s.tolist()
+        z0, z1, z2 = q0 - h0, q1 - h1, q2 - h2
+        g, kd = self._gain_hat, self.k_d_per_s
+        return (self.q_hat_rad.copy(), np.array([w0 + g * z0, w1 + g * z1, w2 + g * z2]),
+                np.array([w0 + kd * z0, w1 + kd * z1, w2 + kd * z2]))
 
     def update(self, q_rad: np.ndarray, qrdd_rad_s2: np.ndarray) -> None:
-        """Advance one sample, holding z_k = q_k - q_hat_k and qrdd_k over it."""
-        q = self._joint_vector(q_rad, "q").tolist()
-        qrdd = self._joint_vector(qrdd_rad_s2, "qrdd").tolist()
+        """Advance one sample, holding z_k = q_k - q_hat_k and qrdd_k over it: x_{k+1} = Phi x_k + Gamma [z_k, qrdd_k]^T
+        per joint, on Python floats."""
+        q0, q1, q2 = self._joint_vector(q_rad, "q").tolist()
+        r0, r1, r2 = self._joint_vector(qrdd_rad_s2, "qrdd").tolist()
         p11, p12, p21, p22, g11, g12, g21, g22 = self._coefficients
-        q_hat, w = self.q_hat_rad.tolist(), self.w_rad_s.tolist()
-        z = [q[j] - q_hat[j] for j in range(N_JOINTS)]
-        # Per joint, on Python floats (numpy's per-call overhead dominates on 3-vectors).
-        self.q_hat_rad = np.array([p11 * q_hat[j] + p12 * w[j] + g11 * z[j] + g12 * qrdd[j] for j in range(N_JOINTS)])
-        self.w_rad_s = np.array([p21 * q_hat[j] + p22 * w[j] + g21 * z[j] + g22 * qrdd[j] for j in range(N_JOINTS)])
+        (h0, h1, h2), (w0, w1, w2) = self.q_hat_rad.tolist(), self.w_rad_s.tolist()
+        z0, z1, z2 = q0 - h0, q1 - h1, q2 - h2
+        self.q_hat_rad = np.array([p11 * h0 + p12 * w0 + g11 * z0 + g12 * r0, p11 * h1 + p12 * w1 + g11 * z1 + g12 * r1,
+                                   p11 * h2 + p12 * w2 + g11 * z2 + g12 * r2])
+        self.w_rad_s = np.array([p21 * h0 + p22 * w0 + g21 * z0 + g22 * r0, p21 * h1 + p22 * w1 + g21 * z1 + g22 * r1,
+                                 p21 * h2 + p22 * w2 + g21 * z2 + g22 * r2])
 
     def get_state(self) -> np.ndarray:
         """``[q_hat (3), w (3)]`` as a flat float vector (a copy)."""

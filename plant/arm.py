@@ -6,7 +6,6 @@ Inputs: amplifier command u (3) [V], held over a step; contact force F_c on the 
 from __future__ import annotations
 
 import math
-import struct
 from array import array
 from typing import Any, Mapping
 
@@ -15,7 +14,7 @@ import pinocchio as pin
 
 from .integrate import rk4_step_floats, substep_count
 from .motor import MotorParams, Motors
-from .robot import RobotModel, RobotParams
+from .robot import LWA, RobotModel, RobotParams, translational_rows
 from .sensors import Encoder
 
 STATE_SIZE = 9
@@ -31,12 +30,6 @@ class ArmWorkspace:
     def __init__(self) -> None:
         self.q_buf, self.v_buf, self.tau_buf = (array("d", (0.0, 0.0, 0.0)) for _ in range(3))
         self.q, self.v, self.tau = (np.frombuffer(b, dtype=float) for b in (self.q_buf, self.v_buf, self.tau_buf))
-
-
-#: the translational rows of Pinocchio's (6, 3) frame Jacobian, row-major as 9 floats (its arrays are C-ordered;
-#: an array that is not raises ValueError)
-_translational_rows = struct.Struct("9d").unpack_from
-_LWA = pin.LOCAL_WORLD_ALIGNED
 
 
 class ArmDynamics:
@@ -83,13 +76,16 @@ class ArmDynamics:
         J_10, ...), for the joint angles ``q`` (3 floats)."""
         ws = self._ws
         ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q
-        return _translational_rows(pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, _LWA))
+        return translational_rows(pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
 
     def tip_floats(self, s) -> tuple[list, list, tuple]:
         """Tool-tip (position [m], velocity J qdot [m/s], the Jacobian of :meth:`jacobian_floats`) as Python floats,
         world frame, for the arm state ``s`` (9 floats: q, qdot, i; the currents are not used)."""
         q0, q1, q2, v0, v1, v2, _, _, _ = s
-        J = j00, j01, j02, j10, j11, j12, j20, j21, j22 = self.jacobian_floats((q0, q1, q2))
+        ws = self._ws   # jacobian_floats, written out: this is called at every stage
+        ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q0, q1, q2
+        J = j00, j01, j02, j10, j11, j12, j20, j21, j22 = translational_rows(
+            pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
         return (self._tip_placement.translation.tolist(),
                 [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2], J)
 

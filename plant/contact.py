@@ -109,7 +109,9 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
         vt_y, vt_z = vy - vyo, vz - vzo
         if lam > 0.0:
             # adot_i = k_t |v_t,i| zeta_i / (mu lambda_i + eps_F), at most max_bristle_rate_per_s
-            rate = min(kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps), max_rate)
+            rate = kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps)
+            if rate > max_rate:
+                rate = max_rate
             ad_y, ad_z = rate * zeta_y, rate * zeta_z
             # (3.3): F_t,i = -k_t zeta_i - b_t zetadot_i, zetadot_i = v_t,i - adot_i
             ft_y = -kt * zeta_y - bt * (vt_y - ad_y)

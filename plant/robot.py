@@ -15,11 +15,18 @@ The two robots differ only in their :class:`RobotParams`.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
 
 import numpy as np
 import pinocchio as pin
+
+
+LWA = pin.LOCAL_WORLD_ALIGNED
+#: The translational rows of one of Pinocchio's (6, 3) frame Jacobians as 9 Python floats, row-major, read in one
+#: call (Pinocchio returns C-ordered arrays; one that is not raises ValueError).
+translational_rows = struct.Struct("9d").unpack_from
 
 
 class InverseKinematicsError(ValueError):
@@ -135,7 +142,11 @@ class RobotModel:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Translational tool-tip Jacobian in the world frame (3x3) [m/rad]."""
-        return pin.computeFrameJacobian(self.model, self.data, q, self.tip_frame, pin.LOCAL_WORLD_ALIGNED)[:3].copy()
+        return np.array(self.jacobian_rows(q)).reshape(3, 3)
+
+    def jacobian_rows(self, q: np.ndarray) -> tuple:
+        """:meth:`jacobian` as 9 Python floats, row-major (J_00, J_01, J_02, J_10, ...)."""
+        return translational_rows(pin.computeFrameJacobian(self.model, self.data, q, self.tip_frame, LWA))
 
     def tip_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position [m], velocity [m/s], Jacobian) of the tool tip in the world frame, in one pass."""
@@ -147,10 +158,13 @@ class RobotModel:
 
     def jacobian_dot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Time derivative of the translational Jacobian along joint velocity ``v`` (3x3)."""
+        return np.array(self.jacobian_dot_rows(q, v)).reshape(3, 3)
+
+    def jacobian_dot_rows(self, q: np.ndarray, v: np.ndarray) -> tuple:
+        """:meth:`jacobian_dot` as 9 Python floats, row-major."""
         pin.computeJointJacobiansTimeVariation(self.model, self.data, q, v)
-        pin.updateFramePlacements(self.model, self.data)
-        return pin.getFrameJacobianTimeVariation(self.model, self.data, self.tip_frame,
-                                                 pin.LOCAL_WORLD_ALIGNED)[:3].copy()
+        pin.updateFramePlacement(self.model, self.data, self.tip_frame)
+        return translational_rows(pin.getFrameJacobianTimeVariation(self.model, self.data, self.tip_frame, LWA))
 
     def ik(self, x: np.ndarray) -> np.ndarray:
         """Closed-form inverse kinematics, elbow-up branch (q3 < 0), spec §1.2.
@@ -159,26 +173,24 @@ class RobotModel:
             InverseKinematicsError: if ``x`` is out of reach or the solution violates a joint limit.
         """
         p = self.params
-        xb = self._R.T @ (np.asarray(x, float) - p.base_position_m)
-        rho = math.hypot(xb[0], xb[1])
-        zp = xb[2] - p.d1_m
+        xb0, xb1, xb2 = (self._R.T @ (np.asarray(x, float) - p.base_position_m)).tolist()
+        rho = math.hypot(xb0, xb1)
+        zp = xb2 - p.d1_m
         D = (rho * rho + zp * zp - p.a2_m ** 2 - p.a3_m ** 2) / (2.0 * p.a2_m * p.a3_m)
         if not abs(D) < 1.0:
             raise InverseKinematicsError(
                 f"{p.name}: tool-tip position {np.round(x, 6).tolist()} m is out of reach "
                 f"(distance {math.hypot(rho, zp):.4f} m from the shoulder, reach "
                 f"[{abs(p.a2_m - p.a3_m):.4f}, {p.a2_m + p.a3_m:.4f}] m)")
-        q1 = math.atan2(xb[1], xb[0])
+        q1 = math.atan2(xb1, xb0)
         q3 = math.atan2(-math.sqrt(1.0 - D * D), D)
         q2 = math.atan2(zp, rho) - math.atan2(p.a3_m * math.sin(q3), p.a2_m + p.a3_m * math.cos(q3))
-        q = np.array([q1, q2, q3])
-        bad = (q < p.joint_min_rad - 1e-12) | (q > p.joint_max_rad + 1e-12)
-        if bad.any():
-            j = int(np.argmax(bad))
-            raise InverseKinematicsError(
-                f"{p.name}: tool-tip position {np.round(x, 6).tolist()} m needs q{j + 1} = {q[j]:.4f} rad, "
-                f"outside the joint limits [{p.joint_min_rad[j]:.4f}, {p.joint_max_rad[j]:.4f}] rad")
-        return q
+        for j, (q_j, low, high) in enumerate(zip((q1, q2, q3), p.joint_min_rad.tolist(), p.joint_max_rad.tolist())):
+            if q_j < low - 1e-12 or q_j > high + 1e-12:
+                raise InverseKinematicsError(
+                    f"{p.name}: tool-tip position {np.round(x, 6).tolist()} m needs q{j + 1} = {q_j:.4f} rad, "
+                    f"outside the joint limits [{low:.4f}, {high:.4f}] rad")
+        return np.array([q1, q2, q3])
 
     # --- dynamics -----------------------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ def perturbed_inputs(ctrl: HybridController, t: float, seed: int):
 def constraint_projection(jacobian: np.ndarray, normal: np.ndarray) -> SimpleNamespace:
     """The projectors the controller applies (:class:`ScalarConstraint`), as matrices: Q is the operator
     applied to the unit vectors, P = I - Q."""
-    c = ScalarConstraint.of_jacobians(jacobian.tolist(), np.zeros_like(jacobian).tolist(), normal.tolist())
+    c = ScalarConstraint.of_jacobians(jacobian.ravel().tolist(), np.zeros(9).tolist(), normal.tolist())
     Q = np.column_stack([c.tangent(e) for e in np.eye(3).tolist()])
     return SimpleNamespace(a=np.array(c.a), J_phi_pinv=np.array(c.pinv), P=np.eye(3) - Q, Q=Q)
 
@@ -231,7 +231,7 @@ def test_outputs_are_side_effect_free_and_state_round_trips():
     ctrl.set_state(np.array([0.42]))
     inputs = perturbed_inputs(ctrl, 3.3, 8)
     first, second = ctrl.outputs(*inputs), ctrl.outputs(*inputs)
-    for field in first.__dataclass_fields__:
+    for field in first._fields:
         np.testing.assert_array_equal(getattr(first, field), getattr(second, field))
     np.testing.assert_array_equal(ctrl.get_state(), [0.42])
     h, lam = 0.009, 12.5
