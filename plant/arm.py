@@ -78,16 +78,18 @@ class ArmDynamics:
         ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q
         return translational_rows(pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
 
-    def tip_floats(self, s) -> tuple[list, list, tuple]:
-        """Tool-tip (position [m], velocity J qdot [m/s], the Jacobian of :meth:`jacobian_floats`) as Python floats,
-        world frame, for the arm state ``s`` (9 floats: q, qdot, i; the currents are not used)."""
+    def tip_floats(self, s) -> tuple[list, tuple]:
+        """The tool tip's (position [m] and velocity J qdot [m/s] as 6 floats, x, y, z, vx, vy, vz; the Jacobian
+        of :meth:`jacobian_floats`), world frame, for the arm state ``s`` (9 floats: q, qdot, i; the currents
+        are not used)."""
         q0, q1, q2, v0, v1, v2, _, _, _ = s
         ws = self._ws   # jacobian_floats, written out: this is called at every stage
         ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q0, q1, q2
         J = j00, j01, j02, j10, j11, j12, j20, j21, j22 = translational_rows(
             pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
-        return (self._tip_placement.translation.tolist(),
-                [j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2, j20 * v0 + j21 * v1 + j22 * v2], J)
+        x, y, z = self._tip_placement.translation.tolist()
+        return [x, y, z, j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2,
+                j20 * v0 + j21 * v1 + j22 * v2], J
 
     def derivative_floats(self, s, held, J: tuple, F) -> list:
         """d/dt of the arm state on Python floats, the innermost loop of every simulation.

@@ -84,19 +84,20 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
     """
 
     def one_contact(sigma: float, xo: float, yo: float, zo: float, vxo: float, vyo: float, vzo: float,
-                    x: float, y: float, z: float, vx: float, vy: float, vz: float, ay: float, az: float) -> tuple:
+                    tip, ay: float, az: float) -> tuple:
         """One contact on Python floats (the same law for both; spec §3.2-§3.4).
 
         Args:
             sigma: the side sigma_i (-1 A465, +1 A255), so n_i = sigma_i e_x and P_t,i keeps y and z.
             xo .. vzo: object centre x_o [m] and velocity v_o [m/s], world frame.
-            x .. vz: tool tip x_i [m] and velocity v_i [m/s].
+            tip: tool tip x_i [m] and velocity v_i [m/s], 6 floats (x, y, z, vx, vy, vz).
             ay, az: the tangential anchor a_i [m] (its x entry is 0).
 
         Returns:
-            (lambda_i [N], delta_i [m], F_c,i x, y, z [N] on the tool tip, adot_i y, z [m/s],
-            stick force |k_t zeta_i| [N])
+            (F_c,i [N] on the tool tip as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s],
+            zeta_i y, z [m])
         """
+        x, y, z, vx, vy, vz = tip
         # §3.2: delta_i = n_i^T (c_i - x_i) with c_i = x_o + sigma_i L_g/2 e_x; deltadot_i = n_i^T (v_o - v_i)
         delta = sigma * (xo + sigma * half - x)
         delta_rate = sigma * (vxo - vx)
@@ -123,8 +124,7 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
             ad_y, ad_z = release_rate * zeta_y, release_rate * zeta_z
             ft_y = ft_z = 0.0
         # F_c,i = lambda_i n_i + F_t,i
-        return (lam, delta, sigma * lam, ft_y, ft_z, ad_y, ad_z,
-                kt * math.sqrt(zeta_y * zeta_y + zeta_z * zeta_z))
+        return [sigma * lam, ft_y, ft_z], lam, delta, ad_y, ad_z, zeta_y, zeta_z
 
     return one_contact
 
@@ -161,7 +161,7 @@ class ContactModel:
         return (np.array(dstate), np.array(F).reshape(2, 3), np.array(lam), np.array(delta), np.array(stick))
 
     def evaluate_floats(self, state: list, tips_x: list, tips_v: list):
-        """:meth:`evaluate` on Python floats: the innermost loop of every simulation with the object.
+        """:meth:`evaluate` on Python floats (the arrays are tiny, so numpy's per-call overhead would dominate).
 
         Args:
             state: the 15 state values (list of floats).
@@ -169,22 +169,36 @@ class ContactModel:
 
         Returns:
             (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
-            as Python floats. The arrays are tiny, so numpy's per-call overhead would dominate.
+            as Python floats.
+        """
+        dstate, (F1, l1, d1, _, _, zy1, zz1), (F2, l2, d2, _, _, zy2, zz2) = self.derivative_floats(
+            state, tips_x[0:3] + tips_v[0:3], tips_x[3:6] + tips_v[3:6])
+        kt = self.p.tangential_stiffness_N_per_m
+        return (dstate, F1 + F2, (l1, l2), (d1, d2),
+                (kt * math.sqrt(zy1 * zy1 + zz1 * zz1), kt * math.sqrt(zy2 * zy2 + zz2 * zz2)))
+
+    def derivative_floats(self, state: list, tip1: list, tip2: list) -> tuple[list, tuple, tuple]:
+        """The object's state derivative and both contacts on Python floats: the innermost loop of every
+        simulation with the object.
+
+        Args:
+            state: the 15 state values (list of floats).
+            tip1, tip2: tool tip i's position [m] and velocity [m/s], 6 floats each (x, y, z, vx, vy, vz).
+
+        Returns:
+            (dstate: list of 15, contact 1, contact 2), contact i as the law gives it: (F_c,i [N] on tool tip i
+            as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s], zeta_i y, z [m]).
         """
         xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
-        x1, y1, z1, x2, y2, z2 = tips_x
-        vx1, vy1, vz1, vx2, vy2, vz2 = tips_v
         contact = self._contact_floats
-        l1, d1, fx1, fy1, fz1, ady1, adz1, stick1 = contact(-1.0, xo, yo, zo, vxo, vyo, vzo,
-                                                            x1, y1, z1, vx1, vy1, vz1, ay1, az1)
-        l2, d2, fx2, fy2, fz2, ady2, adz2, stick2 = contact(1.0, xo, yo, zo, vxo, vyo, vzo,
-                                                            x2, y2, z2, vx2, vy2, vz2, ay2, az2)
+        c1 = (fx1, fy1, fz1), _, _, ady1, adz1, _, _ = contact(-1.0, xo, yo, zo, vxo, vyo, vzo, tip1, ay1, az1)
+        c2 = (fx2, fy2, fz2), _, _, ady2, adz2, _, _ = contact(1.0, xo, yo, zo, vxo, vyo, vzo, tip2, ay2, az2)
         # (3.1): xdd_o = g - (F_c1 + F_c2) / m_o, with g = -g0 e_z
         inv_m = self._inv_m
         dstate = [vxo, vyo, vzo,
                   -(fx1 + fx2) * inv_m, -(fy1 + fy2) * inv_m, -self._g0 - (fz1 + fz2) * inv_m,
                   0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
-        return dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2), (stick1, stick2)
+        return dstate, c1, c2
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
         """:meth:`slip_flag` of each contact: lambda [N] and stick force [N] of shape (2,) -> flags (2,)."""
@@ -253,12 +267,14 @@ class ObjectContact:
         h = dt / n
         x0, v0 = self.tips_x, self.tips_v
         extrapolate = self.extrapolate
-        x0l, v0l = x0.reshape(6).tolist(), v0.reshape(6).tolist()
-        evaluate = self.model.evaluate_floats
+        (x1, x2), (v1, v2) = x0.tolist(), v0.tolist()
+        derivative = self.model.derivative_floats
 
         def f(s: float, state: list) -> list:
-            tips = [a + b * s for a, b in zip(x0l, v0l)] if extrapolate else x0l   # x_i(t_k) + v_i(t_k) s
-            return evaluate(state, tips, v0l)[0]
+            if extrapolate:   # x_i(t_k) + v_i(t_k) s
+                return derivative(state, [a + b * s for a, b in zip(x1, v1)] + v1,
+                                  [a + b * s for a, b in zip(x2, v2)] + v2)[0]
+            return derivative(state, x1 + v1, x2 + v2)[0]
 
         state = self.state.tolist()
         for k in range(n):

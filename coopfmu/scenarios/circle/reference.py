@@ -112,14 +112,15 @@ class CircleReference:
         s1, s2, so = self._arm_slices[0], self._arm_slices[1], self._obj_slice
         held1, held2 = (np.asarray(h, float).tolist() for h in held)
         tip1, tip2, deriv1, deriv2 = arm1.tip_floats, arm2.tip_floats, arm1.derivative_floats, arm2.derivative_floats
-        evaluate = contact.evaluate_floats
+        derivative = contact.derivative_floats
 
         def f(_t: float, x: list) -> list:
             x1, x2 = x[s1], x[s2]
-            p1, w1, J1 = tip1(x1)
-            p2, w2, J2 = tip2(x2)
-            d_obj, F_c, _, _, _ = evaluate(x[so], p1 + p2, w1 + w2)
-            return deriv1(x1, held1, J1, F_c[0:3]) + deriv2(x2, held2, J2, F_c[3:6]) + d_obj
+            tip1_state, J1 = tip1(x1)
+            tip2_state, J2 = tip2(x2)
+            d_obj, c1, c2 = derivative(x[so], tip1_state, tip2_state)
+            # c_i[0]: the contact force F_c,i on tool tip i
+            return deriv1(x1, held1, J1, c1[0]) + deriv2(x2, held2, J2, c2[0]) + d_obj
 
         return f
 
@@ -127,10 +128,10 @@ class CircleReference:
         """Evaluate sensors, observers and controllers at sample time ``t``; return the log row."""
         x = self.state
         xl = x.tolist()
-        tips = [arm.tip_floats(xl[sl]) for arm, sl in zip(self.arms, self._arm_slices)]
+        tips = [arm.tip_floats(xl[sl])[0] for arm, sl in zip(self.arms, self._arm_slices)]
         obj = xl[self._obj_slice]
-        _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0] + tips[1][0],
-                                                                 tips[0][1] + tips[1][1])
+        _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0:3] + tips[1][0:3],
+                                                                 tips[0][3:6] + tips[1][3:6])
         slip = [self.contact.slip_flag(lam[i], stick[i]) for i in range(2)]
         row: list[float] = []
         commands: list[np.ndarray] = []
@@ -148,10 +149,9 @@ class CircleReference:
             commands.append(out.u_V)
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
-            tip_x, tip_v, _ = tips[k]
             # plant: q, qdot_true, ee, ee_v, current, tau; observer: qhat, qhatdot, qodot;
             # controller: u, qrdd, xd, lambda_d, dF, tau_cmd, usat (the order of _columns)
-            row += [*q_meas.tolist(), *xsl[3:6], *tip_x, *tip_v, *xsl[6:9],
+            row += [*q_meas.tolist(), *xsl[3:6], *tips[k], *xsl[6:9],
                     *self.arms[k].motors.joint_torque(xs[6:9]).tolist(),
                     *qhat.tolist(), *qhatdot.tolist(), *qodot.tolist(),
                     *out.u_V.tolist(), *out.qrdd_rad_s2.tolist(), *out.x_d_m.tolist(), out.lambda_d_N, out.dF_N_s,
