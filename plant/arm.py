@@ -6,7 +6,6 @@ Inputs: amplifier command u (3) [V], held over a step; contact force F_c on the 
 from __future__ import annotations
 
 import math
-from array import array
 from typing import Any, Mapping
 
 import numpy as np
@@ -22,14 +21,14 @@ STATE_SIZE = 9
 
 class ArmWorkspace:
     """Preallocated Pinocchio inputs of one arm's right-hand side, written in place at every evaluation (as
-    Pinocchio's Data holds the outputs): q, v and tau are (3,) numpy arrays over the array.array buffers
-    ``q_buf``, ``v_buf`` and ``tau_buf``, because an array.array item is cheaper to write than a numpy one."""
+    Pinocchio's Data holds the outputs): q, v and tau are (3,) arrays, written item by item through the
+    memoryviews ``q_buf``, ``v_buf`` and ``tau_buf`` (cheaper than numpy's own item assignment)."""
 
-    __slots__ = ("q_buf", "v_buf", "tau_buf", "q", "v", "tau")
+    __slots__ = ("q", "v", "tau", "q_buf", "v_buf", "tau_buf")
 
     def __init__(self) -> None:
-        self.q_buf, self.v_buf, self.tau_buf = (array("d", (0.0, 0.0, 0.0)) for _ in range(3))
-        self.q, self.v, self.tau = (np.frombuffer(b, dtype=float) for b in (self.q_buf, self.v_buf, self.tau_buf))
+        self.q, self.v, self.tau = np.zeros(3), np.zeros(3), np.zeros(3)
+        self.q_buf, self.v_buf, self.tau_buf = memoryview(self.q), memoryview(self.v), memoryview(self.tau)
 
 
 class ArmDynamics:

@@ -267,14 +267,15 @@ class ObjectContact:
         h = dt / n
         x0, v0 = self.tips_x, self.tips_v
         extrapolate = self.extrapolate
-        (x1, x2), (v1, v2) = x0.tolist(), v0.tolist()
+        ((x1, y1, z1), (x2, y2, z2)), ((u1, v1, w1), (u2, v2, w2)) = x0.tolist(), v0.tolist()
         derivative = self.model.derivative_floats
+        held1, held2 = [x1, y1, z1, u1, v1, w1], [x2, y2, z2, u2, v2, w2]
 
         def f(s: float, state: list) -> list:
             if extrapolate:   # x_i(t_k) + v_i(t_k) s
-                return derivative(state, [a + b * s for a, b in zip(x1, v1)] + v1,
-                                  [a + b * s for a, b in zip(x2, v2)] + v2)[0]
-            return derivative(state, x1 + v1, x2 + v2)[0]
+                return derivative(state, [x1 + u1 * s, y1 + v1 * s, z1 + w1 * s, u1, v1, w1],
+                                  [x2 + u2 * s, y2 + v2 * s, z2 + w2 * s, u2, v2, w2])[0]
+            return derivative(state, held1, held2)[0]
 
         state = self.state.tolist()
         for k in range(n):
