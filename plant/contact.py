@@ -189,7 +189,7 @@ class ContactModel:
             (dstate: list of 15, contact 1, contact 2), contact i as the law gives it: (F_c,i [N] on tool tip i
             as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s], zeta_i y, z [m]).
         """
-        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
+        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2, _, _, _ = state
         contact = self._contact_floats
         c1 = (fx1, fy1, fz1), _, _, ady1, adz1, _, _ = contact(-1.0, xo, yo, zo, vxo, vyo, vzo, tip1, ay1, az1)
         c2 = (fx2, fy2, fz2), _, _, ady2, adz2, _, _ = contact(1.0, xo, yo, zo, vxo, vyo, vzo, tip2, ay2, az2)
