@@ -6,7 +6,8 @@
 Blocks, each on fixed inputs cycled over a few cases that visit its branches (both robots, both controller
 variants, contacts sticking, sliding at the Coulomb limit and separated, saturated commands):
 
-    contact law        ContactModel.evaluate_floats, the innermost call of every simulation with the object
+    contact law        ContactModel.evaluate_floats: both contacts with every output (the right-hand sides
+                       of the contact step and of the reference call the leaner derivative_floats)
     arm step           ArmPlant.step over one plant-contact step (cosimulation.plant_contact_step_s, 1 ms)
     arm outputs        ArmPlant.outputs
     contact step       ObjectContact.set_tips + step over one plant-contact step, as the contact FMU calls them

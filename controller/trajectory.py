@@ -124,8 +124,9 @@ class CircleTask:
         self._offset_f = {name: tuple(float(v) for v in self.face(name)[1]
                                       * (0.5 * self.grasp_length_m - self.penetration_desired_m))
                           for name in self.robot_names}
-        # IK solutions found by the last check_reachable, reused by robot_reference at the same times.
-        self._ik_memo: dict[tuple[str, float], np.ndarray] = {}
+        # The references at the times of the last check_reachable (which solves their IK and Jacobians anyway),
+        # reused by robot_reference at the same times.
+        self._reference_memo: dict[tuple[str, float], tuple] = {}
 
     # --- geometry -------------------------------------------------------------------------------
     def face_sign(self, name: str) -> float:
@@ -179,29 +180,36 @@ class CircleTask:
         x, v, a = self._tool_tip_path_floats(name, t_s)
         return np.array(x), np.array(v), np.array(a)
 
-    def _inverse_kinematics(self, name: str, t_s: float, x_d: list) -> np.ndarray:
-        q = self._ik_memo.get((name, t_s))
-        if q is not None:
-            return q.copy()
+    def _inverse_kinematics(self, name: str, t_s: float, x_d) -> np.ndarray:
         try:
             return self.models[name].ik(np.array(x_d))
         except InverseKinematicsError as exc:
             raise InverseKinematicsError(f"robot {name}: reference at t = {t_s:.4f} s is unreachable: {exc}") from exc
 
-    def robot_reference_floats(self, name: str, t_s: float) -> tuple[list, list, list, np.ndarray, list, list]:
-        """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), Python floats
-        except q_d (the controllers' per-sample path)."""
-        x_d, xd_dot, xd_ddot = self._tool_tip_path_floats(name, t_s)
-        model = self.models[name]
-        q_d = self._inverse_kinematics(name, t_s, x_d)
-        solve = _Solve3(model.jacobian_rows(q_d))
+    def _reference_from(self, name: str, path: tuple, q_d: np.ndarray, jacobian: tuple) -> tuple:
+        """(x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot) from the tool-tip path (x_d, xd_dot, xd_ddot), q_d = IK(x_d)
+        and J(q_d) (9 floats, row-major): qd_dot = J^-1 xd_dot, qd_ddot = J^-1 (xd_ddot - Jdot(q_d, qd_dot) qd_dot)."""
+        x_d, xd_dot, xd_ddot = path
+        solve = _Solve3(jacobian)
         qd_dot = solve(xd_dot)
-        k00, k01, k02, k10, k11, k12, k20, k21, k22 = model.jacobian_dot_rows(q_d, np.array(qd_dot))
+        k00, k01, k02, k10, k11, k12, k20, k21, k22 = self.models[name].jacobian_dot_rows(q_d, np.array(qd_dot))
         v0, v1, v2 = qd_dot
         rhs = [xd_ddot[0] - (k00 * v0 + k01 * v1 + k02 * v2),
                xd_ddot[1] - (k10 * v0 + k11 * v1 + k12 * v2),
                xd_ddot[2] - (k20 * v0 + k21 * v1 + k22 * v2)]
         return x_d, xd_dot, xd_ddot, q_d, qd_dot, solve(rhs)
+
+    def robot_reference_floats(self, name: str, t_s: float) -> tuple:
+        """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), sequences of Python
+        floats except q_d (the controllers' per-sample path); at the times of the last :meth:`check_reachable`
+        from its memo (immutable tuples and a copy of q_d)."""
+        memo = self._reference_memo.get((name, t_s))
+        if memo is not None:
+            x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot = memo
+            return x_d, xd_dot, xd_ddot, q_d.copy(), qd_dot, qd_ddot
+        path = self._tool_tip_path_floats(name, t_s)
+        q_d = self._inverse_kinematics(name, t_s, path[0])
+        return self._reference_from(name, path, q_d, self.models[name].jacobian_rows(q_d))
 
     def robot_reference(self, name: str, t_s: float) -> RobotReference:
         """Tool-tip path and joint references of robot ``name`` at ``t_s``.
@@ -229,24 +237,25 @@ class CircleTask:
             n_samples = int(round(self.stop_time_s / self.sample_time_s)) + 1
             times_s = np.arange(n_samples) * self.sample_time_s
         times = [float(t) for t in np.asarray(times_s, float).ravel()]
-        self._ik_memo = {}
-        memo: dict[tuple[str, float], np.ndarray] = {}
+        self._reference_memo = {}
+        memo: dict[tuple[str, float], tuple] = {}
         for name in self.robot_names:
             model = self.models[name]
-            jacobians, solutions, ik_error = [], [], None
+            paths, jacobians, solutions, ik_error = [], [], [], None
             for t in times:
-                x_d, _, _ = self._tool_tip_path_floats(name, t)
+                path = self._tool_tip_path_floats(name, t)
                 try:
-                    q_d = model.ik(np.array(x_d))
+                    q_d = model.ik(np.array(path[0]))
                 except InverseKinematicsError as exc:
                     ik_error = InverseKinematicsError(f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}")
                     ik_error.__cause__ = exc
                     break
+                paths.append(path)
                 solutions.append(q_d)
-                jacobians.append(model.jacobian(q_d))
+                jacobians.append(model.jacobian_rows(q_d))
             # The first failing time wins, whether it fails on the condition number or on reach.
             if jacobians:
-                conds = np.linalg.cond(np.array(jacobians))
+                conds = np.linalg.cond(np.array(jacobians).reshape(-1, 3, 3))
                 bad = np.flatnonzero(~(conds <= max_condition_number))
                 if bad.size:
                     k = int(bad[0])
@@ -256,8 +265,10 @@ class CircleTask:
                         f"{np.round(solutions[k], 4).tolist()} rad")
             if ik_error is not None:
                 raise ik_error
-            memo.update({(name, t): q for t, q in zip(times, solutions)})
-        self._ik_memo = memo
+            for t, path, q_d, J in zip(times, paths, solutions, jacobians):
+                memo[name, t] = tuple(v if isinstance(v, np.ndarray) else tuple(v)
+                                      for v in self._reference_from(name, path, q_d, J))
+        self._reference_memo = memo
 
 
 class _Solve3:

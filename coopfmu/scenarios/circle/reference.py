@@ -86,8 +86,8 @@ class CircleReference:
         self.encoders = [Encoder.from_params(params, r) for r in self.robots]
         self.force_sensors = force_sensors(params)
         self.contact = ContactModel(ContactParams.from_params(params))
-        # The controllers share the task, so the IK solutions of run_reference's reachability check are
-        # reused by their per-sample references.
+        # The controllers share the task, so the references that run_reference's reachability check computes
+        # (it solves their IK and Jacobians anyway) are reused at every sample.
         self.controllers = [HybridController(params, r, self.task) for r in self.robots]
         obj_state, _ = self.contact.initial_state()
         arm_states = [arm.gravity_balanced_state(initial_joint_angles(params, r))
