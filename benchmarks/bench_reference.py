@@ -149,7 +149,8 @@ class Instrumentation:
                 self._patch(pin, name, None)
         for owner, name, category in (
                 (arm, "jacobian_floats", ARM), (arm, "tip_floats", ARM), (arm, "derivative_floats", ARM),
-                (contact, "evaluate_floats", CONTACT), (contact, "slip_flag", CONTACT),
+                (contact, "derivative_floats", CONTACT), (contact, "evaluate_floats", CONTACT),
+                (contact, "slip_flag", CONTACT),
                 (hybrid, "outputs", CONTROLLERS), (hybrid, "update", CONTROLLERS),
                 (task, "robot_reference_floats", TRAJECTORY), (task, "check_reachable", CHECK),
                 (observer, "outputs", OBSERVERS), (observer, "update", OBSERVERS),
