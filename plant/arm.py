@@ -36,9 +36,9 @@ class ArmDynamics:
 
     Split in two phases because the contact force depends on both arms' tool tips: ``tip_floats`` gives the
     tool-tip state and the Jacobian, which ``derivative_floats`` reuses for J^T F_c. This is the innermost loop
-    of every simulation, and Python's per-call overhead, not Pinocchio, is its cost; so both work on Python
-    floats around one Pinocchio Jacobian and one ABA call into preallocated inputs (:class:`ArmWorkspace`),
-    and ``tip`` gives the tool-tip state to array callers.
+    of every simulation; numpy's per-call overhead on 3-vectors would cost more than the arithmetic, so both
+    work on Python floats around one Pinocchio Jacobian and one ABA call into preallocated inputs
+    (:class:`ArmWorkspace`), and ``tip`` gives the tool-tip state to array callers.
     """
 
     def __init__(self, robot: RobotModel, motors: Motors):
