@@ -124,8 +124,8 @@ class CircleTask:
         self._offset_f = {name: tuple(float(v) for v in self.face(name)[1]
                                       * (0.5 * self.grasp_length_m - self.penetration_desired_m))
                           for name in self.robot_names}
-        # The references at the times of the last check_reachable (which solves their IK and Jacobians anyway),
-        # reused by robot_reference at the same times.
+        # (tool-tip path, IK solution, Jacobian) at the times of the last check_reachable, which computes them
+        # anyway, reused by robot_reference at the same times.
         self._reference_memo: dict[tuple[str, float], tuple] = {}
 
     # --- geometry -------------------------------------------------------------------------------
@@ -201,12 +201,12 @@ class CircleTask:
 
     def robot_reference_floats(self, name: str, t_s: float) -> tuple:
         """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), sequences of Python
-        floats except q_d (the controllers' per-sample path); at the times of the last :meth:`check_reachable`
-        from its memo (immutable tuples and a copy of q_d)."""
+        floats except q_d (the controllers' per-sample path). At the times of the last :meth:`check_reachable` the tool-tip path,
+        the IK solution and the Jacobian come from its memo."""
         memo = self._reference_memo.get((name, t_s))
         if memo is not None:
-            x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot = memo
-            return x_d, xd_dot, xd_ddot, q_d.copy(), qd_dot, qd_ddot
+            path, q_d, jacobian = memo
+            return self._reference_from(name, path, q_d.copy(), jacobian)
         path = self._tool_tip_path_floats(name, t_s)
         q_d = self._inverse_kinematics(name, t_s, path[0])
         return self._reference_from(name, path, q_d, self.models[name].jacobian_rows(q_d))
@@ -265,9 +265,9 @@ class CircleTask:
                         f"{np.round(solutions[k], 4).tolist()} rad")
             if ik_error is not None:
                 raise ik_error
-            for t, path, q_d, J in zip(times, paths, solutions, jacobians):
-                memo[name, t] = tuple(v if isinstance(v, np.ndarray) else tuple(v)
-                                      for v in self._reference_from(name, path, q_d, J))
+            # the paths as tuples: a caller cannot change the memo through what robot_reference_floats returns
+            memo.update({(name, t): (tuple(map(tuple, path)), q_d, J)
+                         for t, path, q_d, J in zip(times, paths, solutions, jacobians)})
         self._reference_memo = memo
 
 
