@@ -20,15 +20,18 @@ STATE_SIZE = 9
 
 
 class ArmWorkspace:
-    """Preallocated Pinocchio inputs of one arm's right-hand side, written in place at every evaluation (as
-    Pinocchio's Data holds the outputs): q, v and tau are (3,) arrays, written item by item through the
-    memoryviews ``q_buf``, ``v_buf`` and ``tau_buf`` (cheaper than numpy's own item assignment)."""
+    """Preallocated Pinocchio inputs and outputs of one arm's right-hand side, written and read in place at every
+    evaluation: q, v and tau are (3,) arrays, written item by item through the memoryviews ``q_buf``, ``v_buf``
+    and ``tau_buf`` (cheaper than numpy's own item assignment); ``tip_x`` is the translation of Pinocchio's
+    ``data.oMf[tool tip]``, a view of the Data that every kinematics call updates (reading it costs a third of
+    fetching the translation anew)."""
 
-    __slots__ = ("q", "v", "tau", "q_buf", "v_buf", "tau_buf")
+    __slots__ = ("q", "v", "tau", "q_buf", "v_buf", "tau_buf", "tip_x")
 
-    def __init__(self) -> None:
+    def __init__(self, tip_placement: pin.SE3) -> None:
         self.q, self.v, self.tau = np.zeros(3), np.zeros(3), np.zeros(3)
         self.q_buf, self.v_buf, self.tau_buf = memoryview(self.q), memoryview(self.v), memoryview(self.tau)
+        self.tip_x = tip_placement.translation
 
 
 class ArmDynamics:
@@ -57,7 +60,7 @@ class ArmDynamics:
         self._mode_v = (mp.armature_resistance_ohm, mp.back_emf_V_s_per_rad * mp.gear_ratio, mp.armature_inductance_H)
         # Pinocchio's data.oMf[frame], an internal reference that every kinematics call updates in place.
         self._tip_placement = self._data.oMf[self._frame]
-        self._ws = ArmWorkspace()
+        self._ws = ArmWorkspace(self._tip_placement)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], name: str) -> "ArmDynamics":
@@ -86,7 +89,7 @@ class ArmDynamics:
         ws.q_buf[0], ws.q_buf[1], ws.q_buf[2] = q0, q1, q2
         J = j00, j01, j02, j10, j11, j12, j20, j21, j22 = translational_rows(
             pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
-        x, y, z = self._tip_placement.translation.tolist()
+        x, y, z = ws.tip_x.tolist()
         return [x, y, z, j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2,
                 j20 * v0 + j21 * v1 + j22 * v2], J
 
