@@ -309,7 +309,7 @@ class HybridController:
             k = self._volts_per_N_m
             u_raw = [tau[0] / k, tau[1] / k, tau[2] / k]
             u = self.motors.clip_command_floats(u_raw)
-            return np.array(u), np.array([a != b for a, b in zip(u, u_raw)])
+            return np.array(u), np.array([u[0] != u_raw[0], u[1] != u_raw[1], u[2] != u_raw[2]])
         u_raw_arr = self.motors.command_for_torque(np.array(tau), np.asarray(qhat_dot_rad_s, float))
         u_arr = self.motors.clip_command(u_raw_arr)
         return u_arr, u_arr != u_raw_arr

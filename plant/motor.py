@@ -43,9 +43,9 @@ class MotorParams:
         return self.gear_efficiency * self.gear_ratio * self.torque_constant_N_m_per_A
 
 
-def _saturate(x: float, limit: float) -> float:
-    """``x`` clipped to [-limit, limit], as np.clip does it (NaN passes through)."""
-    return -limit if x < -limit else (limit if x > limit else x)
+def _saturated(values, limit: float) -> list:
+    """``values`` (floats) clipped to [-limit, limit], as np.clip does it (NaN passes through)."""
+    return [-limit if x < -limit else (limit if x > limit else x) for x in values]
 
 
 class Motors:
@@ -73,18 +73,17 @@ class Motors:
     # On Python floats: the plants call these once per step, where numpy's per-call overhead is the cost.
     def clip_command_floats(self, u_V: list) -> list:
         """:meth:`clip_command` on 3 floats."""
-        u_max = self.p.command_max_V
-        return [_saturate(u, u_max) for u in u_V]
+        return _saturated(u_V, self.p.command_max_V)
 
     def current_reference_floats(self, u_V: list) -> list:
         """:meth:`current_reference` on 3 floats."""
-        gain, i_max = self.p.amp_gain_A_per_V, self.p.current_max_A
-        return [_saturate(gain * u, i_max) for u in self.clip_command_floats(u_V)]
+        gain = self.p.amp_gain_A_per_V
+        return _saturated([gain * u for u in self.clip_command_floats(u_V)], self.p.current_max_A)
 
     def armature_voltage_floats(self, u_V: list) -> list:
         """:meth:`armature_voltage` on 3 floats."""
-        gain, v_bus = self.p.voltage_gain_V_per_V, self.p.bus_voltage_V
-        return [_saturate(gain * u, v_bus) for u in self.clip_command_floats(u_V)]
+        gain = self.p.voltage_gain_V_per_V
+        return _saturated([gain * u for u in self.clip_command_floats(u_V)], self.p.bus_voltage_V)
 
     def joint_torque(self, current_A: np.ndarray) -> np.ndarray:
         """tau = eta r K_t i [N m]."""
