@@ -69,9 +69,8 @@ class ArmDynamics:
 
     def tip(self, state: np.ndarray):
         """(tool-tip position [m], velocity [m/s], translational Jacobian (3, 3)) in the world frame."""
-        J = pin.computeFrameJacobian(self._model, self._data, state[0:3], self._frame,
-                                     pin.LOCAL_WORLD_ALIGNED)[:3]
-        return self._tip_placement.translation.copy(), J @ state[3:6], J
+        J = pin.computeFrameJacobian(self._model, self._data, state[0:3], self._frame, LWA)[:3]
+        return self._ws.tip_x.copy(), J @ state[3:6], J
 
     def jacobian_floats(self, q) -> tuple:
         """The translational tool-tip Jacobian J(q) [m/rad], world frame, row-major as 9 floats (J_00, J_01, J_02,
