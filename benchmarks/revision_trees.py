@@ -37,7 +37,8 @@ def export_revision(rev: str, folder: Path) -> Path:
     root = Path(folder) / re.sub(r"[^A-Za-z0-9_.-]", "_", rev)
     root.mkdir(parents=True)
     with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-        tar.extractall(root, filter="data")
+        # our own repository's archive; the "data" filter (Python >= 3.11.4) also refuses links out of the tree
+        tar.extractall(root, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
     return root
 
 
