@@ -201,8 +201,8 @@ class CircleTask:
 
     def robot_reference_floats(self, name: str, t_s: float) -> tuple:
         """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), sequences of Python
-        floats except q_d (the controllers' per-sample path). At the times of the last :meth:`check_reachable` the tool-tip path,
-        the IK solution and the Jacobian come from its memo."""
+        floats except q_d (the controllers' per-sample path). At the times of the last :meth:`check_reachable`
+        the tool-tip path, the IK solution and the Jacobian come from its memo."""
         memo = self._reference_memo.get((name, t_s))
         if memo is not None:
             path, q_d, jacobian = memo
