@@ -102,7 +102,7 @@ def _arms(m, params):
         plants.append(plant)
         rest = plant.dynamics.gravity_balanced_state(grasp.initial_joint_angles(params, name))
         for j in range(4):
-            state = rest + np.concatenate([0.05 * rng.normal(size=3), 0.2 * rng.normal(size=3), 0.2 * rng.normal(size=3)])
+            state = rest + np.concatenate([0.05 * rng.normal(size=3), 0.2 * rng.normal(size=6)])
             command = rng.uniform(-3.0, 3.0, 3) if j != 3 else np.array([12.0, -0.5, -11.0])   # saturated
             force = np.array([10.0 if name == "A465" else -10.0, 0.5, -2.0]) + rng.normal(size=3)
             cases.append((len(plants) - 1, state, command, force))

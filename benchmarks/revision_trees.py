@@ -65,8 +65,9 @@ def import_tree(root: Path, names: Sequence[str]) -> dict[str, ModuleType]:
     sys.path.insert(0, str(root))
     try:
         loaded = {name: importlib.import_module(name) for name in names}
+        inside = Path(root).resolve()
         stray = [m.__name__ for m in _project_modules().values()
-                 if getattr(m, "__file__", None) and not Path(m.__file__).resolve().is_relative_to(Path(root).resolve())]
+                 if getattr(m, "__file__", None) and not Path(m.__file__).resolve().is_relative_to(inside)]
         if stray:
             raise ImportError(f"modules {stray} did not come from {root}")
     finally:
