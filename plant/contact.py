@@ -28,7 +28,7 @@ import numpy as np
 
 from foundation.typed import NON_NEGATIVE, POSITIVE, Range, Typed, group, param
 
-from .integrate import rk4_step, substep_count
+from .integrate import rk4_step_floats, substep_count
 from .robot import gravity_param
 from .sensors import ForceSensor, ForceSensorParams
 
@@ -90,19 +90,20 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
     """
 
     def one_contact(sigma: float, xo: float, yo: float, zo: float, vxo: float, vyo: float, vzo: float,
-                    x: float, y: float, z: float, vx: float, vy: float, vz: float, ay: float, az: float) -> tuple:
+                    tip, ay: float, az: float) -> tuple:
         """One contact on Python floats (the same law for both; spec §3.2-§3.4).
 
         Args:
             sigma: the side sigma_i (-1 A465, +1 A255), so n_i = sigma_i e_x and P_t,i keeps y and z.
             xo .. vzo: object centre x_o [m] and velocity v_o [m/s], world frame.
-            x .. vz: tool tip x_i [m] and velocity v_i [m/s].
+            tip: tool tip x_i [m] and velocity v_i [m/s], 6 floats (x, y, z, vx, vy, vz).
             ay, az: the tangential anchor a_i [m] (its x entry is 0).
 
         Returns:
-            (lambda_i [N], delta_i [m], F_c,i x, y, z [N] on the tool tip, adot_i y, z [m/s],
-            stick force |k_t zeta_i| [N])
+            (F_c,i [N] on the tool tip as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s],
+            zeta_i y, z [m])
         """
+        x, y, z, vx, vy, vz = tip
         # §3.2: delta_i = n_i^T (c_i - x_i) with c_i = x_o + sigma_i L_g/2 e_x; deltadot_i = n_i^T (v_o - v_i)
         delta = sigma * (xo + sigma * half - x)
         delta_rate = sigma * (vxo - vx)
@@ -115,7 +116,9 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
         vt_y, vt_z = vy - vyo, vz - vzo
         if lam > 0.0:
             # adot_i = k_t |v_t,i| zeta_i / (mu lambda_i + eps_F), at most max_bristle_rate_per_s
-            rate = min(kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps), max_rate)
+            rate = kt * math.sqrt(vt_y * vt_y + vt_z * vt_z) / (mu * lam + eps)
+            if rate > max_rate:
+                rate = max_rate
             ad_y, ad_z = rate * zeta_y, rate * zeta_z
             # (3.3): F_t,i = -k_t zeta_i - b_t zetadot_i, zetadot_i = v_t,i - adot_i
             ft_y = -kt * zeta_y - bt * (vt_y - ad_y)
@@ -127,8 +130,7 @@ def _one_contact_law(kn: float, bn: float, kt: float, bt: float, mu: float, eps:
             ad_y, ad_z = release_rate * zeta_y, release_rate * zeta_z
             ft_y = ft_z = 0.0
         # F_c,i = lambda_i n_i + F_t,i
-        return (lam, delta, sigma * lam, ft_y, ft_z, ad_y, ad_z,
-                kt * math.sqrt(zeta_y * zeta_y + zeta_z * zeta_z))
+        return [sigma * lam, ft_y, ft_z], lam, delta, ad_y, ad_z, zeta_y, zeta_z
 
     return one_contact
 
@@ -165,7 +167,7 @@ class ContactModel:
         return (np.array(dstate), np.array(F).reshape(2, 3), np.array(lam), np.array(delta), np.array(stick))
 
     def evaluate_floats(self, state: list, tips_x: list, tips_v: list):
-        """:meth:`evaluate` on Python floats: the innermost loop of every simulation with the object.
+        """:meth:`evaluate` on Python floats (the arrays are tiny, so numpy's per-call overhead would dominate).
 
         Args:
             state: the 15 state values (list of floats).
@@ -173,22 +175,36 @@ class ContactModel:
 
         Returns:
             (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
-            as Python floats. The arrays are tiny, so numpy's per-call overhead would dominate.
+            as Python floats.
         """
-        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state[0:12]
-        x1, y1, z1, x2, y2, z2 = tips_x
-        vx1, vy1, vz1, vx2, vy2, vz2 = tips_v
+        dstate, (F1, l1, d1, _, _, zy1, zz1), (F2, l2, d2, _, _, zy2, zz2) = self.derivative_floats(
+            state, tips_x[0:3] + tips_v[0:3], tips_x[3:6] + tips_v[3:6])
+        kt = self.p.tangential_stiffness_N_per_m
+        return (dstate, F1 + F2, (l1, l2), (d1, d2),
+                (kt * math.sqrt(zy1 * zy1 + zz1 * zz1), kt * math.sqrt(zy2 * zy2 + zz2 * zz2)))
+
+    def derivative_floats(self, state: list, tip1: list, tip2: list) -> tuple[list, tuple, tuple]:
+        """The object's state derivative and both contacts on Python floats: the innermost loop of every
+        simulation with the object.
+
+        Args:
+            state: the 15 state values (list of floats).
+            tip1, tip2: tool tip i's position [m] and velocity [m/s], 6 floats each (x, y, z, vx, vy, vz).
+
+        Returns:
+            (dstate: list of 15, contact 1, contact 2), contact i as the law gives it: (F_c,i [N] on tool tip i
+            as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s], zeta_i y, z [m]).
+        """
+        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2, _, _, _ = state
         contact = self._contact_floats
-        l1, d1, fx1, fy1, fz1, ady1, adz1, stick1 = contact(-1.0, xo, yo, zo, vxo, vyo, vzo,
-                                                            x1, y1, z1, vx1, vy1, vz1, ay1, az1)
-        l2, d2, fx2, fy2, fz2, ady2, adz2, stick2 = contact(1.0, xo, yo, zo, vxo, vyo, vzo,
-                                                            x2, y2, z2, vx2, vy2, vz2, ay2, az2)
+        c1 = (fx1, fy1, fz1), _, _, ady1, adz1, _, _ = contact(-1.0, xo, yo, zo, vxo, vyo, vzo, tip1, ay1, az1)
+        c2 = (fx2, fy2, fz2), _, _, ady2, adz2, _, _ = contact(1.0, xo, yo, zo, vxo, vyo, vzo, tip2, ay2, az2)
         # (3.1): xdd_o = g - (F_c1 + F_c2) / m_o, with g = -g0 e_z
         inv_m = self._inv_m
         dstate = [vxo, vyo, vzo,
                   -(fx1 + fx2) * inv_m, -(fy1 + fy2) * inv_m, -self._g0 - (fz1 + fz2) * inv_m,
                   0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
-        return dstate, [fx1, fy1, fz1, fx2, fy2, fz2], (l1, l2), (d1, d2), (stick1, stick2)
+        return dstate, c1, c2
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
         """:meth:`slip_flag` of each contact: lambda [N] and stick force [N] of shape (2,) -> flags (2,)."""
@@ -248,11 +264,14 @@ class ObjectContact:
 
     def outputs(self):
         """(F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,), x_o, v_o)."""
-        _, F_c, lam, delta, stick = self.model.evaluate(self.state, self.tips_x, self.tips_v)
-        slip = self.model.slip_flags(lam, stick)
+        model, state = self.model, self.state
+        _, F_c, lam, delta, stick = model.evaluate_floats(state.tolist(), self.tips_x.reshape(6).tolist(),
+                                                          self.tips_v.reshape(6).tolist())
+        slip = [model.slip_flag(lam_i, stick_i) for lam_i, stick_i in zip(lam, stick)]
         if self.force_sensors is not None:
-            lam = np.array([s.read(float(v)) for s, v in zip(self.force_sensors, lam)])
-        return F_c, lam, delta, slip, self.state[0:3].copy(), self.state[3:6].copy()
+            lam = [s.read(v) for s, v in zip(self.force_sensors, lam)]
+        return (np.array(F_c).reshape(2, 3), np.array(lam), np.array(delta), np.array(slip), state[0:3].copy(),
+                state[3:6].copy())
 
     def step(self, dt: float) -> None:
         """Advance the object state by ``dt`` [s] with the current tool-tip inputs."""
@@ -260,22 +279,25 @@ class ObjectContact:
         h = dt / n
         x0, v0 = self.tips_x, self.tips_v
         extrapolate = self.extrapolate
-        x0l, v0l = x0.reshape(6).tolist(), v0.reshape(6).tolist()
-        evaluate = self.model.evaluate_floats
+        ((x1, y1, z1), (x2, y2, z2)), ((u1, v1, w1), (u2, v2, w2)) = x0.tolist(), v0.tolist()
+        derivative = self.model.derivative_floats
+        held1, held2 = [x1, y1, z1, u1, v1, w1], [x2, y2, z2, u2, v2, w2]
 
-        def f(s: float, state: np.ndarray) -> np.ndarray:
-            tips = [a + b * s for a, b in zip(x0l, v0l)] if extrapolate else x0l   # x_i(t_k) + v_i(t_k) s
-            return np.array(evaluate(state.tolist(), tips, v0l)[0])
+        def f(s: float, state: list) -> list:
+            if extrapolate:   # x_i(t_k) + v_i(t_k) s
+                return derivative(state, [x1 + u1 * s, y1 + v1 * s, z1 + w1 * s, u1, v1, w1],
+                                  [x2 + u2 * s, y2 + v2 * s, z2 + w2 * s, u2, v2, w2])[0]
+            return derivative(state, held1, held2)[0]
 
-        state = self.state
+        state = self.state.tolist()
         for k in range(n):
-            state = rk4_step(f, k * h, state, h)
+            state = rk4_step_floats(f, k * h, state, h)
         if self.force_sensors is not None:
             for sensor in self.force_sensors:
                 sensor.draw()
-        if not np.isfinite(state).all():
+        if not all(map(math.isfinite, state)):
             raise FloatingPointError("object/contact state became non-finite")
-        self.state = state
+        self.state = np.array(state)
         if extrapolate:
             self.tips_x = x0 + v0 * dt
 
