@@ -135,8 +135,9 @@ class CircleTask:
         self._offset_f = {name: tuple(float(v) for v in self.face(name)[1]
                                       * (0.5 * self.grasp_length_m - self.penetration_desired_m))
                           for name in self.robot_names}
-        # IK solutions found by the last check_reachable, reused by robot_reference at the same times.
-        self._ik_memo: dict[tuple[str, float], list[float]] = {}
+        # (tool-tip path, IK solution, Jacobian) at the times of the last check_reachable, which computes them
+        # anyway, reused by robot_reference at the same times.
+        self._reference_memo: dict[tuple[str, float], tuple] = {}
 
     # --- geometry -------------------------------------------------------------------------------
     def face_sign(self, name: str) -> float:
@@ -190,29 +191,36 @@ class CircleTask:
         x, v, a = self._tool_tip_path_floats(name, t_s)
         return np.array(x), np.array(v), np.array(a)
 
-    def _inverse_kinematics(self, name: str, t_s: float, x_d: list) -> np.ndarray:
-        q = self._ik_memo.get((name, t_s))
-        if q is not None:
-            return np.array(q)
+    def _inverse_kinematics(self, name: str, t_s: float, x_d) -> np.ndarray:
         try:
             return self.models[name].ik(np.array(x_d))
         except InverseKinematicsError as exc:
             raise InverseKinematicsError(f"robot {name}: reference at t = {t_s:.4f} s is unreachable: {exc}") from exc
 
-    def robot_reference_floats(self, name: str, t_s: float) -> tuple[list, list, list, np.ndarray, list, list]:
-        """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), Python floats
-        except q_d (the controllers' per-sample path)."""
-        x_d, xd_dot, xd_ddot = self._tool_tip_path_floats(name, t_s)
-        model = self.models[name]
-        q_d = self._inverse_kinematics(name, t_s, x_d)
-        solve = _Solve3(model.jacobian(q_d))
+    def _reference_from(self, name: str, path: tuple, q_d: np.ndarray, jacobian: tuple) -> tuple:
+        """(x_d, xd_dot, xd_ddot, q_d, qd_dot, qd_ddot) from the tool-tip path (x_d, xd_dot, xd_ddot), q_d = IK(x_d)
+        and J(q_d) (9 floats, row-major): qd_dot = J^-1 xd_dot, qd_ddot = J^-1 (xd_ddot - Jdot(q_d, qd_dot) qd_dot)."""
+        x_d, xd_dot, xd_ddot = path
+        solve = _Solve3(jacobian)
         qd_dot = solve(xd_dot)
-        (k0, k1, k2) = model.jacobian_dot(q_d, np.array(qd_dot)).tolist()
+        k00, k01, k02, k10, k11, k12, k20, k21, k22 = self.models[name].jacobian_dot_rows(q_d, np.array(qd_dot))
         v0, v1, v2 = qd_dot
-        rhs = [xd_ddot[0] - (k0[0] * v0 + k0[1] * v1 + k0[2] * v2),
-               xd_ddot[1] - (k1[0] * v0 + k1[1] * v1 + k1[2] * v2),
-               xd_ddot[2] - (k2[0] * v0 + k2[1] * v1 + k2[2] * v2)]
+        rhs = [xd_ddot[0] - (k00 * v0 + k01 * v1 + k02 * v2),
+               xd_ddot[1] - (k10 * v0 + k11 * v1 + k12 * v2),
+               xd_ddot[2] - (k20 * v0 + k21 * v1 + k22 * v2)]
         return x_d, xd_dot, xd_ddot, q_d, qd_dot, solve(rhs)
+
+    def robot_reference_floats(self, name: str, t_s: float) -> tuple:
+        """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), sequences of Python
+        floats except q_d (the controllers' per-sample path). At the times of the last :meth:`check_reachable`
+        the tool-tip path, the IK solution and the Jacobian come from its memo."""
+        memo = self._reference_memo.get((name, t_s))
+        if memo is not None:
+            path, q_d, jacobian = memo
+            return self._reference_from(name, path, q_d.copy(), jacobian)
+        path = self._tool_tip_path_floats(name, t_s)
+        q_d = self._inverse_kinematics(name, t_s, path[0])
+        return self._reference_from(name, path, q_d, self.models[name].jacobian_rows(q_d))
 
     def robot_reference(self, name: str, t_s: float) -> RobotReference:
         """Tool-tip path and joint references of robot ``name`` at ``t_s``.
@@ -237,24 +245,25 @@ class CircleTask:
             InverseKinematicsError: naming the first robot and time that fail.
         """
         times = [float(t) for t in np.asarray(times_s, float).ravel()]
-        self._ik_memo = {}
-        memo: dict[tuple[str, float], list[float]] = {}
+        self._reference_memo = {}
+        memo: dict[tuple[str, float], tuple] = {}
         for name in self.robot_names:
             model = self.models[name]
-            jacobians, solutions, ik_error = [], [], None
+            paths, jacobians, solutions, ik_error = [], [], [], None
             for t in times:
-                x_d, _, _ = self._tool_tip_path_floats(name, t)
+                path = self._tool_tip_path_floats(name, t)
                 try:
-                    q_d = model.ik(np.array(x_d))
+                    q_d = model.ik(np.array(path[0]))
                 except InverseKinematicsError as exc:
                     ik_error = InverseKinematicsError(f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}")
                     ik_error.__cause__ = exc
                     break
+                paths.append(path)
                 solutions.append(q_d)
-                jacobians.append(model.jacobian(q_d))
+                jacobians.append(model.jacobian_rows(q_d))
             # The first failing time wins, whether it fails on the condition number or on reach.
             if jacobians:
-                conds = np.linalg.cond(np.array(jacobians))
+                conds = np.linalg.cond(np.array(jacobians).reshape(-1, 3, 3))
                 bad = np.flatnonzero(~(conds <= max_condition_number))
                 if bad.size:
                     k = int(bad[0])
@@ -264,20 +273,22 @@ class CircleTask:
                         f"{np.round(solutions[k], 4).tolist()} rad")
             if ik_error is not None:
                 raise ik_error
-            memo.update({(name, t): q.tolist() for t, q in zip(times, solutions)})
-        self._ik_memo = memo
+            # the paths as tuples: a caller cannot change the memo through what robot_reference_floats returns
+            memo.update({(name, t): (tuple(map(tuple, path)), q_d, J)
+                         for t, path, q_d, J in zip(times, paths, solutions, jacobians)})
+        self._reference_memo = memo
 
 
 class _Solve3:
-    """b -> J^-1 b for a 3x3 array ``J`` and 3 floats ``b``, by the cofactor inverse (J is well conditioned
-    on the task: check_reachable bounds its condition number). A singular J falls back to LAPACK, which
-    raises as np.linalg.solve does."""
+    """b -> J^-1 b for a 3x3 matrix ``J`` given as 9 floats, row-major, and 3 floats ``b``, by the cofactor
+    inverse (J is well conditioned on the task: check_reachable bounds its condition number). A singular J
+    falls back to LAPACK, which raises as np.linalg.solve does."""
 
     __slots__ = ("J", "inverse")
 
-    def __init__(self, J: np.ndarray):
+    def __init__(self, J: tuple):
         self.J = J
-        (a, b, c), (d, e, f), (g, h, i) = J.tolist()
+        a, b, c, d, e, f, g, h, i = J
         A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
         det = a * A + b * B + c * C
         if not (det != 0.0 and math.isfinite(det)):
@@ -290,6 +301,6 @@ class _Solve3:
 
     def __call__(self, rhs: list) -> list:
         if self.inverse is None:
-            return np.linalg.solve(self.J, np.array(rhs)).tolist()
+            return np.linalg.solve(np.array(self.J).reshape(3, 3), np.array(rhs)).tolist()
         x, y, z = rhs
         return [r0 * x + r1 * y + r2 * z for r0, r1, r2 in self.inverse]

@@ -37,7 +37,7 @@ from foundation.signals import names, row as signal_row
 from observer.velocity import VelocityObserver
 from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
 from plant.contact import ContactModel, STATE_SIZE as OBJECT_STATE
-from plant.integrate import rk4_step, substep_count
+from plant.integrate import rk4_step_floats, substep_count
 from plant.sensors import Encoder, ForceSensor
 
 from ...results import CsvRecorder, recorded_run, write_json_atomic
@@ -97,8 +97,8 @@ class CircleReference:
         self.encoders = [Encoder.of(r.plant.encoder, r.plant.motor.gear_ratio) for r in params.robots]
         self.force_sensors = [ForceSensor.of(params.contact.sensor1), ForceSensor.of(params.contact.sensor2)]
         self.contact = ContactModel(params.contact.object)
-        # The controllers share the task, so the IK solutions of run_reference's reachability check are
-        # reused by their per-sample references.
+        # The controllers share the task, so the references that run_reference's reachability check computes
+        # (it solves their IK and Jacobians anyway) are reused at every sample.
         self.controllers = [HybridController(r.controller, self.task, r.name) for r in params.robots]
         obj_state, _ = self.contact.initial_state()
         arm_states = [arm.gravity_balanced_state(np.array(r.plant.q_start_rad, float))
@@ -119,30 +119,25 @@ class CircleReference:
         self._arm_slices = [slice(k * ARM_STATE, (k + 1) * ARM_STATE) for k in range(len(self.robots))]
         self._obj_slice = slice(len(self.robots) * ARM_STATE, len(self.robots) * ARM_STATE + OBJECT_STATE)
 
-    def _rhs(self, held: list[np.ndarray]) -> Callable[[float, np.ndarray], np.ndarray]:
-        """The coupled ODE for commands ``held`` over one sample: both arms, then the object.
+    def _rhs(self, held: list) -> Callable[[float, list], list]:
+        """The coupled ODE on lists of floats for commands ``held`` over one sample: both arms, then the object.
 
         The innermost loop of the reference: Python floats between the Pinocchio calls (one Jacobian and one
         ABA per arm and stage), because numpy's per-call overhead on 3-vectors is the cost.
         """
         (arm1, arm2), contact = self.arms, self.contact
         s1, s2, so = self._arm_slices[0], self._arm_slices[1], self._obj_slice
-        q1s, v1s = slice(s1.start, s1.start + 3), slice(s1.start + 3, s1.start + 6)
-        q2s, v2s = slice(s2.start, s2.start + 3), slice(s2.start + 3, s2.start + 6)
         held1, held2 = (np.asarray(h, float).tolist() for h in held)
         tip1, tip2, deriv1, deriv2 = arm1.tip_floats, arm2.tip_floats, arm1.derivative_floats, arm2.derivative_floats
-        evaluate, torque = contact.evaluate_floats, ArmDynamics.joint_torque_floats
+        derivative = contact.derivative_floats
 
-        def f(_t: float, x: np.ndarray) -> np.ndarray:
-            xl = x.tolist()
-            a1, a2 = xl[s1], xl[s2]
-            q1, q2 = x[q1s], x[q2s]
-            p1, w1, J1 = tip1(q1, a1[3:6])
-            p2, w2, J2 = tip2(q2, a2[3:6])
-            d_obj, F_c, _, _, _ = evaluate(xl[so], p1 + p2, w1 + w2)
-            # J^T F_c, the joint torque of the contact force on each tool tip
-            tau1, tau2 = torque(J1, F_c[0:3]), torque(J2, F_c[3:6])
-            return np.array(deriv1(q1, x[v1s], a1, held1, tau1) + deriv2(q2, x[v2s], a2, held2, tau2) + d_obj)
+        def f(_t: float, x: list) -> list:
+            x1, x2 = x[s1], x[s2]
+            tip1_state, J1 = tip1(x1)
+            tip2_state, J2 = tip2(x2)
+            d_obj, c1, c2 = derivative(x[so], tip1_state, tip2_state)
+            # c_i[0]: the contact force F_c,i on tool tip i
+            return deriv1(x1, held1, J1, c1[0]) + deriv2(x2, held2, J2, c2[0]) + d_obj
 
         return f
 
@@ -150,11 +145,10 @@ class CircleReference:
         """Evaluate sensors, observers and controllers at sample time ``t``; return the log row."""
         x = self.state
         xl = x.tolist()
-        tips = [arm.tip_floats(x[sl.start:sl.start + 3], xl[sl.start + 3:sl.start + 6])
-                for arm, sl in zip(self.arms, self._arm_slices)]
+        tips = [arm.tip_floats(xl[sl])[0] for arm, sl in zip(self.arms, self._arm_slices)]
         obj = xl[self._obj_slice]
-        _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0] + tips[1][0],
-                                                                 tips[0][1] + tips[1][1])
+        _, F_c, lam, delta, stick = self.contact.evaluate_floats(obj, tips[0][0:3] + tips[1][0:3],
+                                                                 tips[0][3:6] + tips[1][3:6])
         slip = [self.contact.slip_flag(lam[i], stick[i]) for i in range(2)]
         row: list[float] = []
         commands: list[np.ndarray] = []
@@ -170,8 +164,8 @@ class CircleReference:
             commands.append((out.u_V, later.u_V if later is not None else out.u_V))
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
-            tip_x, tip_v, _ = tips[k]
-            row += signal_row(sig.PLANT_OUTPUTS, {"q": q_meas, "qdot_true": xsl[3:6], "ee": tip_x, "ee_v": tip_v,
+            row += signal_row(sig.PLANT_OUTPUTS, {"q": q_meas, "qdot_true": xsl[3:6], "ee": tips[k][0:3],
+                                                  "ee_v": tips[k][3:6],
                                                   "current": xsl[6:9],
                                                   "tau": self.arms[k].motors.joint_torque(xs[6:9])})
             row += signal_row(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
@@ -205,13 +199,11 @@ class CircleReference:
         self._held_observer_outputs[k] = observer.outputs(q_meas)  # what it shows until the next sample
         return o_read, first, later
 
-    def _sense_before_sample(self, x: np.ndarray) -> None:
-        """Base-step delay: the controllers' inputs one base step before the coming sample (state ``x``)."""
-        xl = x.tolist()
-        tips = [arm.tip_floats(x[sl.start:sl.start + 3], xl[sl.start + 3:sl.start + 6])
-                for arm, sl in zip(self.arms, self._arm_slices)]
-        _, _, lam, _, _ = self.contact.evaluate_floats(xl[self._obj_slice], tips[0][0] + tips[1][0],
-                                                       tips[0][1] + tips[1][1])
+    def _sense_before_sample(self, x: list) -> None:
+        """Base-step delay: the controllers' inputs one base step before the coming sample (state ``x``, floats)."""
+        tips = [arm.tip_floats(x[sl])[0] for arm, sl in zip(self.arms, self._arm_slices)]
+        _, _, lam, _, _ = self.contact.evaluate_floats(x[self._obj_slice], tips[0][0:3] + tips[1][0:3],
+                                                       tips[0][3:6] + tips[1][3:6])
         for k, sl in enumerate(self._arm_slices):
             self._stale_inputs[k] = (self.encoders[k].read(x[sl][0:3]), self.force_sensors[k].read(lam[k]),
                                      self._held_observer_outputs[k])
@@ -225,21 +217,23 @@ class CircleReference:
         held[k] = current
         return used
 
-    def _integrate_sample(self, t: float, commands: list[tuple[np.ndarray, np.ndarray]], n_sub: int) -> np.ndarray:
-        """The state at ``t + h`` from ``self.state`` at ``t``: the first command of each robot over the first base
-        step, the second one after it (the same command unless the feedthrough is delayed by one base step)."""
-        h, x = self.h, self.state
+    def _integrate_sample(self, t: float, commands: list[tuple[np.ndarray, np.ndarray]], n_sub: int) -> list:
+        """The state at ``t + h`` (floats) from ``self.state`` at ``t``: the first command of each robot over the
+        first base step, the second one after it (the same command unless the feedthrough is delayed by one base
+        step)."""
+        h, x = self.h, self.state.tolist()
         pieces = [(0.0, h, 1)]
         if self.read_delay_s is not None and self.read_delay_s < h:
             b = self.read_delay_s  # [t, t+b] first command; [t+b, t+h-b] and [t+h-b, t+h] the second one
             pieces = [(start, end, which) for start, end, which in ((0.0, b, 0), (b, h - b, 1), (h - b, h, 1))
                       if end > start]
         for start, end, which in pieces:
-            f = self._rhs([arm.motors.held_input(commands[k][which]) for k, arm in enumerate(self.arms)])
+            f = self._rhs([arm.motors.held_input_floats(commands[k][which].tolist())
+                           for k, arm in enumerate(self.arms)])
             n = n_sub if len(pieces) == 1 else substep_count(end - start, self.internal_step_s, "reference")
             dt = (end - start) / n
             for m in range(n):
-                x = rk4_step(f, t + start + m * dt, x, dt)
+                x = rk4_step_floats(f, t + start + m * dt, x, dt)
             if len(pieces) > 1 and end == h - self.read_delay_s:
                 self._sense_before_sample(x)
         return x
@@ -261,7 +255,7 @@ class CircleReference:
         for n in range(n_steps + 1):
             t = n * h  # t0 + n h on the integer grid, never accumulated
             row, commands, _ = self._sample(t)
-            if not np.isfinite(row).all():
+            if not all(map(math.isfinite, row)):
                 bad = [c for c, v in zip(_columns(self.robots), row) if not math.isfinite(v)]
                 raise SimulationError(f"non-finite signal at t = {t:.6f} s: {', '.join(bad[:5])}")
             rows.append([t, *row])
@@ -275,9 +269,9 @@ class CircleReference:
                 self.observers[k].update(q_meas, qrdd)
                 self.controllers[k].update(h, lam_meas)
             x = self._integrate_sample(t, commands, n_sub)
-            if not np.isfinite(x).all():
+            if not all(map(math.isfinite, x)):
                 raise SimulationError(f"state became non-finite between t = {t:.6f} s and {t + h:.6f} s")
-            self.state = x
+            self.state = np.array(x)
             for sensor in self.force_sensors:  # a new noise draw per sample, as the contact FMU does
                 sensor.draw()
         return np.array(rows, float)
