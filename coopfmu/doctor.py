@@ -1,10 +1,10 @@
 """``coopfmu doctor [FMU...]``: what a host without Python (a C/C++ tool, OMSimulator, Simulink, ...) needs
 to run our FMUs on this machine, and what is wrong.
 
-It checks the machine (can ``coopfmu build`` compile the native loader here?), then each FMU: is its linux64
-binary our loader, does it carry a DefaultExperiment, and does the Python it records (or the one the
+It checks the machine (can ``coopfmu build`` compile our FMI 2.0 binary here?), then each FMU: is its linux64
+binary ours (``fmus/native/``), does it carry a DefaultExperiment, and does the Python it records (or the one the
 ``COOPFMU_*`` overrides name) exist and import every module the FMU needs, tried in a fresh process with an
-empty environment, the way the loader starts it.
+empty environment, the way the binary starts it.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from fmus import native_build as nb
 
 OK, PROBLEM, NOTE = "ok     ", "PROBLEM", "note   "
 
-# Runs in the recorded Python: the loader's sys.path, then every required module imported.
+# Runs in the recorded Python: the binary's sys.path, then every required module imported.
 _PROBE = """
 import importlib, json, sys
 sys.path[:] = json.loads(sys.argv[1]) + [p for p in sys.path if p not in json.loads(sys.argv[1])]
@@ -34,14 +34,14 @@ print(json.dumps({"version": "%d.%d" % sys.version_info[:2], "missing": missing}
 
 
 def _moved(path: str, old_home: str, new_home: str) -> str:
-    """A recorded path under the recorded prefix moves with COOPFMU_PYTHON_HOME (as in the loader)."""
+    """A recorded path under the recorded prefix moves with COOPFMU_PYTHON_HOME (as in the binary)."""
     if path == old_home or path.startswith(old_home.rstrip("/") + "/"):
         return new_home + path[len(old_home):]
     return path
 
 
 def effective_config(cfg: dict[str, list[str]], environ: dict[str, str]) -> dict[str, object]:
-    """The Python the loader will start: the recorded one with the ``COOPFMU_*`` overrides applied."""
+    """The Python the binary will start: the recorded one with the ``COOPFMU_*`` overrides applied."""
     home, lib = cfg["home"][0], cfg["libpython"][0]
     executable = cfg.get("executable", [""])[0]
     paths = cfg.get("path", [])
@@ -60,10 +60,10 @@ def effective_config(cfg: dict[str, list[str]], environ: dict[str, str]) -> dict
 def machine_report() -> list[tuple[str, str]]:
     tc = nb.toolchain()
     if tc.ok:
-        lines = [(OK, f"coopfmu build compiles the native loader here ({tc.compiler}, {tc.python_include}/Python.h, "
+        lines = [(OK, f"coopfmu build compiles coopfmu's FMI 2.0 binary here ({tc.compiler}, {tc.python_include}/Python.h, "
                       f"{tc.libpython})")]
     else:
-        lines = [(PROBLEM, f"coopfmu build cannot compile the native loader here, so the FMUs it builds keep "
+        lines = [(PROBLEM, f"coopfmu build cannot compile coopfmu's FMI 2.0 binary here, so the FMUs it builds keep "
                            f"pythonfmu's binary and run only inside a Python process: {p}") for p in tc.problems]
     lines += [(NOTE, f"{name}={os.environ[name]} overrides what the FMUs record") for name in nb.OVERRIDES
               if name in os.environ]
@@ -124,7 +124,7 @@ def fmu_report(fmu: Path) -> list[tuple[str, str]]:
                                f"process that already runs Python; rebuild with coopfmu build on a machine with a "
                                f"C compiler"))
         return lines
-    lines.append((OK, f"{name}: linux64 binary is the coopfmu native loader"))
+    lines.append((OK, f"{name}: linux64 binary is coopfmu's FMI 2.0 binary (fmus/native)"))
     return lines + _python_report(name, effective_config(nb.parse_config(cfg_text), dict(os.environ)))
 
 

@@ -8,14 +8,15 @@ from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call 
 * keeps inputs as plain floats and computes outputs lazily from the block's state and the current
   inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
 * saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
-  ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization;
+  ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization, encoded data-only (:mod:`.state_codec`: numbers,
+  strings, arrays; never pickle);
 * turns every exception into a log message naming the FMI call and the time before re-raising it, so
-  the importer's log shows it (pythonfmu maps any Python exception to fmi2Fatal).
+  the importer's log shows it (our binary, ``fmus/native/``, then answers fmi2Error for that instance only;
+  pythonfmu's own binary maps any Python exception to fmi2Fatal).
 """
 from __future__ import annotations
 
 import copy
-import pickle
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 
 from foundation import params as P
 
+from . import state_codec
 from .ports import ScalarSpec, parameter_scalars, toml_comments
 
 
@@ -403,9 +405,18 @@ class MetadataProbe:
         pass
 
 
-def state_to_bytes(state: Any) -> bytes:
-    return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+def state_to_bytes(state: Any, owner: str) -> bytes:
+    """A serialized FMU state for pythonfmu's own binaries: ``state`` encoded data-only, with the FMU and build it
+    belongs to (``owner``, e.g. ``"CoopfmuPlant 3f2a..."``)."""
+    return state_codec.encode({"owner": owner, "state": state})
 
 
-def state_from_bytes(data: bytes) -> Any:
-    return pickle.loads(data)
+def state_from_bytes(data: bytes, owner: str) -> Any:
+    """The state of :func:`state_to_bytes`; raises :class:`~fmus.state_codec.StateFormatError` for bytes of another
+    FMU or build and for anything that is not such a state (no code from ``data`` ever runs)."""
+    record = state_codec.decode(data)
+    if not isinstance(record, dict) or set(record) != {"owner", "state"}:
+        raise state_codec.StateFormatError("not a serialized coopfmu FMU state")
+    if record["owner"] != owner:
+        raise state_codec.StateFormatError(f"a state of {record['owner']!r}, not of this FMU ({owner!r})")
+    return record["state"]

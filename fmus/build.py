@@ -29,7 +29,7 @@ from . import native_build
 
 
 class NativeLoaderUnavailable(UserWarning):
-    """The FMUs are built with pythonfmu's binary: this machine cannot compile the native loader."""
+    """The FMUs are built with pythonfmu's binary: this machine cannot compile our FMI binary (fmus/native/)."""
 
 
 #: The packages every FMU ships whole: the foundations and everything the adapters import (all below the app).
@@ -90,6 +90,8 @@ _use_shipped_packages(_os.path.dirname(_os.path.abspath(__file__)))
 from {vendor}.{adapter_module} import {adapter_class} as _Adapter  # noqa: E402
 from {vendor}.fmus.adapter import state_from_bytes as _state_from_bytes, state_to_bytes as _state_to_bytes  # noqa: E402
 
+_STATE_OWNER = "{model_name} {version}"  # a serialized state names the FMU and build it belongs to
+
 
 class {model_name}(Fmi2Slave):
     description = {description!r}
@@ -149,13 +151,15 @@ class {model_name}(Fmi2Slave):
     def _set_fmu_state(self, state):
         self._adapter.set_state(state)
 
+    # pythonfmu's own binaries (win64, and linux64 on a machine without a C compiler) serialize through these:
+    # data only, never pickle (fmus/state_codec.py)
     @staticmethod
     def _fmu_state_to_bytes(state):
-        return _state_to_bytes(state)
+        return _state_to_bytes(state, _STATE_OWNER)
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        return _state_from_bytes(data)
+        return _state_from_bytes(data, _STATE_OWNER)
 '''
 
 _IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(REPO_PACKAGES) + r")(\b[\w.]*)(.*)$")
@@ -192,7 +196,7 @@ def source_hash() -> str:
     """Hash of every file an FMU ships, of the build script and of the pythonfmu version."""
     import pythonfmu
     digest = hashlib.sha256(pythonfmu.__version__.encode())
-    native_build.update_digest(digest)  # the native loader and the Python it records (fmus/native_build.py)
+    native_build.update_digest(digest)  # our FMI binary and the Python it records (fmus/native_build.py)
     for path in _source_files():
         digest.update(str(path.relative_to(_ROOT)).encode())
         digest.update(path.read_bytes())
@@ -286,9 +290,10 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
         adapter = adapter_cls(MetadataProbe())
         patch_model_description(built, dependencies=adapter.dependencies(), units=adapter.units,
                                 base_units={u: base_unit(u) for u in set(adapter.units.values())},
-                                descriptions={k: v for k, v in adapter.descriptions.items() if v})
-        if native is not None:  # our loader as the linux64 binary (fmus/native_build.py)
-            native.install(built, block.model_name)
+                                descriptions={k: v for k, v in adapter.descriptions.items() if v},
+                                log_categories=native_build.LOG_CATEGORIES if native is not None else None)
+        if native is not None:  # our FMI binary as the linux64 binary (fmus/native_build.py)
+            native.install(built, block.model_name, bridge_module=f"{vendor}.fmus.bridge")
         tmp_target = target.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(target)

@@ -51,7 +51,7 @@ FEEDTHROUGH_OUTPUTS = tuple([vr(i, a) for i in ROBOTS for a in AXES] + ["eh_eps1
 
 class _Outputs(dict):
     """Outputs of which the feedthrough part could not be computed from the current inputs: reading one of
-    those re-raises the error (with its message: the FMU logs it and returns fmi2Fatal); they show as NaN
+    those re-raises the error (our binary answers that read with fmi2Error and the message); they show as NaN
     when the dict is iterated."""
 
     def __init__(self, values: dict[str, float], failed: tuple[str, ...], error: Exception):

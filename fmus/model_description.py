@@ -148,6 +148,7 @@ def patch_model_description(
     output_path: str | os.PathLike | None = None,
     base_units: Mapping[str, Mapping[str, float]] | None = None,
     drop_exact_initial_unknowns: bool = False,
+    log_categories: Mapping[str, str] | None = None,
 ) -> Path:
     """Add feedthrough dependencies, units and descriptions to an FMU's XML.
 
@@ -170,6 +171,8 @@ def patch_model_description(
             factor, offset).
         drop_exact_initial_unknowns: remove from ``InitialUnknowns`` the outputs with ``initial="exact"``,
             which FMI 2.0 does not allow there (fmucontainer lists every output), and the section if empty.
+        log_categories: ``{name: description}`` replacing ``LogCategories``: every category the FMU's binary
+            logs with (FMI 2.0 section 2.2.4; hosts such as OMSimulator reject a message with another).
 
     Returns:
         The path of the written FMU.
@@ -200,6 +203,8 @@ def patch_model_description(
             _set_unknowns(structure, "InitialUnknowns", initial_dependencies, svs, index, fmu, create_missing=True)
     if drop_exact_initial_unknowns:
         _drop_exact_initial_unknowns(root, svs)
+    if log_categories is not None:
+        _set_log_categories(root, log_categories)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     _replace_model_description(fmu_path, target, xml)
     return target
@@ -230,6 +235,16 @@ def _set_units(root: etree._Element, svs: list, index: Mapping[str, int], units:
                                  {k: (str(int(v)) if float(v).is_integer() else repr(float(v)))
                                   for k, v in exponents.items() if v})
             known.add(unit)
+
+
+def _set_log_categories(root: etree._Element, categories: Mapping[str, str]) -> None:
+    old = root.find("LogCategories")
+    if old is not None:
+        root.remove(old)
+    node = etree.Element("LogCategories")
+    for name, description in categories.items():
+        etree.SubElement(node, "Category", name=name, description=description)
+    _insert_in_order(root, node, _MD_CHILD_ORDER)
 
 
 def _replace_model_description(fmu_path: Path, target: Path, xml: bytes) -> None:

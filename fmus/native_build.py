@@ -1,12 +1,15 @@
-"""The native loader that makes our FMUs usable in hosts without Python (``fmus/native/coopfmu_loader.c``).
+"""coopfmu's FMI 2.0 co-simulation binary (``fmus/native/``), compiled by ``coopfmu build`` into every FMU.
 
-pythonfmu's linux64 binary does not link libpython (a C/C++ host cannot load it) and finalizes the
-interpreter at exit (which crashes with pinocchio, scipy and numpy loaded). ``coopfmu build`` therefore
-compiles our small loader with the machine's C compiler and puts it in each FMU as
-``binaries/linux64/<model>.so``; pythonfmu's binary moves beside it as ``<model>_pythonfmu.so``, and
-``resources/coopfmu_python.cfg`` records the Python the FMU was built with (libpython, prefix, ``sys.path``,
-the third-party modules the shipped code imports). At the first ``fmi2Instantiate`` the loader starts that
-Python (or uses the one already running in the host) and forwards every FMI call; see the C file.
+pythonfmu's own linux64 binary does not link libpython (a C/C++ host cannot load it), enforces no FMI state
+machine, trusts the host's pointers, makes every Python exception fatal for the whole process, unpickles FMU
+states handed in by the host and, left loaded at process exit, decrements a field of memory it already freed
+(its ``finalizePythonInterpreter`` destructor runs after its static ``shared_ptr`` was destroyed: the intermittent
+``corrupted double-linked list`` abort). ``coopfmu build`` therefore compiles the FMI 2.0 API of
+``fmus/native/`` with the machine's C compiler and puts it in each FMU as ``binaries/linux64/<model>.so``; it
+drives the FMU's pythonfmu slave through ``fmus/bridge.py``. ``resources/coopfmu_python.cfg`` records the FMU's
+identity (GUID, model, script, bridge module) and the Python the FMU was built with (libpython, prefix,
+``sys.path``, the third-party modules the shipped code imports); at the first ``fmi2Instantiate`` the binary starts
+that Python, or uses the one already running in the host (see ``fmus/native/coopfmu_python.c``).
 
 Without a C compiler, Python headers or a shared libpython the FMUs keep pythonfmu's binary (they then work
 only inside a Python process, as before) and the build says so; ``coopfmu doctor`` explains. The win64
@@ -31,17 +34,31 @@ from typing import Iterable
 
 from .c_build import CBuildError, CompilerMissing, find_c_compiler, fmi2_include_dir
 
-LOADER_SOURCE = Path(__file__).resolve().parent / "native" / "coopfmu_loader.c"
+NATIVE_DIR = Path(__file__).resolve().parent / "native"
+#: the C sources of the binary (headers beside them)
+NATIVE_SOURCES = tuple(sorted(NATIVE_DIR.glob("*.c")))
 CONFIG_NAME = "coopfmu_python.cfg"
-INNER_SUFFIX = "_pythonfmu.so"
-#: environment variables the loader reads (documented in docs/importing.md)
+#: a string compiled into the binary (coopfmu_fmi2.c): how an FMU's linux64 binary is recognised as ours
+BINARY_ID = b"coopfmu-fmi2-binary/1"
+#: the log categories the binary uses (fmus/native/coopfmu_fmi2.c), declared in every FMU's modelDescription.xml
+LOG_CATEGORIES = {
+    "logStatusWarning": "messages with status fmi2Warning (on unless fmi2SetDebugLogging turns it off)",
+    "logStatusDiscard": "messages with status fmi2Discard (on unless fmi2SetDebugLogging turns it off)",
+    "logStatusError": "messages with status fmi2Error: a refused call, a bad argument, an exception of the model "
+                      "(on unless fmi2SetDebugLogging turns it off)",
+    "logStatusFatal": "messages with status fmi2Fatal: the Python interpreter is unusable (on unless "
+                      "fmi2SetDebugLogging turns it off)",
+    "logAll": "informational messages of the model (on with loggingOn)",
+    "logCalls": "every FMI call with the instance's state and time (only when named in fmi2SetDebugLogging)",
+}
+#: environment variables the binary reads (documented in docs/importing.md)
 OVERRIDES = ("COOPFMU_LIBPYTHON", "COOPFMU_PYTHON_HOME", "COOPFMU_PYTHONPATH")
 _ROOT = Path(__file__).resolve().parent.parent
 
 
 @dataclass(frozen=True)
 class Toolchain:
-    """What building the loader needs on this machine; ``problems`` is empty when it can be built."""
+    """What building the binary needs on this machine; ``problems`` is empty when it can be built."""
 
     compiler: str | None
     python_include: Path | None
@@ -81,7 +98,7 @@ def toolchain() -> Toolchain:
     """Probe the C compiler, Python.h, the FMI 2.0 headers (shipped with fmpy) and libpython."""
     problems = []
     if sys.platform != "linux" or platform.machine() not in ("x86_64", "AMD64"):
-        problems.append(f"the native loader is built for linux64 only (this is {sys.platform} "
+        problems.append(f"the native binary is built for linux64 only (this is {sys.platform} "
                         f"{platform.machine()})")
     compiler = _find_compiler()
     if compiler is None:
@@ -169,7 +186,7 @@ def recorded_path() -> list[str]:
 
 
 def config_text(libpython: Path, requires: Iterable[str]) -> str:
-    """``resources/coopfmu_python.cfg``: the Python this build ran on, as the loader reads it."""
+    """The Python part of ``resources/coopfmu_python.cfg``: the Python this build ran on, as the binary reads it."""
     lines = ["# written by coopfmu build: the Python this FMU starts in a host without Python",
              "# (override with COOPFMU_LIBPYTHON, COOPFMU_PYTHON_HOME, COOPFMU_PYTHONPATH; see docs/importing.md)",
              f"python_version={sys.version_info.major}.{sys.version_info.minor}",
@@ -191,75 +208,113 @@ def parse_config(text: str) -> dict[str, list[str]]:
 
 
 def update_digest(digest: "hashlib._Hash") -> None:
-    """Make the FMUs' source hash cover the loader and the Python it records, so that installing a
+    """Make the FMUs' source hash cover the binary's sources and the Python it records, so that installing a
     compiler, or building from another environment, rebuilds them."""
     tc = toolchain()
-    digest.update(LOADER_SOURCE.read_bytes())
+    for path in sorted(NATIVE_DIR.glob("*.[ch]")):
+        digest.update(path.name.encode() + path.read_bytes())
     digest.update(repr((tc.ok, str(tc.libpython), sys.base_prefix, sys.executable, recorded_path())).encode())
 
 
-def compile_loader(out_dir: Path, tc: Toolchain) -> Path:
-    """Compile the loader once for this build; raises RuntimeError with the compiler's output."""
-    target = Path(out_dir) / "coopfmu_loader.so"
-    cmd = [str(tc.compiler), "-shared", "-fPIC", "-O2", "-Wall", f"-I{tc.python_include}", f"-I{tc.fmi_include}",
-           "-o", str(target), str(LOADER_SOURCE), "-ldl", "-lpthread"]
+#: warnings are errors: the binary is the FMI boundary of every FMU
+CFLAGS = ("-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall", "-Wextra", "-Werror")
+
+
+def compile_binary(out_dir: Path, tc: Toolchain) -> Path:
+    """Compile the binary once for this build; raises RuntimeError with the compiler's output."""
+    target = Path(out_dir) / "coopfmu_fmi2.so"
+    cmd = [str(tc.compiler), *CFLAGS, f"-I{tc.python_include}", f"-I{tc.fmi_include}", "-o", str(target),
+           *map(str, NATIVE_SOURCES), "-ldl", "-lpthread", "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, encoding="utf-8", errors="replace")
     if proc.returncode != 0 or not target.is_file():
-        raise RuntimeError(f"compiling {LOADER_SOURCE} failed ({' '.join(cmd)}):\n{proc.stderr}")
+        raise RuntimeError(f"compiling {NATIVE_DIR} failed ({' '.join(cmd)}):\n{proc.stderr}")
     return target
 
 
-def install_loader(fmu: Path, model_identifier: str, loader: Path, config: str) -> None:
-    """Put the loader in ``fmu`` as its linux64 binary, pythonfmu's binary beside it, the config in resources."""
-    binary = f"binaries/linux64/{model_identifier}.so"
-    inner = f"binaries/linux64/{model_identifier}{INNER_SUFFIX}"
+def identity_text(fmu: Path, model_identifier: str, bridge_module: str) -> str:
+    """The lines of ``coopfmu_python.cfg`` naming this FMU: the GUID of its modelDescription.xml (fmi2Instantiate
+    refuses another), the slave class, the script module pythonfmu wrote, the bridge module (fmus/bridge.py)."""
+    from lxml import etree
+
+    with zipfile.ZipFile(fmu) as zf:
+        guid = etree.fromstring(zf.read("modelDescription.xml")).get("guid")
+        script = zf.read("resources/slavemodule.txt").decode("utf-8").strip()
+    if not guid or not script:
+        raise RuntimeError(f"{fmu}: its modelDescription.xml has no guid or resources/slavemodule.txt is empty")
+    return f"guid={guid}\nmodel={model_identifier}\nscript={script}\nbridge={bridge_module}\n"
+
+
+def _replace_members(fmu: Path, members: dict[str, bytes], drop: tuple[str, ...] = ()) -> None:
+    """Rewrite ``fmu`` with ``members`` added or replaced (mode 0755 for binaries) and ``drop`` left out."""
     tmp = fmu.with_suffix(".native.tmp")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-        names = src.namelist()
-        if binary not in names:
-            raise RuntimeError(f"{fmu}: pythonfmu wrote no {binary}")
         for item in src.infolist():
-            data = src.read(item.filename)
-            if item.filename == binary:
-                moved = zipfile.ZipInfo(inner, item.date_time)
-                moved.external_attr, moved.compress_type = item.external_attr, zipfile.ZIP_DEFLATED
-                dst.writestr(moved, data)
-                ours = zipfile.ZipInfo(binary, item.date_time)
-                ours.external_attr, ours.compress_type = item.external_attr, zipfile.ZIP_DEFLATED
-                dst.writestr(ours, loader.read_bytes())
-            elif item.filename != f"resources/{CONFIG_NAME}":
-                dst.writestr(item, data)
-        info = zipfile.ZipInfo(f"resources/{CONFIG_NAME}", (2024, 1, 1, 0, 0, 0))
-        info.external_attr, info.compress_type = 0o644 << 16, zipfile.ZIP_DEFLATED
-        dst.writestr(info, config.encode("utf-8"))
+            if item.filename not in members and item.filename not in drop:
+                dst.writestr(item, src.read(item.filename))
+        for name, data in members.items():
+            info = zipfile.ZipInfo(name, (2024, 1, 1, 0, 0, 0))
+            info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            dst.writestr(info, data)
     tmp.replace(fmu)
 
 
+def install_binary(fmu: Path, model_identifier: str, binary: Path, config: str, bridge_module: str) -> None:
+    """Put our binary in ``fmu`` as its linux64 binary (replacing pythonfmu's) and the config in resources."""
+    name = f"binaries/linux64/{model_identifier}.so"
+    with zipfile.ZipFile(fmu) as zf:
+        if name not in zf.namelist():
+            raise RuntimeError(f"{fmu}: pythonfmu wrote no {name}")
+    cfg = identity_text(fmu, model_identifier, bridge_module) + config
+    _replace_members(fmu, {name: binary.read_bytes(), f"resources/{CONFIG_NAME}": cfg.encode("utf-8")})
+
+
+def pythonfmu_binary() -> Path:
+    """pythonfmu's own linux64 binary, as the installed pythonfmu ships it."""
+    import pythonfmu
+
+    path = Path(pythonfmu.__file__).parent / "resources" / "binaries" / "linux64" / "libpythonfmu-export.so"
+    if not path.is_file():
+        raise FileNotFoundError(f"pythonfmu {pythonfmu.__version__} ships no linux64 binary at {path}")
+    return path
+
+
+def with_pythonfmu_binary(fmu: Path, target: Path, model_identifier: str) -> Path:
+    """A copy of ``fmu`` whose linux64 binary is pythonfmu's own (the FMU as it was before our binary), to compare
+    the two in one run (tests, benchmarks/bench_fmi_overhead.py)."""
+    shutil.copy2(fmu, target)
+    _replace_members(Path(target), {f"binaries/linux64/{model_identifier}.so": pythonfmu_binary().read_bytes()},
+                     drop=(f"resources/{CONFIG_NAME}",))
+    return Path(target)
+
+
 def has_loader(fmu: Path) -> bool:
-    """Whether ``fmu``'s linux64 binary is our loader (pythonfmu's binary shipped beside it)."""
+    """Whether ``fmu``'s linux64 binary is ours (with the config it reads)."""
     with zipfile.ZipFile(fmu) as zf:
         names = zf.namelist()
-    return any(n.startswith("binaries/linux64/") and n.endswith(INNER_SUFFIX) for n in names) \
-        and f"resources/{CONFIG_NAME}" in names
+        if f"resources/{CONFIG_NAME}" not in names:
+            return False
+        binaries = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        return any(BINARY_ID in zf.read(n) for n in binaries)
 
 
 class NativeBuild:
-    """The loader compiled for one ``coopfmu build`` run and the config every FMU of it records."""
+    """The binary compiled for one ``coopfmu build`` run and the Python config every FMU of it records."""
 
-    def __init__(self, loader: Path, config: str):
-        self.loader, self.config = loader, config
+    def __init__(self, binary: Path, config: str):
+        self.binary, self.config = binary, config
 
-    def install(self, fmu: Path, model_identifier: str) -> None:
-        install_loader(fmu, model_identifier, self.loader, self.config)
+    def install(self, fmu: Path, model_identifier: str, bridge_module: str) -> None:
+        install_binary(fmu, model_identifier, self.binary, self.config, bridge_module)
 
 
 def prepare(work_dir: Path, root: Path, entry_modules: Iterable[str], own_packages: Iterable[str]) -> NativeBuild | None:
-    """Compile the loader into ``work_dir``, or None when this machine cannot (see :func:`toolchain`)."""
+    """Compile the binary into ``work_dir``, or None when this machine cannot (see :func:`toolchain`)."""
     tc = toolchain()
     if not tc.ok:
         return None
     assert tc.libpython is not None
-    loader = compile_loader(work_dir, tc)
+    binary = compile_binary(work_dir, tc)
     # pythonfmu's builder ships pythonfmu itself in every FMU's resources: it need not be installed
     requires = [m for m in third_party_modules(root, entry_modules, own_packages) if m != "pythonfmu"]
-    return NativeBuild(loader, config_text(tc.libpython, requires))
+    return NativeBuild(binary, config_text(tc.libpython, requires))

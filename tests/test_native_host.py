@@ -2,9 +2,9 @@
 compiler and run with an empty environment (``env -i``), the way tools written in C/C++ use an FMU.
 
 Each run is a fresh process that must exit with status 0, and its outputs must equal those of fmpy (a Python
-host, where the loader uses the host's interpreter) to 1e-12: both run the same code, only the host
+host, where the binary uses the host's interpreter) to 1e-12: both run the same code, only the host
 differs. Also: several FMUs and several instances in one process, exiting without freeing, a missing
-recorded interpreter, fmi2FreeInstance after fmi2Fatal, the DefaultExperiment against the systems the
+recorded interpreter, fmi2FreeInstance after fmi2Error, the DefaultExperiment against the systems the
 master runs, and ``coopfmu doctor``.
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ HOST_SOURCE = TESTS / "c_host" / "fmi_host.c"
 DRIVER = TESTS / "fmu_driver.py"
 STEPS = 100
 REPEATS = 5
-#: both hosts run the same Python code through the same pythonfmu binary
+#: both hosts run the same Python code through the same binary
 RTOL = ATOL = 1e-12
 MODELS = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver", "CoopfmuHybridController",
           "EH_Plant", "EH_Object", "EH_Ctrl")
@@ -74,7 +74,7 @@ def cases(built_fmus, tmp_path_factory) -> dict[str, Case]:
     root = tmp_path_factory.mktemp("native_extracted")
     out = {name: Case(built_fmus[name], root) for name in MODELS}
     missing = [name for name, case in out.items() if not native_build.has_loader(case.fmu)]
-    assert not missing, f"{missing} were built without the native loader: {native_build.toolchain().problems}"
+    assert not missing, f"{missing} were built without our binary: {native_build.toolchain().problems}"
     return out
 
 
@@ -176,13 +176,13 @@ def test_missing_modules_give_null_naming_them(host, cases):
     assert "cannot import" in proc.stderr and "numpy" in proc.stderr, proc.stderr
 
 
-def test_free_instance_after_fatal_exits_cleanly(host, cases):
+def test_a_value_reference_of_the_wrong_type_is_an_error_and_free_exits_cleanly(host, cases):
     case = cases["CoopfmuPlant"]
     wrong = next(v for v in case.md.modelVariables if v.type != "Real")  # not a Real: fmi2GetReal must fail
-    proc = run_host(host, ["--fatal-vr", str(wrong.valueReference)] + case.host_args())
-    assert_clean(proc, "fmi2FreeInstance after fmi2Fatal")
-    assert "fatal-status 0.0 4" in proc.stdout, proc.stdout + proc.stderr[-2000:]
-    assert f"value reference {wrong.valueReference}" in proc.stderr, proc.stderr[-2000:]
+    proc = run_host(host, ["--bad-vr", str(wrong.valueReference)] + case.host_args())
+    assert_clean(proc, "fmi2FreeInstance after fmi2Error")
+    assert "bad-vr-status 0.0 3" in proc.stdout, proc.stdout + proc.stderr[-2000:]  # fmi2Error, not fatal
+    assert f"value reference {wrong.valueReference} is '{wrong.name}'" in proc.stderr, proc.stderr[-2000:]
 
 
 def test_default_experiment_is_the_step_the_master_runs_each_block_at(cases, tmp_path):
@@ -213,7 +213,7 @@ def test_doctor_passes_the_built_fmus_and_names_what_is_wrong(cases, tmp_path):
     fmus = [cases["CoopfmuPlant"].fmu, cases["EH_Ctrl"].fmu]
     ok = _doctor(fmus)
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    assert "PROBLEM" not in ok.stdout and "native loader" in ok.stdout
+    assert "PROBLEM" not in ok.stdout and "linux64 binary is coopfmu's FMI 2.0 binary" in ok.stdout
 
     missing = "/nonexistent/coopfmu/libpython3.so"
     bad = _doctor(fmus[:1], env={"COOPFMU_LIBPYTHON": missing})
@@ -227,14 +227,7 @@ def test_doctor_passes_the_built_fmus_and_names_what_is_wrong(cases, tmp_path):
 
 
 def _strip_loader(src: Path, dst: Path, model: str) -> None:
-    import zipfile
-    inner = f"binaries/linux64/{model}{native_build.INNER_SUFFIX}"
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            if item.filename in (f"binaries/linux64/{model}.so", f"resources/{native_build.CONFIG_NAME}"):
-                continue
-            data = zin.read(item.filename)
-            zout.writestr(f"binaries/linux64/{model}.so" if item.filename == inner else item.filename, data)
+    native_build.with_pythonfmu_binary(src, dst, model)
     assert not native_build.has_loader(dst)
 
 
@@ -247,8 +240,7 @@ with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     built = build.build_all(Path(sys.argv[1]), force=True,
                             blocks=[b for b in build.BLOCKS if b.model_name == "CoopfmuVelocityObserver"])
-names = zipfile.ZipFile(built["CoopfmuVelocityObserver"][0]).namelist()
-print("loader layout (pythonfmu binary renamed beside it):", any(n.endswith("_pythonfmu.so") for n in names))
+print("our binary:", native_build.has_loader(built["CoopfmuVelocityObserver"][0]))
 for w in caught:
     print(f"{w.category.__name__}: {w.message}")
 """
@@ -259,6 +251,6 @@ def test_a_build_without_the_native_loader_says_so(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _BUILD_WITHOUT_LOADER, str(tmp_path)], cwd=str(REPO),
                           capture_output=True, text=True, encoding="utf-8", timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "loader layout (pythonfmu binary renamed beside it): False" in proc.stdout, proc.stdout
+    assert "our binary: False" in proc.stdout, proc.stdout
     assert "NativeLoaderUnavailable: CoopfmuVelocityObserver keep pythonfmu's linux64 binary" in proc.stdout, \
         proc.stdout

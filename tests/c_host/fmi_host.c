@@ -3,12 +3,12 @@
  * fmi2Instantiate, fmi2SetupExperiment, initialization, fmi2SetReal + fmi2DoStep on a grid t = n*h,
  * fmi2GetReal, fmi2Terminate, fmi2FreeInstance, dlclose, exit. No Python anywhere in it.
  *
- *   fmi_host [--instances N] [--no-free] [--no-unload] [--fatal-vr VR]
+ *   fmi_host [--instances N] [--no-free] [--no-unload] [--bad-vr VR]
  *            DIR MODEL GUID H STEPS IN_VRS IN_VALUES OUT_VRS  [DIR MODEL ...]
  *
  * DIR is an extracted FMU; IN_VRS, IN_VALUES and OUT_VRS are comma lists ('-' for none). Every FMU gets N
  * instances, all stepped in lock-step. Prints "outputs <fmu>.<instance> v..." (%.17g) per instance, or
- * "instantiate-null <fmu>.<instance>"; with --fatal-vr, "fatal-status <fmu>.<instance> S" for a
+ * "instantiate-null <fmu>.<instance>"; with --bad-vr, "bad-vr-status <fmu>.<instance> S" for a
  * fmi2GetReal of VR right after initialization (then the instance is freed). Log messages go to stderr.
  * --no-free exits with every instance alive and every library loaded; --no-unload frees but keeps them.
  * Exit status 0 unless the host itself found an FMI call failing that should not.
@@ -110,8 +110,8 @@ static int check(fmi2Status status, const char *what, const char *label) {
 }
 
 int main(int argc, char **argv) {
-    int instances = 1, do_free = 1, do_unload = 1, fatal = 0, n_fmus = 0, failed = 0;
-    fmi2ValueReference fatal_vr = 0;
+    int instances = 1, do_free = 1, do_unload = 1, bad = 0, n_fmus = 0, failed = 0;
+    fmi2ValueReference bad_vr = 0;
     Fmu fmus[MAX_FMUS];
     memset(fmus, 0, sizeof fmus);
     int i = 1;
@@ -119,7 +119,7 @@ int main(int argc, char **argv) {
         if (!strcmp(argv[i], "--instances") && i + 1 < argc) instances = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--no-free")) do_free = do_unload = 0;
         else if (!strcmp(argv[i], "--no-unload")) do_unload = 0;
-        else if (!strcmp(argv[i], "--fatal-vr") && i + 1 < argc) fatal = 1, fatal_vr = (fmi2ValueReference)atol(argv[++i]);
+        else if (!strcmp(argv[i], "--bad-vr") && i + 1 < argc) bad = 1, bad_vr = (fmi2ValueReference)atol(argv[++i]);
         else { fprintf(stderr, "host: unknown option %s\n", argv[i]); return 2; }
     }
     if (instances < 1 || instances > MAX_INSTANCES || (argc - i) % 8 != 0 || argc == i) {
@@ -149,9 +149,9 @@ int main(int argc, char **argv) {
             failed |= !check(f->setup(f->c[j], fmi2False, 0.0, 0.0, fmi2False, 0.0), "setup", label);
             failed |= !check(f->enter(f->c[j]), "enter", label);
             failed |= !check(f->exit_init(f->c[j]), "exit", label);
-            if (fatal) {
+            if (bad) {
                 double value;
-                printf("fatal-status %s %d\n", label, (int)f->get_real(f->c[j], &fatal_vr, 1, &value));
+                printf("bad-vr-status %s %d\n", label, (int)f->get_real(f->c[j], &bad_vr, 1, &value));
                 f->free_instance(f->c[j]);
                 f->c[j] = NULL;
             }
