@@ -267,7 +267,7 @@ class Bridge:
             else:
                 code = self._write_outputs() if eager else OK
         except BaseException as exc:  # noqa: BLE001 -- nothing may propagate into C
-            code = self._failure("fmi2DoStep", exc, queued)
+            code = self._failure(f"fmi2DoStep at t = {t:.17g} s", exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
 
     def _write_outputs(self) -> int:

@@ -2,7 +2,7 @@
 
 Used by ``coopfmu build --with-c-observer`` (the velocity observer in C, ``fmus/c_observer/``) and by the tests'
 fault-injection FMUs. The FMI 2.0 headers are the ones fmpy ships (``fmpy/c-code``); nothing is downloaded.
-A missing compiler and a failed compilation are different errors: only the first may make a test skip.
+A missing compiler and a failed compilation are different errors (both fail a test that needs the FMU).
 """
 from __future__ import annotations
 

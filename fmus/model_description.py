@@ -172,7 +172,7 @@ def patch_model_description(
         drop_exact_initial_unknowns: remove from ``InitialUnknowns`` the outputs with ``initial="exact"``,
             which FMI 2.0 does not allow there (fmucontainer lists every output), and the section if empty.
         log_categories: ``{name: description}`` replacing ``LogCategories``: every category the FMU's binary
-            logs with (FMI 2.0 section 2.2.4; hosts such as OMSimulator reject a message with another).
+            logs with (FMI 2.0 section 2.2.4: hosts select and filter messages by them).
 
     Returns:
         The path of the written FMU.

@@ -27,10 +27,11 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Mapping, Sequence
 
 from .c_build import CBuildError, CompilerMissing, find_c_compiler, fmi2_include_dir
 
@@ -286,6 +287,47 @@ def with_pythonfmu_binary(fmu: Path, target: Path, model_identifier: str) -> Pat
     _replace_members(Path(target), {f"binaries/linux64/{model_identifier}.so": pythonfmu_binary().read_bytes()},
                      drop=(f"resources/{CONFIG_NAME}",))
     return Path(target)
+
+
+#: what a pythonfmu script needs beside it to run behind our binary (the bridge imports nothing else of ours)
+BRIDGE_FILES = ("bridge.py", "state_codec.py")
+
+
+def build_script_fmu(script: Path, out_dir: Path, dependencies: Mapping[str, Sequence[str]] | None = None) -> Path:
+    """Any pythonfmu slave script as an FMU whose linux64 binary is ours (the tests' FMUs).
+
+    pythonfmu builds it; :data:`BRIDGE_FILES` ship in its resources as a package named after their hash;
+    ``dependencies`` (``{output: [inputs]}``) and our log categories go into its modelDescription.xml. Raises
+    :class:`~fmus.c_build.CompilerMissing` or RuntimeError when this machine cannot compile the binary.
+    """
+    from pythonfmu import FmuBuilder
+
+    from .model_description import patch_model_description
+
+    tc = toolchain()
+    if not tc.ok:
+        raise CompilerMissing(f"cannot build {script} with coopfmu's binary: {'; '.join(tc.problems)}")
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in BRIDGE_FILES)).hexdigest()[:12]
+    package = f"coopfmu_bridge_{digest}"
+    with tempfile.TemporaryDirectory(prefix="coopfmu_script_") as tmp:
+        folder = Path(tmp) / package
+        folder.mkdir()
+        (folder / "__init__.py").write_text('"""coopfmu\'s FMI binary bridge, shipped beside a pythonfmu script."""\n',
+                                            encoding="utf-8")
+        for name in BRIDGE_FILES:
+            shutil.copy2(here / name, folder / name)
+        fmu = Path(FmuBuilder.build_FMU(Path(script), dest=Path(out_dir), project_files=[folder],
+                                        needsExecutionTool=False, canGetAndSetFMUstate=True,
+                                        canSerializeFMUstate=True))
+        patch_model_description(fmu, dependencies=dependencies, log_categories=LOG_CATEGORIES)
+        with zipfile.ZipFile(fmu) as zf:
+            from lxml import etree
+            identifier = etree.fromstring(zf.read("modelDescription.xml")).find("CoSimulation").get("modelIdentifier")
+        assert tc.libpython is not None
+        install_binary(fmu, identifier, compile_binary(Path(tmp), tc), config_text(tc.libpython, []),
+                       f"{package}.bridge")
+    return fmu
 
 
 def has_loader(fmu: Path) -> bool:

@@ -44,8 +44,8 @@ def built_fmus(tmp_path_factory):
 def c_fmus(tmp_path_factory):
     """The C test FMUs (``master_test_support.build_c_fmus``), compiled once per session.
 
-    Only a machine without a C compiler skips (the reason is printed by ``-ra``); a compilation error fails
-    every test that uses them, with the compiler's messages.
+    A machine without a C compiler fails every test that uses them (a test never skips for a missing tool), as a
+    compilation error does, with the compiler's messages.
     """
     import sys
     from pathlib import Path
@@ -58,7 +58,7 @@ def c_fmus(tmp_path_factory):
     try:
         return master_test_support.build_c_fmus(tmp_path_factory.mktemp("c_fmus"))
     except CompilerMissing as exc:
-        pytest.skip(f"C test FMUs not built: {exc}")
+        pytest.fail(f"the C test FMUs need a C compiler: {exc}")
 
 
 @pytest.fixture(scope="session")

@@ -24,12 +24,13 @@ Every call is an object with an ``op``; instance calls name the instance with ``
 ``get_state``         getFMUstate, kept as ``key``;  ``set_state`` / ``free_state`` use it
 ``serialize``         serializeFMUstate(state ``key``) -> kept as bytes ``key`` (and written to ``file``)
 ``deserialize``       deSerializeFMUstate(bytes ``key`` or ``file``) -> state ``as``
+``reset``             fmi2Reset (the instance is as fmi2Instantiate made it)
 ``free``              terminate + freeInstance (``delete``: then remove the extracted FMU folder)
 ``modules``           top-level names in sys.modules of our packages and the FMUs' vendored packages
 ====================  ====================================================================================
 
-The driver stops at the first failing call (after an fmi2Fatal nothing may be called) and prints one JSON
-object on the last line of stdout::
+The driver stops at the first failing call (after an fmi2Fatal nothing may be called), unless the call says
+``"continue": true``, and prints one JSON object on the last line of stdout::
 
     {"results": [{"op": ..., "ok": true, ...}, ..., {"op": ..., "ok": false, "error": "...",
                   "status": 4}],
@@ -90,6 +91,7 @@ class Instance:
         self.fmu.instantiate(loggingOn=logging, callbacks=self.callbacks)
         self.states: dict[str, Any] = {}
         self.freed = False
+        self.failed = False
 
     def set(self, values: dict[str, Any]) -> None:
         by_kind: dict[str, tuple[list[int], list[Any]]] = {}
@@ -186,6 +188,8 @@ def run(calls: list[dict[str, Any]]) -> dict[str, Any]:
             elif op == "deserialize":
                 data = Path(call["file"]).read_bytes() if call.get("file") else blobs[call["key"]]
                 inst.states[call["as"]] = inst.fmu.deSerializeFMUstate(data)
+            elif op == "reset":
+                inst.fmu.reset()
             elif op == "free":
                 inst.fmu.terminate()
                 inst.fmu.freeInstance()
@@ -200,11 +204,15 @@ def run(calls: list[dict[str, Any]]) -> dict[str, Any]:
         except Exception as exc:  # reported, not raised: the test decides whether the failure was expected
             result.update(ok=False, error=f"{type(exc).__name__}: {exc}", status=getattr(exc, "status", None),
                           traceback=traceback.format_exc(limit=3))
-            break
+            if inst is not None:
+                inst.failed = True
+            if not call.get("continue"):
+                break
     else:
         for inst in instances.values():
             if not inst.freed:
-                inst.fmu.terminate()
+                if not inst.failed:  # FMI 2.0: an instance in the error state may only be freed
+                    inst.fmu.terminate()
                 inst.fmu.freeInstance()
     return {"results": results, "logs": logs}
 
@@ -219,12 +227,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    code = main(sys.argv)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # Leave without running the C exit handlers: pythonfmu 0.7.0's library destructor
-    # (finalizePythonInterpreter) reads its static PyState after the C++ static destructors have freed it
-    # (valgrind: "Invalid read ... in finalizePythonInterpreter ... block free'd by __run_exit_handlers"),
-    # which aborts a few percent of exits with "corrupted double-linked list". The instances were already
-    # terminated and freed through FMI; only the process exit is skipped.
-    os._exit(code)
+    sys.exit(main(sys.argv))  # a normal exit: our binary leaves nothing behind that could crash it

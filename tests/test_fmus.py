@@ -45,7 +45,7 @@ DRIVER = TESTS / "fmu_driver.py"
 PLANT, CONTACT, OBSERVER, CONTROLLER = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver",
                                         "CoopfmuHybridController")
 ALL = (PLANT, CONTACT, OBSERVER, CONTROLLER)
-FMI_ERROR, FMI_FATAL = 3, 4
+FMI_ERROR = 3
 AXES = ("x", "y", "z")
 #: the controller runs from inside the circle motion (t_i = 1 s < t0 < t_f = 11 s), so its references move
 CONTROLLER_T0 = 2.0
@@ -786,8 +786,9 @@ def test_a_broken_source_fails_the_build_naming_the_file(tmp_path):
 def _expect_failure(out: dict[str, Any], op: str) -> tuple[dict[str, Any], str]:
     last = out["results"][-1]
     assert not last["ok"] and last["op"] == op, out["results"]
-    # pythonfmu maps every Python exception to fmi2Fatal; fmi2Error would be the better status
-    assert last["status"] in (FMI_ERROR, FMI_FATAL), last
+    # our binary: a Python exception of the model is fmi2Error for its instance (fmi2Fatal only for an unusable
+    # interpreter, tests/test_fmi_binary.py)
+    assert last["status"] == FMI_ERROR, last
     errors = [m["message"] for msgs in out["logs"].values() for m in msgs if m["status"] >= FMI_ERROR]
     assert errors, f"the FMU logged nothing: {out['logs']}"
     return last, "\n".join(errors)

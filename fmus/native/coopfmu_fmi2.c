@@ -167,8 +167,18 @@ fmi2Status coopfmu_fatal(Instance *in, const char *call, const char *why) {
 
 static int current_state(const Instance *in) { return g_fatal ? S_FATAL : in->state; }
 
+/* What the call coopfmu_enter refused returns: fmi2Fatal when it found the interpreter gone, else fmi2Error. */
+static __thread fmi2Status t_refusal = fmi2Error;
+
+fmi2Status coopfmu_refused(void) { return t_refusal; }
+
 Instance *coopfmu_enter(fmi2Component c, const char *call, int allowed) {
     Instance *in = registry_find(c, 0);
+    t_refusal = fmi2Error;
+    if (in && !g_fatal && coopfmu_python_lost()) { /* e.g. the host finalized Python: no instance can run */
+        t_refusal = coopfmu_fatal(in, call, "the Python interpreter of this process has been finalized");
+        return NULL;
+    }
     if (!in) {
         fprintf(stderr, "coopfmu FMU: %s(%p) refused: not an instance of this FMU (never instantiated, or already "
                 "freed)\n", call, c);
@@ -251,7 +261,7 @@ void fmi2FreeInstance(fmi2Component c) {
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[]) {
     Instance *in = coopfmu_enter(c, "fmi2SetDebugLogging", M_SET_DEBUG_LOGGING);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     unsigned mask = 0;
     if (nCategories == 0) {
         mask = (CATEGORY_BIT(N_CATEGORIES) - 1);
@@ -278,7 +288,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     const char *call = "fmi2SetupExperiment";
     Instance *in = coopfmu_enter(c, call, M_SETUP_EXPERIMENT);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (!isfinite(startTime)) return coopfmu_fail(in, call, "startTime must be finite, got %g", startTime);
     if (stopTimeDefined && !(stopTime >= startTime))
         return coopfmu_fail(in, call, "stopTime %.17g must not be before startTime %.17g", stopTime, startTime);
@@ -292,7 +302,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2EnterInitializationMode", M_ENTER_INIT);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     fmi2Status s = coopfmu_bridge_named(in, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL, "(I)",
                                         in->n_changed);
     if (s <= fmi2Warning) in->state = S_INIT;
@@ -301,7 +311,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2ExitInitializationMode", M_EXIT_INIT);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     fmi2Status s = coopfmu_bridge_named(in, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL, "(I)",
                                         in->n_changed);
     coopfmu_outputs_stale(in); /* the model was rebuilt from its parameters */
@@ -311,7 +321,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2Terminate", M_TERMINATE);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     fmi2Status s = coopfmu_bridge_named(in, "fmi2Terminate", "terminate", NULL, "(I)", in->n_changed);
     if (s <= fmi2Warning) in->state = S_TERMINATED;
     return s;
@@ -319,7 +329,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2Reset", M_RESET);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0;
     in->n_changed = 0;
     fmi2Status s = coopfmu_bridge_named(in, "fmi2Reset", "reset", NULL, "()");
@@ -504,7 +514,7 @@ static fmi2Status computed_strings(Instance *in, const char *call, Var **vars, s
 static fmi2Status get_values(fmi2Component c, const char *call, const fmi2ValueReference vr[], size_t nvr,
                              void *value, int type) {
     Instance *in = coopfmu_enter(c, call, M_GET);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (nvr == 0) return fmi2OK;
     Var *small[32], **vars = nvr <= 32 ? small : malloc(nvr * sizeof *vars);
     if (!vars) return coopfmu_fail(in, call, "out of memory for %zu value references", nvr);
@@ -540,7 +550,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 static fmi2Status set_values(fmi2Component c, const char *call, const fmi2ValueReference vr[], size_t nvr,
                              const void *value, int type) {
     Instance *in = coopfmu_enter(c, call, M_SET);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (nvr == 0) return fmi2OK;
     if (!check_set(in, call, vr, nvr, value, type)) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
@@ -580,7 +590,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     (void)noSetFMUStatePriorToCurrentPoint;
     const char *call = "fmi2DoStep";
     Instance *in = coopfmu_enter(c, call, M_DO_STEP);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     char h[64], t[64]; /* formatted only for a message */
     if (!(communicationStepSize > 0.0) || !isfinite(communicationStepSize)) {
         real_repr(communicationStepSize, h, sizeof h);
@@ -614,7 +624,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
     /* fmi2DoStep never returns fmi2Pending, so there is never a step in progress to cancel */
-    return coopfmu_enter(c, "fmi2CancelStep", M_CANCEL_STEP) ? fmi2OK : fmi2Error;
+    return coopfmu_enter(c, "fmi2CancelStep", M_CANCEL_STEP) ? fmi2OK : coopfmu_refused();
 }
 
 /* --- what the model description says it does not provide --------------------------------------------------------- */
@@ -624,7 +634,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
     const char *call = "fmi2GetDirectionalDerivative";
     Instance *in = coopfmu_enter(c, call, M_DIRECTIONAL_DERIVATIVE);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     return coopfmu_fail(in, call, "not provided (providesDirectionalDerivative is false)");
 }
 
@@ -633,7 +643,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
     (void)vr, (void)nvr, (void)order, (void)value;
     const char *call = "fmi2SetRealInputDerivatives";
     Instance *in = coopfmu_enter(c, call, M_SET_INPUT_DERIVATIVES);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     return coopfmu_fail(in, call, "not provided (canInterpolateInputs is false: inputs are held over a step)");
 }
 
@@ -642,7 +652,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
     (void)vr, (void)nvr, (void)order, (void)value;
     const char *call = "fmi2GetRealOutputDerivatives";
     Instance *in = coopfmu_enter(c, call, M_GET_OUTPUT_DERIVATIVES);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     return coopfmu_fail(in, call, "not provided (maxOutputDerivativeOrder is 0)");
 }
 
@@ -656,7 +666,7 @@ static fmi2Status no_status(Instance *in, const char *call, fmi2StatusKind s) {
 #define STATUS_ENTRY(name)                                                                                    \
     const char *call = name;                                                                                  \
     Instance *in = coopfmu_enter(c, call, M_STATUS);                                                          \
-    if (!in) return fmi2Error;                                                                                \
+    if (!in) return coopfmu_refused();                                                                        \
     if (!value) return coopfmu_fail(in, call, "value is NULL")
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {

@@ -99,8 +99,10 @@ void coopfmu_log(const Instance *in, fmi2Status status, int category, const char
 fmi2Status coopfmu_fail(Instance *in, const char *call, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 /* The interpreter is gone: every instance is in the fatal state from now on. */
 fmi2Status coopfmu_fatal(Instance *in, const char *call, const char *why);
-/* The live instance behind `c` if `call` is allowed in its state; NULL (logged) otherwise. */
+/* The live instance behind `c` if `call` is allowed in its state; NULL (logged) otherwise, and the call then
+ * returns coopfmu_refused(): fmi2Fatal when the interpreter was found gone, fmi2Error for every other refusal. */
 Instance *coopfmu_enter(fmi2Component c, const char *call, int allowed_states);
+fmi2Status coopfmu_refused(void);
 const char *coopfmu_cfg_name(void);
 size_t coopfmu_live_instances(Instance **out, size_t max);
 

@@ -356,6 +356,8 @@ int coopfmu_python_usable(void) {
     return g_ready && py.IsInitialized() && !(py.IsFinalizing && py.IsFinalizing());
 }
 
+int coopfmu_python_lost(void) { return g_ready && !coopfmu_python_usable(); }
+
 void coopfmu_python_error(char *out, size_t size) {
     PyObject *type = NULL, *value = NULL, *trace = NULL;
     out[0] = '\0';

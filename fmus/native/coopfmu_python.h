@@ -76,6 +76,9 @@ int coopfmu_python_ready(const char *resources_dir, char *why, size_t why_len);
 /* The interpreter can run code now: initialized and not finalizing (a host may have finalized it). */
 int coopfmu_python_usable(void);
 
+/* The interpreter was running for this library and is not usable any more (finalized by the host). */
+int coopfmu_python_lost(void);
+
 /* The pending Python exception as "Type: message" (cleared); "" when there is none. GIL held. */
 void coopfmu_python_error(char *out, size_t size);
 

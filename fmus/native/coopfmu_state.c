@@ -285,7 +285,7 @@ static FmuState *known_state(Instance *in, const char *call, fmi2FMUstate FMUsta
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     const char *call = "fmi2GetFMUstate";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (!FMUstate) return coopfmu_fail(in, call, "FMUstate is NULL");
     FmuState *reuse = NULL;
     if (*FMUstate && !(reuse = find_own(in, *FMUstate)))
@@ -314,7 +314,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     const char *call = "fmi2SetFMUstate";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    FmuState *st = in ? known_state(in, call, FMUstate) : NULL;
+    if (!in) return coopfmu_refused();
+    FmuState *st = known_state(in, call, FMUstate);
     if (!st) return fmi2Error;
     Parsed p;
     char why[1024];
@@ -328,7 +329,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     const char *call = "fmi2FreeFMUstate";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (!FMUstate) return coopfmu_fail(in, call, "FMUstate is NULL");
     if (!*FMUstate) return fmi2OK; /* FMI 2.0: freeing a NULL state is ignored */
     pthread_mutex_lock(&g_states_lock);
@@ -348,7 +349,8 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     const char *call = "fmi2SerializedFMUstateSize";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    FmuState *st = in ? known_state(in, call, FMUstate) : NULL;
+    if (!in) return coopfmu_refused();
+    FmuState *st = known_state(in, call, FMUstate);
     if (!st) return fmi2Error;
     if (!size) return coopfmu_fail(in, call, "size is NULL");
     *size = st->size;
@@ -358,7 +360,8 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     const char *call = "fmi2SerializeFMUstate";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    FmuState *st = in ? known_state(in, call, FMUstate) : NULL;
+    if (!in) return coopfmu_refused();
+    FmuState *st = known_state(in, call, FMUstate);
     if (!st) return fmi2Error;
     if (!serializedState) return coopfmu_fail(in, call, "serializedState is NULL");
     if (size < st->size)
@@ -372,7 +375,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                    fmi2FMUstate *FMUstate) {
     const char *call = "fmi2DeSerializeFMUstate";
     Instance *in = coopfmu_enter(c, call, M_FMU_STATE);
-    if (!in) return fmi2Error;
+    if (!in) return coopfmu_refused();
     if (!FMUstate) return coopfmu_fail(in, call, "FMUstate is NULL");
     if (!serializedState && size) return coopfmu_fail(in, call, "serializedState is NULL with size = %zu", size);
     Parsed p;

@@ -98,7 +98,7 @@ _BUILT_C: dict[str, dict[str, Path]] = {}
 def build_c_fmus(dest: Path) -> dict[str, Path]:
     """The C test FMUs: 'cfault' (variable step sizes) and 'cfault_fixed' (fixed step), once per process.
 
-    Raises ``fmus.c_build.CompilerMissing`` (the only reason a test may skip) or ``CBuildError`` with the
+    Raises ``fmus.c_build.CompilerMissing`` (the tests then fail, saying so) or ``CBuildError`` with the
     compiler's messages (a test using a C FMU then fails).
     """
     from fmus.c_build import build_c_fmu
