@@ -1,117 +1,268 @@
-"""Cost of one FMI call through a built FMU against calling its adapter directly, measured in one run.
+"""What the FMI boundary costs: our binary (fmus/native/) against pythonfmu's, measured as ratios in one run.
 
-For each FMU chosen, three fresh processes time ``setReal`` (all inputs), ``getReal`` (all outputs) and
-``doStep`` (one communication step) on the same inputs:
+The same FMUs are measured with both linux64 binaries (pythonfmu's is put back into copies of them,
+``fmus.native_build.with_pythonfmu_binary``), so the Python behind both is the same code:
 
-* ``adapter``: the FMU's own Python (its shipped script and packages) called directly, no FMI;
-* ``pythonfmu``: fmpy calling pythonfmu's binary (``<model>_pythonfmu.so``), as every FMU was before issue 9;
-* ``loader``: fmpy calling the FMU's linux64 binary, our native loader in front of pythonfmu's binary.
+1. **Calls from C** (benchmarks/fmi_call_timing.c, both binaries in one process, alternating batches, fastest
+   batch): us per ``fmi2SetReal`` of 10 inputs, ``fmi2GetReal`` of 10 current outputs, ``fmi2DoStep``, and one
+   exchange (set all inputs, get all outputs, step). Targets: get/set <= 0.5 us.
+2. **fmi2DoStep over the block's own Python step** (a Python host calling our binary through ctypes, alternating
+   with the same slave called directly): the difference is what the boundary adds to a step. Target <= 3 us. For an
+   FMU whose outputs all depend on no input (the plant) the binary computes them in the step, so the direct side
+   is ``do_step`` plus ``get_real`` of every output.
+3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes
+   alternating (fastest run); and, in one instrumented run each, the boundary -- the time inside the master's FMI
+   calls less the time inside the slaves' methods -- per 1 ms step and as a share of the run. Target <= 5 %.
 
-Prints microseconds per call and the ratios ``pythonfmu/adapter``, ``loader/adapter`` and ``loader/pythonfmu``.
-
-    python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuVelocityObserver EH_Plant CoopfmuPlant] [--calls 3000]
+    python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuObjectContact CoopfmuPlant EH_Plant] [--calls 2000]
+                                            [--repeats 7] [--circle-runs 2] [--skip-circle]
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's packages, not an installed copy
-MODES = ("adapter", "pythonfmu", "loader")
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # this checkout's packages, not an installed copy
+TIMING_SOURCE = Path(__file__).resolve().parent / "fmi_call_timing.c"
+BINARIES = ("ours", "pythonfmu")
 
 
-def _time_per_call_us(fn, calls: int, batches: int = 5) -> float:
-    """The fastest of ``batches`` batches (the CPU is shared: the minimum is the least disturbed)."""
-    fn()  # warm up caches and lazy imports
-    best = float("inf")
-    for _ in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(calls // batches):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / (calls // batches))
-    return best * 1e6
+# --- the FMUs ----------------------------------------------------------------------------------------------------
+def prepare(work: Path) -> dict[str, Path]:
+    """``{"ours": folder, "pythonfmu": folder}``: every FMU built with our binary, and copies with pythonfmu's."""
+    from fmus.build import build_all
+    from fmus.native_build import has_loader, with_pythonfmu_binary
+
+    ours = work / "ours"
+    built = build_all(ours)
+    if not all(has_loader(path) for path, _ in built.values()):
+        raise SystemExit("the FMUs were built without our binary (no C compiler here?): nothing to compare")
+    theirs = work / "pythonfmu"
+    theirs.mkdir()
+    for model, (path, _) in built.items():
+        with_pythonfmu_binary(path, theirs / path.name, model)
+        shutil.copy2(path.with_suffix(".build.json"), theirs / f"{model}.build.json")  # current: not rebuilt
+    return {"ours": ours, "pythonfmu": theirs}
 
 
-def worker(mode: str, fmu: str, calls: int) -> dict[str, float]:
-    """Time the three calls in this process; ``fmu`` is an extracted FMU folder."""
+class Extracted:
+    def __init__(self, fmu: Path, folder: Path):
+        from fmpy import extract, read_model_description
+        self.md = read_model_description(str(fmu))
+        self.model = self.md.coSimulation.modelIdentifier
+        self.dir = Path(extract(str(fmu), unzipdir=str(folder)))
+        self.h = float(self.md.defaultExperiment.stepSize)
+        reals = [v for v in self.md.modelVariables if v.type == "Real"]
+        self.inputs = [v for v in reals if v.causality == "input"]
+        self.outputs = [v for v in reals if v.causality == "output"]
+        self.input_values = [float(v.start or 0.0) for v in self.inputs]
+
+
+# --- 1. calls from C ------------------------------------------------------------------------------------------------
+def compile_timing(work: Path) -> Path:
+    from fmus.native_build import toolchain
+    tc = toolchain()
+    exe = work / "fmi_call_timing"
+    proc = subprocess.run([str(tc.compiler), "-O2", f"-I{tc.fmi_include}", "-o", str(exe), str(TIMING_SOURCE), "-ldl"],
+                          capture_output=True, text=True, encoding="utf-8")
+    if proc.returncode != 0:
+        raise SystemExit(f"compiling {TIMING_SOURCE} failed:\n{proc.stderr}")
+    return exe
+
+
+def calls_from_c(exe: Path, variants: dict[str, Extracted], calls: int, repeats: int) -> dict[tuple[str, str], float]:
+    args = [str(exe), str(calls), str(repeats)]
+    for label, x in variants.items():  # ours first: it starts the interpreter pythonfmu's binary then uses
+        args += [label, str(x.dir), x.model, x.md.guid, repr(x.h), ",".join(str(v.valueReference) for v in x.inputs),
+                 ",".join(repr(v) for v in x.input_values), ",".join(str(v.valueReference) for v in x.outputs)]
+    proc = subprocess.run(["env", "-i", *args], capture_output=True, text=True, encoding="utf-8", timeout=1800)
+    if proc.returncode != 0:
+        raise SystemExit(f"the C timing host failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return {(label, call): float(us) for label, call, us in re.findall(r"^result (\S+) (\S+) (\S+)$", proc.stdout, re.M)}
+
+
+# --- 2. fmi2DoStep over the slave's own step ----------------------------------------------------------------------
+def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
+    """In this process: our binary through ctypes, and a second slave of the same script called directly."""
+    import importlib
+
     from fmpy import read_model_description
-    md = read_model_description(fmu)
-    ident = md.coSimulation.modelIdentifier
-    h = float(md.defaultExperiment.stepSize)
-    reals = [v for v in md.modelVariables if v.type == "Real"]
-    in_vrs = [v.valueReference for v in reals if v.causality == "input"]
-    out_vrs = [v.valueReference for v in reals if v.causality == "output"]
-    in_values = [float(v.start or 0.0) for v in reals if v.causality == "input"]
-    step = [0]  # grid time t = n h from an integer counter
-    if mode == "adapter":
-        resources = str(Path(fmu) / "resources")
-        sys.path.insert(0, resources)
-        module = __import__((Path(resources) / "slavemodule.txt").read_text(encoding="utf-8").strip())
-        slave = getattr(module, md.modelName)(instance_name="bench", resources=resources)
-        adapter = slave._adapter
-        adapter.setup_experiment(0.0)
-        adapter.exit_initialization_mode()
-        set_real, get_real = (lambda: adapter.set_real(in_vrs, in_values)), (lambda: adapter.get_real(out_vrs))
+    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    md = read_model_description(folder)
+    model, h = md.coSimulation.modelIdentifier, float(md.defaultExperiment.stepSize)
+    resources = Path(folder) / "resources"
+    outputs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    # the slave called directly (as the bridge calls it)
+    sys.path.insert(0, str(resources))
+    script = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
+    direct = getattr(importlib.import_module(script), model)(instance_name="direct", resources=str(resources))
+    direct.setup_experiment(0.0, None, None)
+    direct.exit_initialization_mode()
+    eager = all(not deps for deps in direct._adapter.dependencies().values())
+    # our binary, from this Python host
+    lib = ctypes.CDLL(str(Path(folder) / "binaries" / "linux64" / f"{model}.so"))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
+                                    ctypes.c_int, ctypes.c_int]
+    lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    for name in ("fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode"):
+        getattr(lib, name).argtypes = [ctypes.c_void_p] + ([ctypes.c_int, ctypes.c_double, ctypes.c_double,
+                                                            ctypes.c_int, ctypes.c_double]
+                                                           if name == "fmi2SetupExperiment" else [])
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda *a: None)
+    c = lib.fmi2Instantiate(b"ours", 1, md.guid.encode(), (resources.as_uri()).encode(), ctypes.byref(callbacks), 0, 0)
+    assert c, "fmi2Instantiate returned NULL"
+    assert lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == 0
+    assert lib.fmi2EnterInitializationMode(c) == 0 and lib.fmi2ExitInitializationMode(c) == 0
+    step = {"ours": 0, "direct": 0}
 
-        def do_step():
-            adapter.do_step(step[0] * h, h)
-            step[0] += 1
+    def ours() -> None:
+        lib.fmi2DoStep(c, step["ours"] * h, h, 1)
+        step["ours"] += 1
+
+    def own() -> None:
+        direct.do_step(step["direct"] * h, h)
+        if eager:
+            direct.get_real(outputs)
+        step["direct"] += 1
+
+    best = {"ours": float("inf"), "direct": float("inf")}
+    for _ in range(repeats):
+        for name, fn in (("ours", ours), ("direct", own)):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / calls * 1e6)
+    return {**best, "eager": float(eager)}
+
+
+# --- 3. the circle co-simulation ------------------------------------------------------------------------------------
+def circle_wall(folder: Path, out: Path) -> float:
+    proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "run", "circle", "--fmu-dir", str(folder), "--out",
+                           str(out)], capture_output=True, text=True, encoding="utf-8", cwd=str(ROOT), timeout=1800)
+    if proc.returncode != 0:
+        raise SystemExit(f"coopfmu run circle with {folder} failed:\n{proc.stderr[-3000:]}")
+    return float(json.loads((out / "summary.json").read_text(encoding="utf-8"))["wall_time_s"])
+
+
+def boundary_worker(folder: str, out: str) -> dict[str, float]:
+    """One circle run in this process with the master's FMI calls and the slaves' methods timed."""
+    from foundation import params as P
+    from master import fmu as mf
+    from coopfmu.cosim import run_cosim
+    from coopfmu.scenarios import get_scenario
+
+    spent = {"fmi": 0.0, "model": 0.0, "calls": 0}
+
+    def timed(fn, key):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+                spent["calls"] += key == "fmi"
+        return wrapper
+
+    for name in ("get_batch", "set_batch", "do_step"):
+        setattr(mf.FmuInstance, name, timed(getattr(mf.FmuInstance, name), "fmi"))
+    instantiate = mf.FmuInstance.instantiate
+
+    def instantiate_and_time_the_slave(self):
+        instantiate(self)
+        module = (Path(self.unzip_dir) / "resources" / "slavemodule.txt").read_text(encoding="utf-8").strip()
+        cls = getattr(sys.modules[module], self.model.model_identifier)
+        if not getattr(cls, "_bench_timed", False):
+            for method in ("do_step", "get_real", "set_real", "get_integer", "set_integer", "get_boolean",
+                           "set_boolean", "get_string", "set_string"):
+                if method in cls.__dict__:
+                    setattr(cls, method, timed(cls.__dict__[method], "model"))
+            cls._bench_timed = True
+
+    mf.FmuInstance.instantiate = instantiate_and_time_the_slave
+    sc = get_scenario("circle")
+    params = sc.load_params(())
+    result = run_cosim(sc, params, Path(out), Path(folder), plots=False, progress=False)
+    steps = round(result.summary["simulated_time_s"] / 0.001)
+    return {"wall_s": result.summary["wall_time_s"], "fmi_s": spent["fmi"], "model_s": spent["model"],
+            "calls": spent["calls"], "steps": steps}
+
+
+def worker(kind: str, args: list[str]) -> None:
+    if kind == "step":
+        print(json.dumps(step_worker(args[0], int(args[1]), int(args[2]))))
     else:
-        from fmpy.fmi2 import FMU2Slave
-        name = ident if mode == "loader" else f"{ident}_pythonfmu"
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=fmu, modelIdentifier=name, instanceName="bench")
-        slave.instantiate()
-        slave.setupExperiment(startTime=0.0)
-        slave.enterInitializationMode()
-        slave.exitInitializationMode()
-        set_real, get_real = (lambda: slave.setReal(in_vrs, in_values)), (lambda: slave.getReal(out_vrs))
-
-        def do_step():
-            slave.doStep(step[0] * h, h)
-            step[0] += 1
-    return {"setReal": _time_per_call_us(set_real, calls), "getReal": _time_per_call_us(get_real, calls),
-            "doStep": _time_per_call_us(do_step, calls)}
+        print(json.dumps(boundary_worker(args[0], args[1])))
 
 
+def run_worker(kind: str, *args: str) -> dict[str, float]:
+    proc = subprocess.run([sys.executable, __file__, "--worker", kind, *args], capture_output=True, text=True,
+                          encoding="utf-8", cwd=str(ROOT), timeout=1800)
+    if proc.returncode != 0:
+        raise SystemExit(f"the {kind} worker failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+# --- report ---------------------------------------------------------------------------------------------------------
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--fmus", nargs="+", default=["CoopfmuVelocityObserver", "EH_Plant", "CoopfmuPlant"])
-    parser.add_argument("--calls", type=int, default=3000)
-    parser.add_argument("--worker", nargs=2, metavar=("MODE", "DIR"), help=argparse.SUPPRESS)
+    parser.add_argument("--fmus", nargs="+", default=["CoopfmuObjectContact", "CoopfmuPlant", "EH_Plant"])
+    parser.add_argument("--calls", type=int, default=2000)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--circle-runs", type=int, default=2)
+    parser.add_argument("--skip-circle", action="store_true")
+    parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
-        print(json.dumps(worker(args.worker[0], args.worker[1], args.calls)))
+        worker(args.worker[0], args.worker[1:])
         return
-
-    from fmpy import extract
-
-    from fmus.build import BLOCKS, build_all
-    from fmus.native_build import has_loader
-    with tempfile.TemporaryDirectory() as tmp:
-        built = build_all(Path(tmp) / "fmus", blocks=[b for b in BLOCKS if b.model_name in args.fmus])
-        print(f"us per call, {args.calls} calls each, every mode in a fresh process")
-        print(f"{'FMU':26s} {'call':8s} {'adapter':>9s} {'pythonfmu':>10s} {'loader':>9s}   "
-              f"{'pyfmu/adapt':>11s} {'loader/adapt':>12s} {'loader/pyfmu':>12s}")
-        for name in args.fmus:
-            path = built[name][0]
-            if not has_loader(path):
-                raise SystemExit(f"{path} has no native loader (no C compiler here?): nothing to compare")
-            folder = extract(str(path), unzipdir=str(Path(tmp) / name))
-            times = {}
-            for mode in MODES:
-                proc = subprocess.run([sys.executable, __file__, "--calls", str(args.calls), "--worker", mode, folder],
-                                      capture_output=True, text=True, encoding="utf-8")
-                if proc.returncode != 0:
-                    raise SystemExit(f"{name}, {mode}: the worker failed:\n{proc.stderr[-3000:]}")
-                times[mode] = json.loads(proc.stdout.splitlines()[-1])
-            for call in ("setReal", "getReal", "doStep"):
-                a, p, n = (times[m][call] for m in MODES)
-                print(f"{name:26s} {call:8s} {a:9.2f} {p:10.2f} {n:9.2f}   {p / a:11.2f} {n / a:12.2f} {n / p:12.3f}")
+    with tempfile.TemporaryDirectory(prefix="coopfmu_bench_") as tmp:
+        work = Path(tmp)
+        folders = prepare(work)
+        exe = compile_timing(work)
+        print("1. FMI calls from C, us per call (fastest of alternating batches), our binary against pythonfmu's")
+        print(f"   {'FMU':24s} {'call':6s} {'ours':>9s} {'pythonfmu':>10s} {'ours/pyfmu':>11s}")
+        extracted = {}
+        for model in args.fmus:
+            variants = {b: Extracted(folders[b] / f"{model}.fmu", work / f"x_{b}_{model}") for b in BINARIES}
+            extracted[model] = variants["ours"]
+            us = calls_from_c(exe, variants, args.calls, args.repeats)
+            for call in ("set", "get", "step", "cycle"):
+                a, b = us[("ours", call)], us[("pythonfmu", call)]
+                what = {"set": "set10", "get": "get10"}.get(call, call)
+                print(f"   {model:24s} {what:6s} {a:9.3f} {b:10.3f} {a / b:11.3f}")
+        print("\n2. fmi2DoStep of our binary from a Python host (ctypes) over the slave's own step, us per step")
+        for model in args.fmus:
+            r = run_worker("step", str(extracted[model].dir), str(args.calls // 4), str(args.repeats))
+            own = "do_step + get_real(all outputs)" if r["eager"] else "do_step"
+            print(f"   {model:24s} ours {r['ours']:8.2f}   slave's {own} {r['direct']:8.2f}   "
+                  f"boundary {r['ours'] - r['direct']:6.2f} us ({r['ours'] / r['direct']:.3f})")
+        if args.skip_circle:
+            return
+        print(f"\n3. circle co-simulation, 13.005 s: fastest of {args.circle_runs} fresh runs each, alternating")
+        walls = {b: float("inf") for b in BINARIES}
+        for k in range(args.circle_runs):
+            for b in BINARIES:
+                walls[b] = min(walls[b], circle_wall(folders[b], work / f"circle_{b}_{k}"))
+        for b in BINARIES:
+            print(f"   {b:10s} wall {walls[b]:7.2f} s   real-time factor {13.005 / walls[b]:5.2f}")
+        print(f"   ours/pythonfmu wall time {walls['ours'] / walls['pythonfmu']:.3f}")
+        print("   boundary (time in the master's FMI calls less time in the slaves' methods), one instrumented run each:")
+        for b in BINARIES:
+            r = run_worker("boundary", str(folders[b]), str(work / f"boundary_{b}"))
+            boundary = r["fmi_s"] - r["model_s"]
+            print(f"   {b:10s} {1e6 * boundary / r['steps']:6.1f} us per 1 ms step = {100 * boundary / r['wall_s']:5.1f} % "
+                  f"of the run ({r['calls'] / r['steps']:.1f} FMI calls per step, instrumented wall {r['wall_s']:.2f} s)")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ slave works, ours or another pythonfmu script. This module depends on the standa
 Contract (the C side holds the GIL for every call; every method but :func:`open_instance` and :meth:`Bridge.layout`
 answers with an ``int`` code: bits 0-7 the ``fmi2Status``, :data:`HAS_LOG` when messages wait in
 :meth:`Bridge.drain_log`, :data:`OUTPUTS_READY` when the output values were just written, :data:`TERMINATED` when
-the slave's ``do_step`` returned False; a method never raises, a failure is ``fmi2Error`` with its message logged):
+the slave's ``do_step`` returned False, :data:`INTERRUPTED` when a KeyboardInterrupt hit the model; a method never
+raises, a failure is ``fmi2Error`` with its message logged):
 
 1. ``open_instance(script, class_name, instance_name, resources, visible)`` (``fmi2Instantiate``) imports the FMU
    script, creates the slave and returns its Bridge; :meth:`Bridge.layout` describes every variable once (value
@@ -41,6 +42,7 @@ OK, WARNING, DISCARD, ERROR = 0, 1, 2, 3
 HAS_LOG = 0x100
 OUTPUTS_READY = 0x200
 TERMINATED = 0x400
+INTERRUPTED = 0x800  # a KeyboardInterrupt hit the model: the binary re-raises it in the host's main thread
 #: the variable table's format tag (see :meth:`Bridge.layout`)
 LAYOUT_MAGIC = b"CFL1"
 TYPES = ("Real", "Integer", "Boolean", "String")
@@ -174,7 +176,10 @@ class Bridge:
     def close(self) -> int:
         """Release the views (the C arrays are freed next) and the slave."""
         for view in self._views + getattr(self, "_raw", []):
-            view.release()
+            try:
+                view.release()
+            except BufferError:  # a view still exported somewhere: dropped with this bridge all the same
+                pass
         self._views, self._raw, self.slave = [], [], None
         return OK
 
@@ -190,14 +195,12 @@ class Bridge:
 
     def _failure(self, what: str, exc: BaseException, queued: int) -> int:
         """fmi2Error, with the slave's own message if it logged an error since ``queued``, else the exception's.
-        A KeyboardInterrupt is passed on to the host's main thread (nothing may unwind into C)."""
-        if isinstance(exc, KeyboardInterrupt):
-            import _thread
-            _thread.interrupt_main()
+        Nothing may unwind into C: a KeyboardInterrupt is flagged, and the binary raises it again in the host's
+        main thread once the call has returned (PyErr_SetInterrupt), so Ctrl-C still stops a Python host."""
         if not any(int(m.status) >= ERROR for m in self._queue[queued:]):
             self._log.append((ERROR, "logStatusError", f"{what}: {type(exc).__name__}: {exc}\n"
                                                        f"{traceback.format_exc(limit=6)}"))
-        return ERROR
+        return ERROR | (INTERRUPTED if isinstance(exc, KeyboardInterrupt) else 0)
 
     def _apply(self, n: int) -> None:
         """Hand the variables the host set (``changed[:n]``) to the slave: one ``set_real`` when all are Real
@@ -267,7 +270,7 @@ class Bridge:
             else:
                 code = self._write_outputs() if eager else OK
         except BaseException as exc:  # noqa: BLE001 -- nothing may propagate into C
-            code = self._failure(f"fmi2DoStep at t = {t:.17g} s", exc, queued)
+            code = self._failure(f"fmi2DoStep at t = {t!r} s", exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
 
     def _write_outputs(self) -> int:

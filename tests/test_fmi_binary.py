@@ -242,7 +242,7 @@ def test_a_model_exception_is_an_error_of_its_instance_only(probe, sequence_fmu)
     out = run_probe(probe, sequence_fmu, "misuse", "model-error")
     assert out.status("a-doStep") == FMI_ERROR
     error = out.after("a-doStep").splitlines()[-1]
-    assert re.match(r"log a 3 logStatusError: fmi2DoStep at t = 0 s: RuntimeError: coopfmu test failure: the "
+    assert re.match(r"log a 3 logStatusError: fmi2DoStep at t = 0\.0 s: RuntimeError: coopfmu test failure: the "
                     r"model failed on purpose at t=0", error), error
     assert out.status("a-doStep-again") == FMI_ERROR and "not allowed in state error" in out.after("a-doStep-again")
     assert [out.status("b-doStep", k) for k in (0, 1)] == [FMI_OK, FMI_OK] and out.status("b-getReal") == FMI_OK
@@ -255,7 +255,7 @@ def test_debug_logging_selects_the_categories(probe, sequence_fmu):
     assert out.status("logging-off-errors") == FMI_OK and out.status("doStep-silent") == FMI_ERROR
     assert not out.after("doStep-silent").count("log "), "logStatusError was turned off"
     traced = out.after("setupExperiment-traced").splitlines()[-1]
-    assert traced == "log a 0 logCalls: fmi2SetupExperiment in state instantiated at t = 0 s", traced
+    assert traced == "log a 0 logCalls: fmi2SetupExperiment in state instantiated at t = 0.0 s", traced
     assert out.status("logging-unknown") == FMI_ERROR
     assert "categories[0] = logNothing is not a log category of this FMU" in out.after("logging-unknown")
 
@@ -274,6 +274,39 @@ def test_exit_with_a_live_instance_or_after_unloading_is_clean(probe, sequence_f
     for _ in range(3):
         out = run_probe(probe, sequence_fmu, "misuse", scenario)
         assert out.status("doStep") == FMI_OK and out.proc.stderr == "", out.stderr
+
+
+_INTERRUPTED_HOST = """
+import sys
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description(sys.argv[1])
+s = FMU2Slave(guid=md.guid, unzipDirectory=sys.argv[1], modelIdentifier=md.coSimulation.modelIdentifier,
+              instanceName="x")
+s.instantiate()
+s.setInteger([next(v.valueReference for v in md.modelVariables if v.name == "mode")], [3])
+s.setupExperiment(startTime=0.0)
+s.enterInitializationMode()
+s.exitInitializationMode()
+try:
+    try:
+        s.doStep(0.0, 0.1)
+    except FMICallException as exc:
+        print("status", exc.status, flush=True)
+    for _ in range(10000):
+        pass
+    print("not interrupted", flush=True)
+except KeyboardInterrupt:
+    print("interrupted", flush=True)
+"""
+
+
+def test_a_keyboard_interrupt_in_the_model_reaches_the_python_host(sequence_fmu):
+    proc = subprocess.run([sys.executable, "-c", _INTERRUPTED_HOST, str(sequence_fmu.dir)], capture_output=True,
+                          text=True, encoding="utf-8", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "interrupted" in proc.stdout.split() and "not interrupted" not in proc.stdout, proc.stdout + proc.stderr
 
 
 # --- through fmpy: reset, errors, FMU states --------------------------------------------------------------------------
@@ -345,6 +378,23 @@ def test_a_physics_failure_is_an_error_of_that_instance_only(built_fmus):
         ran = results(out, "run", id_)[0]
         assert ran["ok"] and ran["rows"] == results(alone, "run", id_)[0]["rows"], id_
     assert not out["logs"]["ctrl"] and not out["logs"]["plant"]
+
+
+def test_an_output_the_model_cannot_compute_is_an_error_when_read_the_others_are_not(built_fmus):
+    """EH_Ctrl under force sensing with no force: the direction of the force is undefined, so its feedthrough
+    outputs cannot be computed; its state-only outputs can, and are read first, as a master reads them."""
+    forces = {f"eh_f{i}_{a}": 0.0 for i in (1, 2) for a in "xy"}
+    out = drive([{"op": "load", "id": "c", "fmu": str(built_fmus["EH_Ctrl"])},
+                 {"op": "init", "id": "c", "parameters": {"sensing.mode": "force"}},
+                 {"op": "set", "id": "c", "values": forces},
+                 {"op": "get", "id": "c", "names": ["eh_dhat", "eh_phihat1", "eh_rate_d"]},
+                 {"op": "get", "id": "c", "names": ["eh_vr1_x"]}])
+    state_only, feedthrough = out["results"][-2:]
+    assert state_only["ok"] and state_only["values"]["eh_dhat"] > 0.0, state_only
+    assert not feedthrough["ok"] and feedthrough["status"] == FMI_ERROR, feedthrough
+    [message] = out["logs"]["c"]
+    assert message["category"] == "logStatusError" and "output 'eh_vr1_x' cannot be computed" in message["message"] \
+        and "force on end effector 1 is 0 N" in message["message"], message
 
 
 # --- FMU states from a host's bytes ------------------------------------------------------------------------------------

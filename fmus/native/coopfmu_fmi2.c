@@ -110,6 +110,15 @@ size_t coopfmu_live_instances(Instance **out, size_t max) {
     return n;
 }
 
+/* Python's shortest round-trip repr of a double ("0.0", "-0.009", "1e+300"), so messages quote what was passed. */
+static void real_repr(double x, char *out, size_t size) {
+    for (int p = 1; p <= 17; p++) {
+        snprintf(out, size, "%.*g", p, x);
+        if (strtod(out, NULL) == x || isnan(x)) break;
+    }
+    if (isfinite(x) && !strpbrk(out, ".e")) strncat(out, ".0", size - strlen(out) - 1);
+}
+
 /* --- messages -------------------------------------------------------------------------------------------- */
 /* The message with every '%' doubled: it is the logger's format string (FMI 2.0's logger is printf-like; a host
  * that formats prints it as is, one that does not, such as a ctypes callback, still reads the text). */
@@ -153,7 +162,9 @@ fmi2Status coopfmu_fail(Instance *in, const char *call, const char *fmt, ...) {
     va_start(ap, fmt);
     vsnprintf(msg, sizeof msg, fmt, ap);
     va_end(ap);
-    coopfmu_log(in, fmi2Error, CAT_ERROR, "%s at t = %.17g s: %s", call, in->time, msg);
+    char t[64];
+    real_repr(in->time, t, sizeof t);
+    coopfmu_log(in, fmi2Error, CAT_ERROR, "%s at t = %s s: %s", call, t, msg);
     if (!g_fatal) in->state = S_ERROR;
     return fmi2Error;
 }
@@ -193,17 +204,12 @@ Instance *coopfmu_enter(fmi2Component c, const char *call, int allowed) {
         if (!g_fatal) in->state = S_ERROR;
         return NULL;
     }
-    coopfmu_log(in, fmi2OK, CAT_CALLS, "%s in state %s at t = %.17g s", call, coopfmu_state_name(state), in->time);
-    return in;
-}
-
-/* Python's shortest round-trip repr of a double ("0.0", "-0.009", "1e+300"), so messages quote what was passed. */
-static void real_repr(double x, char *out, size_t size) {
-    for (int p = 1; p <= 17; p++) {
-        snprintf(out, size, "%.*g", p, x);
-        if (strtod(out, NULL) == x || isnan(x)) break;
+    if (in->log_mask & CATEGORY_BIT(CAT_CALLS)) {
+        char t[64];
+        real_repr(in->time, t, sizeof t);
+        coopfmu_log(in, fmi2OK, CAT_CALLS, "%s in state %s at t = %s s", call, coopfmu_state_name(state), t);
     }
-    if (isfinite(x) && !strpbrk(out, ".e")) strncat(out, ".0", size - strlen(out) - 1);
+    return in;
 }
 
 /* --- functions without an instance ------------------------------------------------------------------------- */

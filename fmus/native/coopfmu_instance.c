@@ -532,7 +532,11 @@ static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const 
     size_t log_size = 0;
     unsigned char *log = (code & BRIDGE_HAS_LOG) || (code & 0xFF) >= fmi2Error ? drain(in, &log_size) : NULL;
     py.GILState_Release(gil);
-    return finish(in, call, code, flags, why, log, log_size);
+    fmi2Status status = finish(in, call, code, flags, why, log, log_size);
+    /* Ctrl-C hit the model: raised again in the host's main thread when it next runs Python, after the messages
+     * went to the host's logger (a host without Python's SIGINT handler, a C host, ignores it; no GIL needed) */
+    if (code & BRIDGE_INTERRUPTED) py.Err_SetInterrupt();
+    return status;
 }
 
 fmi2Status coopfmu_bridge_call(Instance *in, const char *call, PyObject *method, int *flags, const char *fmt, ...) {

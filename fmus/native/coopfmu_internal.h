@@ -163,5 +163,6 @@ static inline double rd_f64(Reader *r) {
 #define BRIDGE_HAS_LOG 0x100
 #define BRIDGE_OUTPUTS_READY 0x200
 #define BRIDGE_TERMINATED 0x400
+#define BRIDGE_INTERRUPTED 0x800
 
 #endif

@@ -206,6 +206,7 @@ static int resolve_api(void *lib, PyApi *api, char *why, size_t why_len) {
     RESOLVE(Err_Fetch, "PyErr_Fetch");
     RESOLVE(Err_NormalizeException, "PyErr_NormalizeException");
     RESOLVE(Err_Clear, "PyErr_Clear");
+    RESOLVE(Err_SetInterrupt, "PyErr_SetInterrupt");
 #undef RESOLVE
     /* renamed in 3.13; a Python without either cannot tell, and the binary then only checks Py_IsInitialized */
     *(void **)(&api->IsFinalizing) = dlsym(lib, "Py_IsFinalizing");

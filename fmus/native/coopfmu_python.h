@@ -64,6 +64,7 @@ typedef struct {
     void (*Err_Fetch)(PyObject **, PyObject **, PyObject **);
     void (*Err_NormalizeException)(PyObject **, PyObject **, PyObject **);
     void (*Err_Clear)(void);
+    void (*Err_SetInterrupt)(void);
 } PyApi;
 
 /* Resolved by coopfmu_python_ready(); valid for the life of the process once it returned 1. */

@@ -4,7 +4,8 @@ built with our binary (fmus.native_build.build_script_fmu) for the calling-seque
 For each type T in Real, Integer, Boolean, String: ``p_T`` a fixed parameter, ``t_T`` a tunable parameter,
 ``u_T`` an input, ``y_T`` an output that depends directly on ``u_T`` (declared by the test's build), computed from
 ``p_T``, ``t_T``, ``u_T`` and the step count. The fixed Integer parameter ``mode`` makes ``do_step`` misbehave on
-purpose: 1 returns False (fmi2Discard, the model ends the simulation), 2 raises RuntimeError. Only pythonfmu and
+purpose: 1 returns False (fmi2Discard, the model ends the simulation), 2 raises RuntimeError, 3 raises
+KeyboardInterrupt (as Ctrl-C in a Python host would while the model runs). Only pythonfmu and
 the standard library are imported, so a host may finalize the interpreter under it.
 """
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
@@ -51,5 +52,7 @@ class CoopfmuTestSequence(Fmi2Slave):
             return False
         if self.mode == 2:
             raise RuntimeError(f"coopfmu test failure: the model failed on purpose at t={current_time:.6g}")
+        if self.mode == 3:
+            raise KeyboardInterrupt
         self.steps += 1
         return True
