@@ -75,7 +75,7 @@ def _encode(value: Any, out: bytearray, where: str, depth: int) -> None:
         out += b"d" + _U32.pack(len(value))
         for key, item in value.items():
             if not isinstance(key, str):
-                raise StateFormatError(f"{where}: dict key {key!r} is a {type(key).__name__}, not a str")
+                raise StateFormatError(f"{where}: dict key {key!r} is not a str (it is a {type(key).__name__})")
             _encode(key, out, where, depth + 1)
             _encode(item, out, f"{where}[{key!r}]", depth + 1)
     else:

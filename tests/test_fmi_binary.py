@@ -220,6 +220,15 @@ def test_calls_out_of_sequence_and_forbidden_sets_are_errors(probe, sequence_fmu
     assert re.search(r"^value y_Real 1\.5$", out.stdout, re.M), out.stdout
 
 
+def test_values_of_every_type_reach_the_model_and_come_back(probe, sequence_fmu):
+    out = run_probe(probe, sequence_fmu, "misuse", "values")
+    assert [s for _, s in out.calls] == [FMI_OK] * 5, out.stdout
+    values = dict(re.findall(r"^value (\S+) (.*)$", out.stdout, re.M))
+    # y = p + t + u + steps after one step: p set before initialization, u in it, t (tunable) after it
+    assert values == {"y_Integer": str(40 + 100 + 1 + 1), "y_Boolean": str(int(True ^ True ^ True ^ True)),
+                      "y_String": "xzy1", "y_Real": repr(10.0 + 10.0 + 0.5 + 1)}, values
+
+
 def test_bad_arguments_are_errors_not_crashes(probe, sequence_fmu):
     out = run_probe(probe, sequence_fmu, "misuse", "arguments")
     expected = {"getReal-null-value": "value is NULL with nvr = 1", "getReal-null-vr": "vr is NULL with nvr = 1",

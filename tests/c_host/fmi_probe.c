@@ -290,6 +290,34 @@ static int misuse(const char *name) {
         F(fmi2ExitInitializationMode)(c);
         call("doStep-zero-step", F(fmi2DoStep)(c, 0.0, 0.0, fmi2True));
         F(fmi2FreeInstance)(c);
+    } else if (!strcmp(name, "values")) {
+        /* every type through the C arrays into the model and back: y = p + t + u + steps (Boolean: xor, String:
+         * concatenation), with p set before initialization, u in it, t (tunable) after it */
+        fmi2Component c = instantiate("a");
+        fmi2ValueReference pi = vr_of("p_Integer"), ui = vr_of("u_Integer"), ti = vr_of("t_Integer");
+        fmi2ValueReference pb = vr_of("p_Boolean"), ub = vr_of("u_Boolean"), tb = vr_of("t_Boolean");
+        fmi2ValueReference ps = vr_of("p_String"), us = vr_of("u_String"), ts = vr_of("t_String");
+        fmi2ValueReference yi = vr_of("y_Integer"), yb = vr_of("y_Boolean"), ys = vr_of("y_String");
+        fmi2ValueReference t = vr_of("t_Real");
+        fmi2Integer i1 = 40, i2 = 1, i3 = 100, iy = 0;
+        fmi2Boolean b1 = fmi2True, b2 = fmi2True, b3 = fmi2True, by = 0;
+        fmi2String s1 = "x", s2 = "y", s3 = "z", sy = NULL;
+        fmi2Real r2 = 10.0;
+        call("set-p", F(fmi2SetInteger)(c, &pi, 1, &i1) | F(fmi2SetBoolean)(c, &pb, 1, &b1) |
+                          F(fmi2SetString)(c, &ps, 1, &s1) | F(fmi2SetReal)(c, &p, 1, &r2));
+        F(fmi2SetupExperiment)(c, fmi2False, 0.0, 0.0, fmi2False, 0.0);
+        F(fmi2EnterInitializationMode)(c);
+        call("set-u", F(fmi2SetInteger)(c, &ui, 1, &i2) | F(fmi2SetBoolean)(c, &ub, 1, &b2) |
+                          F(fmi2SetString)(c, &us, 1, &s2));
+        F(fmi2ExitInitializationMode)(c);
+        call("step", F(fmi2DoStep)(c, 0.0, 0.1, fmi2True));
+        call("set-t", F(fmi2SetInteger)(c, &ti, 1, &i3) | F(fmi2SetBoolean)(c, &tb, 1, &b3) |
+                          F(fmi2SetString)(c, &ts, 1, &s3) | F(fmi2SetReal)(c, &t, 1, &r2));
+        call("get", F(fmi2GetInteger)(c, &yi, 1, &iy) | F(fmi2GetBoolean)(c, &yb, 1, &by) |
+                        F(fmi2GetString)(c, &ys, 1, &sy) | F(fmi2GetReal)(c, &y, 1, &r));
+        printf("value y_Integer %d\nvalue y_Boolean %d\nvalue y_String %s\nvalue y_Real %.17g\n", (int)iy, (int)by,
+               sy ? sy : "(NULL)", r);
+        F(fmi2FreeInstance)(c);
     } else if (!strcmp(name, "freed")) {
         fmi2Component c = instantiate("a");
         F(fmi2FreeInstance)(c);
