@@ -209,13 +209,13 @@ def test_calls_out_of_sequence_and_forbidden_sets_are_errors(probe, sequence_fmu
                 "setReal-fixed-parameter": "'p_Real' (value reference 1) is a fixed parameter: it can be set only "
                                            "before fmi2ExitInitializationMode",
                 "setReal-output": "'y_Real' (value reference 4) is an output: FMI 2.0 does not allow setting it",
-                "setReal-input-instantiated": "'u_Real' (value reference 3) is an input: inputs are set from "
-                                              "fmi2EnterInitializationMode on",
                 "doStep-terminated": "fmi2DoStep: not allowed in state terminated"}
     for call, message in expected.items():
         assert out.status(call) == FMI_ERROR, (call, out.stdout)
         assert message in out.after(call).splitlines()[-1], (call, out.after(call))
     assert all(status == FMI_OK for name, status in out.calls if name in ("reset", "enter", "doStep", "terminate"))
+    # an input before Initialization Mode: accepted, as fmpy sets input start values there (FMI 3.0 allows it)
+    assert out.status("setReal-input-instantiated") == FMI_OK
     # y = p + t + u + steps with every start value 0.5: the refused fmi2DoStep never reached the model
     assert re.search(r"^value y_Real 1\.5$", out.stdout, re.M), out.stdout
 

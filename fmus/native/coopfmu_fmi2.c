@@ -385,10 +385,9 @@ static const char *why_not_settable(const Instance *in, const Var *v) {
     int initial = effective_initial(v);
     if (v->variability == V_CONSTANT) return "is a constant";
     switch (in->state) {
-    case S_INSTANTIATED:
-        if (initial == I_EXACT || initial == I_APPROX) return NULL;
-        return v->causality == C_INPUT ? "is an input: inputs are set from fmi2EnterInitializationMode on"
-                                       : "has no start value to set (initial is not exact or approx)";
+    case S_INSTANTIATED: /* inputs too, as fmpy sets them and FMI 3.0 allows (FMI 2.0.4 lists start values only) */
+        if (initial == I_EXACT || initial == I_APPROX || v->causality == C_INPUT) return NULL;
+        return "has no start value to set (initial is not exact or approx) and is not an input";
     case S_INIT:
         if (initial == I_EXACT || v->causality == C_INPUT) return NULL;
         return "is calculated by the model (initial is not exact) and not an input";
