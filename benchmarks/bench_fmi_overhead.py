@@ -7,12 +7,12 @@ The same FMUs are measured with both linux64 binaries (pythonfmu's is put back i
    batch): us per ``fmi2SetReal`` of 10 inputs, ``fmi2GetReal`` of 10 current outputs, ``fmi2DoStep``, and one
    exchange (set all inputs, get all outputs, step). Targets: get/set <= 0.5 us.
 2. **fmi2DoStep over the block's own Python step** (a Python host calling our binary through ctypes, alternating
-   with the same slave called directly): the difference is what the boundary adds to a step. Target <= 3 us. For an
-   FMU whose outputs all depend on no input (the plant) the binary computes them in the step, so the direct side
-   is ``do_step`` plus ``get_real`` of every output.
+   with a second slave of the same script called directly; both get their inputs, held at the start values, and
+   step): the difference is what the boundary adds to a step. Target <= 3 us. For an FMU whose outputs all depend
+   on no input (the plant) the binary computes them in the step, so the direct side also calls ``get_real``.
 3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes
    alternating (fastest run); and, in one instrumented run each, the boundary -- the time inside the master's FMI
-   calls less the time inside the slaves' methods -- per 1 ms step and as a share of the run. Target <= 5 %.
+   calls less the time inside the blocks' adapters -- per 1 ms step and as a share of the run. Target <= 5 %.
 
     python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuObjectContact CoopfmuPlant EH_Plant] [--calls 2000]
                                             [--repeats 7] [--circle-runs 2] [--skip-circle]
@@ -92,7 +92,8 @@ def calls_from_c(exe: Path, variants: dict[str, Extracted], calls: int, repeats:
 
 # --- 2. fmi2DoStep over the slave's own step ----------------------------------------------------------------------
 def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
-    """In this process: our binary through ctypes, and a second slave of the same script called directly."""
+    """In this process: our binary through ctypes, and a second slave of the same script called directly, each
+    given its inputs (held at their start values, so both stay on one trajectory) and stepped."""
     import importlib
 
     from fmpy import read_model_description
@@ -100,7 +101,10 @@ def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     md = read_model_description(folder)
     model, h = md.coSimulation.modelIdentifier, float(md.defaultExperiment.stepSize)
     resources = Path(folder) / "resources"
-    outputs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    reals = [v for v in md.modelVariables if v.type == "Real"]
+    outputs = [v.valueReference for v in reals if v.causality == "output"]
+    inputs = [v.valueReference for v in reals if v.causality == "input"]
+    values = [float(v.start or 0.0) for v in reals if v.causality == "input"]
     # the slave called directly (as the bridge calls it)
     sys.path.insert(0, str(resources))
     script = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
@@ -114,23 +118,27 @@ def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     lib.fmi2Instantiate.argtypes = [ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_void_p,
                                     ctypes.c_int, ctypes.c_int]
     lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-    for name in ("fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode"):
-        getattr(lib, name).argtypes = [ctypes.c_void_p] + ([ctypes.c_int, ctypes.c_double, ctypes.c_double,
-                                                            ctypes.c_int, ctypes.c_double]
-                                                           if name == "fmi2SetupExperiment" else [])
+    lib.fmi2SetReal.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p]
+    lib.fmi2SetupExperiment.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                                        ctypes.c_double]
+    lib.fmi2EnterInitializationMode.argtypes = lib.fmi2ExitInitializationMode.argtypes = [ctypes.c_void_p]
     callbacks = fmi2CallbackFunctions()
     callbacks.logger = fmi2CallbackLoggerTYPE(lambda *a: None)
-    c = lib.fmi2Instantiate(b"ours", 1, md.guid.encode(), (resources.as_uri()).encode(), ctypes.byref(callbacks), 0, 0)
+    c = lib.fmi2Instantiate(b"ours", 1, md.guid.encode(), resources.as_uri().encode(), ctypes.byref(callbacks), 0, 0)
     assert c, "fmi2Instantiate returned NULL"
     assert lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == 0
     assert lib.fmi2EnterInitializationMode(c) == 0 and lib.fmi2ExitInitializationMode(c) == 0
+    vr_array = (ctypes.c_uint * len(inputs))(*inputs)
+    value_array = (ctypes.c_double * len(values))(*values)
     step = {"ours": 0, "direct": 0}
 
     def ours() -> None:
+        lib.fmi2SetReal(c, vr_array, len(inputs), value_array)
         lib.fmi2DoStep(c, step["ours"] * h, h, 1)
         step["ours"] += 1
 
     def own() -> None:
+        direct.set_real(inputs, values)
         direct.do_step(step["direct"] * h, h)
         if eager:
             direct.get_real(outputs)
@@ -155,9 +163,14 @@ def circle_wall(folder: Path, out: Path) -> float:
     return float(json.loads((out / "summary.json").read_text(encoding="utf-8"))["wall_time_s"])
 
 
-def boundary_worker(folder: str, out: str) -> dict[str, float]:
-    """One circle run in this process with the master's FMI calls and the slaves' methods timed."""
-    from foundation import params as P
+def boundary_worker(folder: str, out: str, stop_time_s: float | None = None) -> dict[str, float]:
+    """One circle run in this process with the master's FMI calls and the blocks' adapters timed.
+
+    The boundary is the time inside the master's FMI calls (``FmuInstance.get_batch``, ``set_batch``, ``do_step``:
+    master wrapper, fmpy, ctypes, the binary, its Python side) less the time inside the adapters' ``do_step``,
+    ``get_real`` and ``set_real`` (the blocks' own work, with the adapters' bookkeeping), which both binaries call.
+    """
+    from foundation import params as P  # noqa: F401  (the scenario loads its parameters through it)
     from master import fmu as mf
     from coopfmu.cosim import run_cosim
     from coopfmu.scenarios import get_scenario
@@ -178,21 +191,19 @@ def boundary_worker(folder: str, out: str) -> dict[str, float]:
         setattr(mf.FmuInstance, name, timed(getattr(mf.FmuInstance, name), "fmi"))
     instantiate = mf.FmuInstance.instantiate
 
-    def instantiate_and_time_the_slave(self):
+    def instantiate_and_time_the_adapters(self):
         instantiate(self)
-        module = (Path(self.unzip_dir) / "resources" / "slavemodule.txt").read_text(encoding="utf-8").strip()
-        cls = getattr(sys.modules[module], self.model.model_identifier)
-        if not getattr(cls, "_bench_timed", False):
-            for method in ("do_step", "get_real", "set_real", "get_integer", "set_integer", "get_boolean",
-                           "set_boolean", "get_string", "set_string"):
-                if method in cls.__dict__:
-                    setattr(cls, method, timed(cls.__dict__[method], "model"))
-            cls._bench_timed = True
+        for name, module in list(sys.modules.items()):  # the adapters the FMUs ship (coopfmu_<hash>.fmus.adapter)
+            adapter = getattr(module, "Adapter", None) if name.endswith(".fmus.adapter") else None
+            if adapter is not None and not getattr(adapter, "_bench_timed", False):
+                for method in ("do_step", "get_real", "set_real"):
+                    setattr(adapter, method, timed(adapter.__dict__[method], "model"))
+                adapter._bench_timed = True
 
-    mf.FmuInstance.instantiate = instantiate_and_time_the_slave
+    mf.FmuInstance.instantiate = instantiate_and_time_the_adapters
     sc = get_scenario("circle")
     params = sc.load_params(())
-    result = run_cosim(sc, params, Path(out), Path(folder), plots=False, progress=False)
+    result = run_cosim(sc, params, Path(out), Path(folder), stop_time_s, plots=False, progress=False)
     steps = round(result.summary["simulated_time_s"] / 0.001)
     return {"wall_s": result.summary["wall_time_s"], "fmi_s": spent["fmi"], "model_s": spent["model"],
             "calls": spent["calls"], "steps": steps}
@@ -202,7 +213,7 @@ def worker(kind: str, args: list[str]) -> None:
     if kind == "step":
         print(json.dumps(step_worker(args[0], int(args[1]), int(args[2]))))
     else:
-        print(json.dumps(boundary_worker(args[0], args[1])))
+        print(json.dumps(boundary_worker(args[0], args[1], float(args[2]) if len(args) > 2 else None)))
 
 
 def run_worker(kind: str, *args: str) -> dict[str, float]:
@@ -241,12 +252,14 @@ def main() -> None:
                 a, b = us[("ours", call)], us[("pythonfmu", call)]
                 what = {"set": "set10", "get": "get10"}.get(call, call)
                 print(f"   {model:24s} {what:6s} {a:9.3f} {b:10.3f} {a / b:11.3f}")
-        print("\n2. fmi2DoStep of our binary from a Python host (ctypes) over the slave's own step, us per step")
+        print("\n2. one step from a Python host (ctypes): our fmi2SetReal (all inputs) + fmi2DoStep against the slave's "
+              "own set_real + do_step\n   (+ get_real of all outputs where the binary computes them in the step), "
+              "us per step")
         for model in args.fmus:
             r = run_worker("step", str(extracted[model].dir), str(args.calls // 4), str(args.repeats))
-            own = "do_step + get_real(all outputs)" if r["eager"] else "do_step"
-            print(f"   {model:24s} ours {r['ours']:8.2f}   slave's {own} {r['direct']:8.2f}   "
-                  f"boundary {r['ours'] - r['direct']:6.2f} us ({r['ours'] / r['direct']:.3f})")
+            print(f"   {model:24s} ours {r['ours']:8.2f}   slave's own {r['direct']:8.2f}   "
+                  f"boundary {r['ours'] - r['direct']:6.2f} us ({r['ours'] / r['direct']:.3f})"
+                  f"{'   (outputs computed in the step)' if r['eager'] else ''}")
         if args.skip_circle:
             return
         print(f"\n3. circle co-simulation, 13.005 s: fastest of {args.circle_runs} fresh runs each, alternating")
@@ -257,7 +270,8 @@ def main() -> None:
         for b in BINARIES:
             print(f"   {b:10s} wall {walls[b]:7.2f} s   real-time factor {13.005 / walls[b]:5.2f}")
         print(f"   ours/pythonfmu wall time {walls['ours'] / walls['pythonfmu']:.3f}")
-        print("   boundary (time in the master's FMI calls less time in the slaves' methods), one instrumented run each:")
+        print("   boundary (time in the master's FMI calls less time in the adapters' do_step/get_real/set_real), one "
+              "instrumented run each:")
         for b in BINARIES:
             r = run_worker("boundary", str(folders[b]), str(work / f"boundary_{b}"))
             boundary = r["fmi_s"] - r["model_s"]

@@ -19,8 +19,9 @@ raises, a failure is ``fmi2Error`` with its message logged):
 2. :meth:`Bridge.bind` hands over memoryviews on the C arrays: Real, Integer and Boolean values by slot (each
    type's outputs first), the ``changed`` list of value references, the per-variable ``failed`` flags.
 3. Before every entry that runs the model, the C side lists in ``changed[:n]`` the variables the host set since
-   Python last saw them (no repeats; Strings come first through :meth:`Bridge.set_strings`); the entry passes them
-   to the slave (``set_real`` ...) and then does one thing: set up, enter or exit initialization, compute the
+   Python last saw them (no repeats; Strings come first through :meth:`Bridge.set_strings`; ``n = -1`` when they
+   are exactly the Real inputs, which then fill one slice of the Real array); the entry passes them to the slave
+   (``set_real`` ...) and then does one thing: set up, enter or exit initialization, compute the
    outputs (:meth:`Bridge.refresh`: all outputs into their slots, each that cannot be computed flagged in ``failed``
    with its reason kept for :meth:`Bridge.output_error`), step (:meth:`Bridge.step`), terminate.
 4. FMU state: :meth:`Bridge.get_state` returns the slave's state encoded data-only (:mod:`.state_codec`),
@@ -100,20 +101,25 @@ class Bridge:
         for v in self._variables:
             if v.type == 0:
                 self._real_slot[v.vr] = v.slot
+        real_inputs = sorted((v for v in self._variables if v.type == 0 and v.causality == 2), key=lambda v: v.slot)
+        self._real_inputs = [v.vr for v in real_inputs]  # slots n_real_outputs ... + len - 1 (see _table)
+        self._getters = (slave.get_real, slave.get_integer, slave.get_boolean)
         self._output_errors.clear()
 
     # --- the variable table ---------------------------------------------------------------------------------
     def _table(self) -> list[_Variable]:
-        """Every variable with its slot in the array of its type: outputs first, then the rest in vr order."""
-        variables = list(self.slave.vars.values())
+        """Every variable with its slot in the array of its type: the outputs first, then the inputs, then the rest,
+        each group in value-reference order (so all Real inputs are one slice, see :meth:`_apply`)."""
+        def group(var: Any) -> int:
+            causality = var.causality.name if var.causality is not None else "local"
+            return {"output": 0, "input": 1}.get(causality, 2)
+
         slots = [0, 0, 0, 0]
         out: list[_Variable] = []
-        for outputs_first in (True, False):
-            for var in variables:
-                if (var.causality is not None and var.causality.name == "output") == outputs_first:
-                    t = TYPES.index(type(var).__name__)
-                    out.append(_Variable(var, slots[t]))
-                    slots[t] += 1
+        for var in sorted(self.slave.vars.values(), key=lambda v: (group(v), v.value_reference)):
+            t = TYPES.index(type(var).__name__)
+            out.append(_Variable(var, slots[t]))
+            slots[t] += 1
         return sorted(out, key=lambda v: v.vr)
 
     def _dependencies(self) -> dict[int, list[int] | None]:
@@ -170,7 +176,10 @@ class Bridge:
         self._values = [reals.cast("d"), integers.cast("i"), booleans.cast("i")]
         self._changed, self._failed = changed.cast("I"), failed.cast("B")
         self._views = [*self._values, self._changed, self._failed]
-        self._pack = [struct.Struct(f"<{len(self._outputs[t])}{'dii'[t]}") for t in range(3)]
+        self._pack = [struct.Struct(f"<{len(self._outputs[t])}{'dii'[t]}").pack_into for t in range(3)]
+        first = len(self._outputs[0])
+        self._real_input_values = self._values[0][first:first + len(self._real_inputs)]
+        self._views.insert(0, self._real_input_values)
         return OK
 
     def close(self) -> int:
@@ -204,7 +213,11 @@ class Bridge:
 
     def _apply(self, n: int) -> None:
         """Hand the variables the host set (``changed[:n]``) to the slave: one ``set_real`` when all are Real
-        (the exchange), else one call per type."""
+        (the exchange), else one call per type. ``n = -1``: every Real input and nothing else (a master's usual
+        exchange), read as one slice of the Real array."""
+        if n < 0:
+            self.slave.set_real(self._real_inputs, self._real_input_values.tolist())
+            return
         if not n:
             return
         vrs = self._changed[:n].tolist()
@@ -275,19 +288,17 @@ class Bridge:
 
     def _write_outputs(self) -> int:
         """Every output into its slot; one that cannot be computed is flagged in ``failed``, its reason kept."""
-        getters = (self.slave.get_real, self.slave.get_integer, self.slave.get_boolean)
         for t in self._output_types:
-            outputs = self._outputs[t]
             queued = len(self._queue)
             try:
-                values = getters[t](self._output_vrs[t])
+                values = self._getters[t](self._output_vrs[t])
                 if self._output_errors:
-                    self._clear_failures(outputs)
+                    self._clear_failures(self._outputs[t])
             except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others
-                values = [self._one_output(getters[t], v) for v in outputs]
+                values = [self._one_output(self._getters[t], v) for v in self._outputs[t]]
                 # what the attempts logged is told when the host reads a failed output (output_error), once
                 del self._queue[queued:]
-            self._pack[t].pack_into(self._raw[t], 0, *values)
+            self._pack[t](self._raw[t], 0, *values)
         return OK | OUTPUTS_READY
 
     def _clear_failures(self, outputs: list[_Variable]) -> None:

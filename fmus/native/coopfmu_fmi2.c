@@ -301,7 +301,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     in->time = in->start_time = startTime;
     in->stop_time_defined = stopTimeDefined != fmi2False;
     in->stop_time = stopTime;
-    return coopfmu_bridge_named(in, call, "setup_experiment", NULL, "(Iiddid)", in->n_changed,
+    return coopfmu_bridge_named(in, call, "setup_experiment", NULL, "(iiddid)", coopfmu_pending(in),
                                 toleranceDefined != fmi2False, tolerance, startTime, in->stop_time_defined,
                                 stopTime);
 }
@@ -309,8 +309,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2EnterInitializationMode", M_ENTER_INIT);
     if (!in) return coopfmu_refused();
-    fmi2Status s = coopfmu_bridge_named(in, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL, "(I)",
-                                        in->n_changed);
+    fmi2Status s = coopfmu_bridge_named(in, "fmi2EnterInitializationMode", "enter_initialization_mode", NULL, "(i)",
+                                        coopfmu_pending(in));
     if (s <= fmi2Warning) in->state = S_INIT;
     return s;
 }
@@ -318,8 +318,8 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2ExitInitializationMode", M_EXIT_INIT);
     if (!in) return coopfmu_refused();
-    fmi2Status s = coopfmu_bridge_named(in, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL, "(I)",
-                                        in->n_changed);
+    fmi2Status s = coopfmu_bridge_named(in, "fmi2ExitInitializationMode", "exit_initialization_mode", NULL, "(i)",
+                                        coopfmu_pending(in));
     coopfmu_outputs_stale(in); /* the model was rebuilt from its parameters */
     if (s <= fmi2Warning) in->state = S_STEP_COMPLETE;
     return s;
@@ -328,7 +328,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 fmi2Status fmi2Terminate(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2Terminate", M_TERMINATE);
     if (!in) return coopfmu_refused();
-    fmi2Status s = coopfmu_bridge_named(in, "fmi2Terminate", "terminate", NULL, "(I)", in->n_changed);
+    fmi2Status s = coopfmu_bridge_named(in, "fmi2Terminate", "terminate", NULL, "(i)", coopfmu_pending(in));
     if (s <= fmi2Warning) in->state = S_TERMINATED;
     return s;
 }
@@ -336,8 +336,9 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *in = coopfmu_enter(c, "fmi2Reset", M_RESET);
     if (!in) return coopfmu_refused();
-    for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0;
-    in->n_changed = 0;
+    coopfmu_pending_taken(in);
+    for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0; /* Strings too */
+    in->n_pending_strings = 0;
     fmi2Status s = coopfmu_bridge_named(in, "fmi2Reset", "reset", NULL, "()");
     if (s > fmi2Warning) return s;
     coopfmu_restore_start_values(in);
@@ -405,7 +406,9 @@ static void mark_set(Instance *in, Var *v) {
     if (v->causality == C_OUTPUT) return;
     if (!v->pending) {
         v->pending = 1;
-        if (v->type != T_STRING) in->changed[in->n_changed++] = v->vr;
+        if (v->type == T_STRING) in->n_pending_strings++;
+        else in->changed[in->n_changed++] = v->vr;
+        if (v->type == T_REAL && v->causality == C_INPUT) in->n_pending_real_inputs++;
     }
     if (v->causality == C_INPUT) {
         for (uint32_t k = 0; k < v->n_dependents; k++) in->vars[v->dependents[k]].stale = 1;
@@ -444,7 +447,7 @@ static int check_set(Instance *in, const char *call, const fmi2ValueReference vr
 
 static fmi2Status refresh(Instance *in, const char *call) {
     int flags = 0;
-    fmi2Status s = coopfmu_bridge_call(in, call, in->m_refresh, &flags, "(I)", in->n_changed);
+    fmi2Status s = coopfmu_bridge_call(in, call, in->m_refresh, &flags, "(i)", coopfmu_pending(in));
     if (flags & BRIDGE_OUTPUTS_READY) coopfmu_outputs_current(in);
     return s;
 }
@@ -613,7 +616,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                             "fmi2SetupExperiment", h, t, in->stop_time);
     }
     int flags = 0;
-    fmi2Status s = coopfmu_bridge_call(in, call, in->m_step, &flags, "(Iddi)", in->n_changed,
+    fmi2Status s = coopfmu_bridge_call(in, call, in->m_step, &flags, "(iddi)", coopfmu_pending(in),
                                        currentCommunicationPoint, communicationStepSize, in->eager);
     if (s > fmi2Discard) return s;
     if (flags & BRIDGE_OUTPUTS_READY) coopfmu_outputs_current(in);

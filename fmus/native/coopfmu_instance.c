@@ -145,6 +145,7 @@ static int parse_variables(Instance *in, Reader *r, char *why, size_t why_len) {
         in->n_slots[v->type] = v->slot + 1 > in->n_slots[v->type] ? v->slot + 1 : in->n_slots[v->type];
         if (v->vr > max_vr) max_vr = v->vr;
         if (v->causality == C_OUTPUT) in->n_outputs++;
+        if (v->causality == C_INPUT && v->type == T_REAL) in->n_real_inputs++;
     }
     if (!r->ok) {
         snprintf(why, why_len, "the bridge's variable table is truncated");
@@ -462,11 +463,21 @@ static unsigned char *drain(Instance *in, size_t *size) {
     return copy;
 }
 
+int coopfmu_pending(const Instance *in) {
+    int only_real_inputs = in->n_changed == in->n_real_inputs && in->n_pending_real_inputs == in->n_changed;
+    return in->n_changed && only_real_inputs ? -1 : (int)in->n_changed;
+}
+
+void coopfmu_pending_taken(Instance *in) {
+    for (uint32_t k = 0; k < in->n_changed; k++) in->vars[in->var_of_vr[in->changed[k]]].pending = 0;
+    in->n_changed = in->n_pending_real_inputs = 0;
+}
+
 /* Pending String values go first, through bridge.set_strings (they are not in the shared arrays). */
 static long push_strings(Instance *in, char *why, size_t why_len) {
-    uint32_t n = 0;
-    for (uint32_t i = 0; i < in->n_vars; i++) n += in->vars[i].type == T_STRING && in->vars[i].pending;
+    uint32_t n = in->n_pending_strings;
     if (!n) return fmi2OK;
+    in->n_pending_strings = 0;
     PyObject *vrs = py.List_New((Py_ssize_t)n), *values = py.List_New((Py_ssize_t)n);
     Py_ssize_t k = 0;
     for (uint32_t i = 0; i < in->n_vars && vrs && values; i++) {
@@ -527,8 +538,7 @@ static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const 
         if (args) py.DecRef(args);
         if (fn && !method) py.DecRef(fn);
     }
-    for (uint32_t k = 0; k < in->n_changed; k++) in->vars[in->var_of_vr[in->changed[k]]].pending = 0;
-    in->n_changed = 0;
+    coopfmu_pending_taken(in);
     size_t log_size = 0;
     unsigned char *log = (code & BRIDGE_HAS_LOG) || (code & 0xFF) >= fmi2Error ? drain(in, &log_size) : NULL;
     py.GILState_Release(gil);
@@ -588,8 +598,7 @@ unsigned char *coopfmu_bridge_bytes(Instance *in, const char *call, const char *
         if (args) py.DecRef(args);
         if (fn) py.DecRef(fn);
     }
-    for (uint32_t k = 0; k < in->n_changed; k++) in->vars[in->var_of_vr[in->changed[k]]].pending = 0;
-    in->n_changed = 0;
+    coopfmu_pending_taken(in);
     size_t log_size = 0;
     unsigned char *log = drain(in, &log_size);
     py.GILState_Release(gil);

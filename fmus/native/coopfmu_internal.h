@@ -81,6 +81,7 @@ typedef struct {
     unsigned char *start_values; /* the layout's start values, for fmi2Reset */
     size_t start_values_size;
     uint32_t *changed, n_changed; /* pending non-String variables, as value references */
+    uint32_t n_real_inputs, n_pending_real_inputs, n_pending_strings;
     uint8_t *failed;              /* written by Python: output (by variable index) that could not be computed */
     char **string_out;            /* fmi2GetString results of outputs, owned until the next call */
     /* time and outcome */
@@ -115,6 +116,10 @@ void coopfmu_instance_free(Instance *in);
 fmi2Status coopfmu_bridge_call(Instance *in, const char *call, PyObject *method, int *flags, const char *fmt, ...);
 fmi2Status coopfmu_bridge_named(Instance *in, const char *call, const char *method, int *flags,
                                 const char *fmt, ...);
+/* What a bridge entry is told of the pending values: their count, or -1 when they are exactly the Real inputs. */
+int coopfmu_pending(const Instance *in);
+/* Python has the pending values now. */
+void coopfmu_pending_taken(Instance *in);
 /* After outputs were computed (bridge.OUTPUTS_READY): none is stale. */
 void coopfmu_outputs_current(Instance *in);
 void coopfmu_outputs_stale(Instance *in);

@@ -204,8 +204,9 @@ static int apply(Instance *in, const Parsed *p) {
         free(in->strings[k]);
         in->strings[k] = copy;
     }
-    for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0;
-    in->n_changed = 0;
+    coopfmu_pending_taken(in);
+    for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0; /* Strings too */
+    in->n_pending_strings = 0;
     memset(in->failed, 0, in->n_vr ? in->n_vr : 1);
     coopfmu_outputs_stale(in);
     in->time = p->time;
@@ -293,7 +294,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
                             "one)", *FMUstate);
     int fmi_state = in->state;
     size_t n_model = 0, size = 0;
-    unsigned char *model_state = coopfmu_bridge_bytes(in, call, "get_state", &n_model, "(I)", in->n_changed);
+    unsigned char *model_state = coopfmu_bridge_bytes(in, call, "get_state", &n_model, "(i)", coopfmu_pending(in));
     if (!model_state) return fmi2Error;
     unsigned char *bytes = serialize(in, fmi_state, model_state, n_model, &size);
     free(model_state);
