@@ -10,12 +10,14 @@ The same FMUs are measured with both linux64 binaries (pythonfmu's is put back i
    with a second slave of the same script called directly; both get their inputs, held at the start values, and
    step): the difference is what the boundary adds to a step. Target <= 3 us. For an FMU whose outputs all depend
    on no input (the plant) the binary computes them in the step, so the direct side also calls ``get_real``.
-3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes
-   alternating (fastest run); and, in one instrumented run each, the boundary -- the time inside the master's FMI
-   calls less the time inside the blocks' adapters -- per 1 ms step and as a share of the run. Target <= 5 %.
+   And the same get/set through the master's ``FmuInstance`` (master wrapper, fmpy, ctypes, our binary): what a
+   call costs a co-simulation of ours, of which the binary's part is the figure from C.
+3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes in
+   ABBA order (fastest run); and, in instrumented runs, the boundary -- the time inside the master's FMI calls less
+   the time inside the blocks' adapters -- per 1 ms step and as a share of the run. Target <= 5 %.
 
     python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuObjectContact CoopfmuPlant EH_Plant] [--calls 2000]
-                                            [--repeats 7] [--circle-runs 2] [--skip-circle]
+                                            [--repeats 7] [--circle-runs 3] [--skip-circle]
 """
 from __future__ import annotations
 
@@ -154,6 +156,32 @@ def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     return {**best, "eager": float(eager)}
 
 
+def master_call_worker(fmu: str, folder: str, calls: int, repeats: int) -> dict[str, float]:
+    """us per get/set of 10 current values through the master's FmuInstance (master wrapper, fmpy, ctypes, binary)."""
+    from master.errors import CheckReport
+    from master.fmu import FmuInstance, load_fmu_model
+
+    model = load_fmu_model(fmu, CheckReport())
+    inst = FmuInstance("bench", model, folder)
+    inst.instantiate()
+    inst.setup_experiment(0.0, None)
+    inst.enter_initialization_mode()
+    inst.exit_initialization_mode()
+    inputs = [v for v in model.inputs if v.type == "Real"][:10]
+    outputs = [v for v in model.outputs if v.type == "Real"][:10]
+    get, put = inst.batch("Real", [v.vr for v in outputs]), inst.batch("Real", [v.vr for v in inputs])
+    values = [float(v.start or 0.0) for v in inputs]
+    inst.get_batch(get)  # outputs computed once: the timed reads need no model
+    best = {"get": float("inf"), "set": float("inf")}
+    for _ in range(repeats):
+        for name, fn in (("get", lambda: inst.get_batch(get)), ("set", lambda: inst.set_batch(put, values))):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / calls * 1e6)
+    return best
+
+
 # --- 3. the circle co-simulation ------------------------------------------------------------------------------------
 def circle_wall(folder: Path, out: Path) -> float:
     proc = subprocess.run([sys.executable, "-m", "coopfmu.cli", "run", "circle", "--fmu-dir", str(folder), "--out",
@@ -168,7 +196,7 @@ def boundary_worker(folder: str, out: str, stop_time_s: float | None = None) -> 
 
     The boundary is the time inside the master's FMI calls (``FmuInstance.get_batch``, ``set_batch``, ``do_step``:
     master wrapper, fmpy, ctypes, the binary, its Python side) less the time inside the adapters' ``do_step``,
-    ``get_real`` and ``set_real`` (the blocks' own work, with the adapters' bookkeeping), which both binaries call.
+    ``get_real``, ``set_real`` and their bulk forms (the blocks' own work, with the adapters' bookkeeping).
     """
     from foundation import params as P  # noqa: F401  (the scenario loads its parameters through it)
     from master import fmu as mf
@@ -196,8 +224,9 @@ def boundary_worker(folder: str, out: str, stop_time_s: float | None = None) -> 
         for name, module in list(sys.modules.items()):  # the adapters the FMUs ship (coopfmu_<hash>.fmus.adapter)
             adapter = getattr(module, "Adapter", None) if name.endswith(".fmus.adapter") else None
             if adapter is not None and not getattr(adapter, "_bench_timed", False):
-                for method in ("do_step", "get_real", "set_real"):
-                    setattr(adapter, method, timed(adapter.__dict__[method], "model"))
+                for method in ("do_step", "get_real", "set_real", "set_real_inputs", "current_outputs"):
+                    if method in adapter.__dict__:
+                        setattr(adapter, method, timed(adapter.__dict__[method], "model"))
                 adapter._bench_timed = True
 
     mf.FmuInstance.instantiate = instantiate_and_time_the_adapters
@@ -209,9 +238,12 @@ def boundary_worker(folder: str, out: str, stop_time_s: float | None = None) -> 
             "calls": spent["calls"], "steps": steps}
 
 
+
 def worker(kind: str, args: list[str]) -> None:
     if kind == "step":
         print(json.dumps(step_worker(args[0], int(args[1]), int(args[2]))))
+    elif kind == "master":
+        print(json.dumps(master_call_worker(args[0], args[1], int(args[2]), int(args[3]))))
     else:
         print(json.dumps(boundary_worker(args[0], args[1], float(args[2]) if len(args) > 2 else None)))
 
@@ -230,7 +262,7 @@ def main() -> None:
     parser.add_argument("--fmus", nargs="+", default=["CoopfmuObjectContact", "CoopfmuPlant", "EH_Plant"])
     parser.add_argument("--calls", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--circle-runs", type=int, default=2)
+    parser.add_argument("--circle-runs", type=int, default=3)
     parser.add_argument("--skip-circle", action="store_true")
     parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -260,23 +292,36 @@ def main() -> None:
             print(f"   {model:24s} ours {r['ours']:8.2f}   slave's own {r['direct']:8.2f}   "
                   f"boundary {r['ours'] - r['direct']:6.2f} us ({r['ours'] / r['direct']:.3f})"
                   f"{'   (outputs computed in the step)' if r['eager'] else ''}")
+        print("\n   the same 10 current values through the master's FmuInstance (master wrapper, fmpy, ctypes, our binary), "
+              "us per call:")
+        for model in args.fmus:
+            r = run_worker("master", str(folders["ours"] / f"{model}.fmu"), str(extracted[model].dir), str(args.calls),
+                           str(args.repeats))
+            print(f"   {model:24s} get10 {r['get']:6.2f}   set10 {r['set']:6.2f}")
         if args.skip_circle:
             return
         print(f"\n3. circle co-simulation, 13.005 s: fastest of {args.circle_runs} fresh runs each, alternating")
         walls = {b: float("inf") for b in BINARIES}
         for k in range(args.circle_runs):
-            for b in BINARIES:
+            for b in BINARIES if k % 2 == 0 else BINARIES[::-1]:  # ABBA: neither always runs first
                 walls[b] = min(walls[b], circle_wall(folders[b], work / f"circle_{b}_{k}"))
         for b in BINARIES:
             print(f"   {b:10s} wall {walls[b]:7.2f} s   real-time factor {13.005 / walls[b]:5.2f}")
         print(f"   ours/pythonfmu wall time {walls['ours'] / walls['pythonfmu']:.3f}")
-        print("   boundary (time in the master's FMI calls less time in the adapters' do_step/get_real/set_real), one "
-              "instrumented run each:")
-        for b in BINARIES:
-            r = run_worker("boundary", str(folders[b]), str(work / f"boundary_{b}"))
+        print("   boundary (time in the master's FMI calls less time in the adapters), instrumented runs alternating, "
+              "the one with the smallest share:")
+        best: dict[str, dict[str, float]] = {}
+        for k in range(args.circle_runs):
+            for b in BINARIES if k % 2 == 0 else BINARIES[::-1]:
+                r = run_worker("boundary", str(folders[b]), str(work / f"boundary_{b}_{k}"))
+                r["share"] = (r["fmi_s"] - r["model_s"]) / r["wall_s"]
+                if b not in best or r["share"] < best[b]["share"]:
+                    best[b] = r
+        for b, r in best.items():
             boundary = r["fmi_s"] - r["model_s"]
-            print(f"   {b:10s} {1e6 * boundary / r['steps']:6.1f} us per 1 ms step = {100 * boundary / r['wall_s']:5.1f} % "
-                  f"of the run ({r['calls'] / r['steps']:.1f} FMI calls per step, instrumented wall {r['wall_s']:.2f} s)")
+            print(f"   {b:10s} {1e6 * boundary / r['steps']:6.1f} us per 1 ms step = {100 * r['share']:5.1f} % of the "
+                  f"run ({r['calls'] / r['steps']:.1f} FMI calls per step, instrumented wall {r['wall_s']:.2f} s)")
+        print(f"   ours/pythonfmu boundary per step {(best['ours']['fmi_s'] - best['ours']['model_s']) / (best['pythonfmu']['fmi_s'] - best['pythonfmu']['model_s']):.3f}")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import copy
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
@@ -336,6 +336,18 @@ class Adapter:
                 self._call("fmi2SetReal", self._refuse_output_set, name)
         self._inputs_changed = True
         self._outputs = None
+
+    # --- bulk access for coopfmu's binary (fmus/bridge.py): set_real of every Real input, get_real of every output
+    def set_real_inputs(self, names: Sequence[str], values: Sequence[float]) -> None:
+        """Set the Real inputs ``names`` (all of them, in one go): what :meth:`set_real` does for inputs."""
+        self.inputs.update(zip(names, values))
+        self._inputs_changed = True
+        self._outputs = None
+
+    def current_outputs(self) -> Mapping[str, Any]:
+        """Every output by name, computed once from the block's state and the current inputs (as for
+        :meth:`get_real`); reading an output the block could not compute raises its error."""
+        return self._outputs if self._outputs is not None else self._call("fmi2GetReal", self.outputs)
 
     @staticmethod
     def _refuse_output_set(name: str) -> None:

@@ -33,6 +33,7 @@ raises, a failure is ``fmi2Error`` with its message logged):
 from __future__ import annotations
 
 import importlib
+import operator
 import struct
 import traceback
 from typing import Any, Callable
@@ -103,7 +104,14 @@ class Bridge:
                 self._real_slot[v.vr] = v.slot
         real_inputs = sorted((v for v in self._variables if v.type == 0 and v.causality == 2), key=lambda v: v.slot)
         self._real_inputs = [v.vr for v in real_inputs]  # slots n_real_outputs ... + len - 1 (see _table)
+        self._real_input_names = [v.name for v in real_inputs]
         self._getters = (slave.get_real, slave.get_integer, slave.get_boolean)
+        # a coopfmu adapter takes and gives all Real inputs and outputs in one call each (fmus/adapter.py)
+        adapter = getattr(slave, "_adapter", None)
+        self._bulk = adapter if all(hasattr(adapter, m) for m in ("set_real_inputs", "current_outputs")) else None
+        names = [v.name for v in self._outputs[0]]
+        self._pick_outputs = (operator.itemgetter(*names) if len(names) > 1 else
+                              (lambda outputs: (outputs[names[0]],)) if names else (lambda outputs: ()))
         self._output_errors.clear()
 
     # --- the variable table ---------------------------------------------------------------------------------
@@ -216,7 +224,10 @@ class Bridge:
         (the exchange), else one call per type. ``n = -1``: every Real input and nothing else (a master's usual
         exchange), read as one slice of the Real array."""
         if n < 0:
-            self.slave.set_real(self._real_inputs, self._real_input_values.tolist())
+            if self._bulk is not None:
+                self._bulk.set_real_inputs(self._real_input_names, self._real_input_values.tolist())
+            else:
+                self.slave.set_real(self._real_inputs, self._real_input_values.tolist())
             return
         if not n:
             return
@@ -291,7 +302,10 @@ class Bridge:
         for t in self._output_types:
             queued = len(self._queue)
             try:
-                values = self._getters[t](self._output_vrs[t])
+                if t == 0 and self._bulk is not None:
+                    values = self._pick_outputs(self._bulk.current_outputs())
+                else:
+                    values = self._getters[t](self._output_vrs[t])
                 if self._output_errors:
                     self._clear_failures(self._outputs[t])
             except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others

@@ -517,7 +517,8 @@ static fmi2Status finish(Instance *in, const char *call, long code, int *flags, 
 
 static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const char *name, int *flags,
                         const char *fmt, va_list ap) {
-    char why[MSG_LEN] = "";
+    char why[MSG_LEN]; /* not zero-filled: only why[0] is read unless a message was written */
+    why[0] = '\0';
     if (flags) *flags = 0;
     if (!coopfmu_python_usable())
         return coopfmu_fatal(in, call, "the Python interpreter of this process has been finalized");
@@ -568,7 +569,8 @@ fmi2Status coopfmu_bridge_named(Instance *in, const char *call, const char *meth
 
 unsigned char *coopfmu_bridge_bytes(Instance *in, const char *call, const char *method, size_t *size,
                                     const char *fmt, ...) {
-    char why[MSG_LEN] = "";
+    char why[MSG_LEN]; /* not zero-filled: only why[0] is read unless a message was written */
+    why[0] = '\0';
     *size = 0;
     if (!coopfmu_python_usable()) {
         coopfmu_fatal(in, call, "the Python interpreter of this process has been finalized");
