@@ -10,11 +10,13 @@ The same FMUs are measured with both linux64 binaries (pythonfmu's is put back i
    with a second slave of the same script called directly; both get their inputs, held at the start values, and
    step): the difference is what the boundary adds to a step. Target <= 3 us. For an FMU whose outputs all depend
    on no input (the plant) the binary computes them in the step, so the direct side also calls ``get_real``.
-   And the same get/set through the master's ``FmuInstance`` (master wrapper, fmpy, ctypes, our binary): what a
-   call costs a co-simulation of ours, of which the binary's part is the figure from C.
+   And through the master's ``FmuInstance`` (master wrapper, fmpy, ctypes, binary), for both binaries: get and set
+   of 10 current values, and one exchange (set all inputs, get all outputs, step) against the same exchange made
+   on the slave directly; the difference is what the boundary costs one exchange.
 3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes in
-   ABBA order (fastest run); and, in instrumented runs, the boundary -- the time inside the master's FMI calls less
-   the time inside the blocks' adapters -- per 1 ms step and as a share of the run. Target <= 5 %.
+   ABBA order (fastest run); the boundary per 1 ms step from part 2's exchanges (the contact once per step, the
+   plants twice, observers and controllers twice per 9 ms) and its share of the step. Target <= 5 %. (Timing every
+   FMI call inside the run would cost more than the calls themselves.)
 
     python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuObjectContact CoopfmuPlant EH_Plant] [--calls 2000]
                                             [--repeats 7] [--circle-runs 3] [--skip-circle]
@@ -31,11 +33,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this checkout's packages, not an installed copy
 TIMING_SOURCE = Path(__file__).resolve().parent / "fmi_call_timing.c"
 BINARIES = ("ours", "pythonfmu")
+#: the circle co-simulation's FMUs and how many exchanges each makes per 1 ms step
+CIRCLE_EXCHANGES_PER_MS = {"CoopfmuObjectContact": 1.0, "CoopfmuPlant": 2.0, "CoopfmuVelocityObserver": 2 / 9,
+                           "CoopfmuHybridController": 2 / 9}
+MASTER_FMUS = tuple(CIRCLE_EXCHANGES_PER_MS)
 
 
 # --- the FMUs ----------------------------------------------------------------------------------------------------
@@ -96,8 +103,6 @@ def calls_from_c(exe: Path, variants: dict[str, Extracted], calls: int, repeats:
 def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     """In this process: our binary through ctypes, and a second slave of the same script called directly, each
     given its inputs (held at their start values, so both stay on one trajectory) and stepped."""
-    import importlib
-
     from fmpy import read_model_description
     from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
     md = read_model_description(folder)
@@ -107,12 +112,7 @@ def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     outputs = [v.valueReference for v in reals if v.causality == "output"]
     inputs = [v.valueReference for v in reals if v.causality == "input"]
     values = [float(v.start or 0.0) for v in reals if v.causality == "input"]
-    # the slave called directly (as the bridge calls it)
-    sys.path.insert(0, str(resources))
-    script = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
-    direct = getattr(importlib.import_module(script), model)(instance_name="direct", resources=str(resources))
-    direct.setup_experiment(0.0, None, None)
-    direct.exit_initialization_mode()
+    direct = _direct_slave(folder, model)
     eager = all(not deps for deps in direct._adapter.dependencies().values())
     # our binary, from this Python host
     lib = ctypes.CDLL(str(Path(folder) / "binaries" / "linux64" / f"{model}.so"))
@@ -156,8 +156,23 @@ def step_worker(folder: str, calls: int, repeats: int) -> dict[str, float]:
     return {**best, "eager": float(eager)}
 
 
+def _direct_slave(folder: str, model: str) -> Any:
+    """A slave of the FMU's script, created and called in this process as the bridge calls it."""
+    import importlib
+    resources = Path(folder) / "resources"
+    if str(resources) not in sys.path:
+        sys.path.insert(0, str(resources))
+    script = (resources / "slavemodule.txt").read_text(encoding="utf-8").strip()
+    slave = getattr(importlib.import_module(script), model)(instance_name="direct", resources=str(resources))
+    slave.setup_experiment(0.0, None, None)
+    slave.exit_initialization_mode()
+    return slave
+
+
 def master_call_worker(fmu: str, folder: str, calls: int, repeats: int) -> dict[str, float]:
-    """us per get/set of 10 current values through the master's FmuInstance (master wrapper, fmpy, ctypes, binary)."""
+    """Through the master's FmuInstance (master wrapper, fmpy, ctypes, the binary), us per call: get and set of 10
+    current values, and one exchange (set all inputs, get all outputs, step); and the same exchange made on a
+    second slave of the script directly (``direct``): the difference is what the boundary costs an exchange."""
     from master.errors import CheckReport
     from master.fmu import FmuInstance, load_fmu_model
 
@@ -167,18 +182,41 @@ def master_call_worker(fmu: str, folder: str, calls: int, repeats: int) -> dict[
     inst.setup_experiment(0.0, None)
     inst.enter_initialization_mode()
     inst.exit_initialization_mode()
-    inputs = [v for v in model.inputs if v.type == "Real"][:10]
-    outputs = [v for v in model.outputs if v.type == "Real"][:10]
-    get, put = inst.batch("Real", [v.vr for v in outputs]), inst.batch("Real", [v.vr for v in inputs])
+    direct = _direct_slave(folder, model.model_identifier)
+    h = float(model.default_step_size)
+    inputs = [v for v in model.inputs if v.type == "Real"]
+    outputs = [v for v in model.outputs if v.type == "Real"]
     values = [float(v.start or 0.0) for v in inputs]
-    inst.get_batch(get)  # outputs computed once: the timed reads need no model
-    best = {"get": float("inf"), "set": float("inf")}
+    get10, set10 = inst.batch("Real", [v.vr for v in outputs[:10]]), inst.batch("Real", [v.vr for v in inputs[:10]])
+    get_all, set_all = inst.batch("Real", [v.vr for v in outputs]), inst.batch("Real", [v.vr for v in inputs])
+    in_vrs, out_vrs = [v.vr for v in inputs], [v.vr for v in outputs]
+    step = {"master": 0, "direct": 0}
+
+    def master_cycle() -> None:
+        inst.set_batch(set_all, values)
+        inst.get_batch(get_all)
+        inst.do_step(step["master"] * h, h)
+        step["master"] += 1
+
+    def direct_cycle() -> None:
+        direct.set_real(in_vrs, values)
+        direct.get_real(out_vrs)
+        direct.do_step(step["direct"] * h, h)
+        step["direct"] += 1
+
+    best = {"get": float("inf"), "set": float("inf"), "cycle": float("inf"), "direct": float("inf")}
     for _ in range(repeats):
-        for name, fn in (("get", lambda: inst.get_batch(get)), ("set", lambda: inst.set_batch(put, values))):
+        inst.get_batch(get10)  # outputs current: the timed reads need no model
+        for name, fn in (("get", lambda: inst.get_batch(get10)), ("set", lambda: inst.set_batch(set10, values[:10]))):
             t0 = time.perf_counter()
             for _ in range(calls):
                 fn()
             best[name] = min(best[name], (time.perf_counter() - t0) / calls * 1e6)
+        for name, fn in (("cycle", master_cycle), ("direct", direct_cycle)):
+            t0 = time.perf_counter()
+            for _ in range(calls // 8):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / (calls // 8) * 1e6)
     return best
 
 
@@ -191,61 +229,11 @@ def circle_wall(folder: Path, out: Path) -> float:
     return float(json.loads((out / "summary.json").read_text(encoding="utf-8"))["wall_time_s"])
 
 
-def boundary_worker(folder: str, out: str, stop_time_s: float | None = None) -> dict[str, float]:
-    """One circle run in this process with the master's FMI calls and the blocks' adapters timed.
-
-    The boundary is the time inside the master's FMI calls (``FmuInstance.get_batch``, ``set_batch``, ``do_step``:
-    master wrapper, fmpy, ctypes, the binary, its Python side) less the time inside the adapters' ``do_step``,
-    ``get_real``, ``set_real`` and their bulk forms (the blocks' own work, with the adapters' bookkeeping).
-    """
-    from foundation import params as P  # noqa: F401  (the scenario loads its parameters through it)
-    from master import fmu as mf
-    from coopfmu.cosim import run_cosim
-    from coopfmu.scenarios import get_scenario
-
-    spent = {"fmi": 0.0, "model": 0.0, "calls": 0}
-
-    def timed(fn, key):
-        def wrapper(*args, **kwargs):
-            t0 = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                spent[key] += time.perf_counter() - t0
-                spent["calls"] += key == "fmi"
-        return wrapper
-
-    for name in ("get_batch", "set_batch", "do_step"):
-        setattr(mf.FmuInstance, name, timed(getattr(mf.FmuInstance, name), "fmi"))
-    instantiate = mf.FmuInstance.instantiate
-
-    def instantiate_and_time_the_adapters(self):
-        instantiate(self)
-        for name, module in list(sys.modules.items()):  # the adapters the FMUs ship (coopfmu_<hash>.fmus.adapter)
-            adapter = getattr(module, "Adapter", None) if name.endswith(".fmus.adapter") else None
-            if adapter is not None and not getattr(adapter, "_bench_timed", False):
-                for method in ("do_step", "get_real", "set_real", "set_real_inputs", "current_outputs"):
-                    if method in adapter.__dict__:
-                        setattr(adapter, method, timed(adapter.__dict__[method], "model"))
-                adapter._bench_timed = True
-
-    mf.FmuInstance.instantiate = instantiate_and_time_the_adapters
-    sc = get_scenario("circle")
-    params = sc.load_params(())
-    result = run_cosim(sc, params, Path(out), Path(folder), stop_time_s, plots=False, progress=False)
-    steps = round(result.summary["simulated_time_s"] / 0.001)
-    return {"wall_s": result.summary["wall_time_s"], "fmi_s": spent["fmi"], "model_s": spent["model"],
-            "calls": spent["calls"], "steps": steps}
-
-
-
 def worker(kind: str, args: list[str]) -> None:
     if kind == "step":
         print(json.dumps(step_worker(args[0], int(args[1]), int(args[2]))))
-    elif kind == "master":
-        print(json.dumps(master_call_worker(args[0], args[1], int(args[2]), int(args[3]))))
     else:
-        print(json.dumps(boundary_worker(args[0], args[1], float(args[2]) if len(args) > 2 else None)))
+        print(json.dumps(master_call_worker(args[0], args[1], int(args[2]), int(args[3]))))
 
 
 def run_worker(kind: str, *args: str) -> dict[str, float]:
@@ -278,7 +266,7 @@ def main() -> None:
         extracted = {}
         for model in args.fmus:
             variants = {b: Extracted(folders[b] / f"{model}.fmu", work / f"x_{b}_{model}") for b in BINARIES}
-            extracted[model] = variants["ours"]
+            extracted.update({(b, model): x for b, x in variants.items()})
             us = calls_from_c(exe, variants, args.calls, args.repeats)
             for call in ("set", "get", "step", "cycle"):
                 a, b = us[("ours", call)], us[("pythonfmu", call)]
@@ -288,16 +276,25 @@ def main() -> None:
               "own set_real + do_step\n   (+ get_real of all outputs where the binary computes them in the step), "
               "us per step")
         for model in args.fmus:
-            r = run_worker("step", str(extracted[model].dir), str(args.calls // 4), str(args.repeats))
+            r = run_worker("step", str(extracted[("ours", model)].dir), str(args.calls // 4), str(args.repeats))
             print(f"   {model:24s} ours {r['ours']:8.2f}   slave's own {r['direct']:8.2f}   "
                   f"boundary {r['ours'] - r['direct']:6.2f} us ({r['ours'] / r['direct']:.3f})"
                   f"{'   (outputs computed in the step)' if r['eager'] else ''}")
-        print("\n   the same 10 current values through the master's FmuInstance (master wrapper, fmpy, ctypes, our binary), "
-              "us per call:")
-        for model in args.fmus:
-            r = run_worker("master", str(folders["ours"] / f"{model}.fmu"), str(extracted[model].dir), str(args.calls),
-                           str(args.repeats))
-            print(f"   {model:24s} get10 {r['get']:6.2f}   set10 {r['set']:6.2f}")
+        print("\n   through the master's FmuInstance (master wrapper, fmpy, ctypes, binary), us per call; an exchange "
+              "(set all inputs, get all outputs, step)\n   against the same exchange on the slave directly:")
+        print(f"   {'FMU':24s} {'binary':10s} {'get10':>7s} {'set10':>7s} {'exchange':>9s} {'direct':>8s} {'boundary':>9s}")
+        exchange: dict[tuple[str, str], float] = {}
+        for model in MASTER_FMUS:
+            for b in BINARIES:
+                x = extracted.get((b, model)) or Extracted(folders[b] / f"{model}.fmu", work / f"m_{b}_{model}")
+                r = run_worker("master", str(folders[b] / f"{model}.fmu"), str(x.dir), str(args.calls),
+                               str(args.repeats))
+                exchange[(b, model)] = r["cycle"] - r["direct"]
+                print(f"   {model:24s} {b:10s} {r['get']:7.2f} {r['set']:7.2f} {r['cycle']:9.2f} {r['direct']:8.2f} "
+                      f"{r['cycle'] - r['direct']:9.2f}")
+        for b in BINARIES:  # the circle's exchanges per 1 ms: contact 1, plants 2, observers and controllers 2 per 9 ms
+            per_ms = sum(rate * exchange[(b, model)] for model, rate in CIRCLE_EXCHANGES_PER_MS.items())
+            print(f"   {b:10s} boundary of the circle's exchanges, from these: {per_ms:6.1f} us per 1 ms step")
         if args.skip_circle:
             return
         print(f"\n3. circle co-simulation, 13.005 s: fastest of {args.circle_runs} fresh runs each, alternating")
@@ -308,20 +305,11 @@ def main() -> None:
         for b in BINARIES:
             print(f"   {b:10s} wall {walls[b]:7.2f} s   real-time factor {13.005 / walls[b]:5.2f}")
         print(f"   ours/pythonfmu wall time {walls['ours'] / walls['pythonfmu']:.3f}")
-        print("   boundary (time in the master's FMI calls less time in the adapters), instrumented runs alternating, "
-              "the one with the smallest share:")
-        best: dict[str, dict[str, float]] = {}
-        for k in range(args.circle_runs):
-            for b in BINARIES if k % 2 == 0 else BINARIES[::-1]:
-                r = run_worker("boundary", str(folders[b]), str(work / f"boundary_{b}_{k}"))
-                r["share"] = (r["fmi_s"] - r["model_s"]) / r["wall_s"]
-                if b not in best or r["share"] < best[b]["share"]:
-                    best[b] = r
-        for b, r in best.items():
-            boundary = r["fmi_s"] - r["model_s"]
-            print(f"   {b:10s} {1e6 * boundary / r['steps']:6.1f} us per 1 ms step = {100 * r['share']:5.1f} % of the "
-                  f"run ({r['calls'] / r['steps']:.1f} FMI calls per step, instrumented wall {r['wall_s']:.2f} s)")
-        print(f"   ours/pythonfmu boundary per step {(best['ours']['fmi_s'] - best['ours']['model_s']) / (best['pythonfmu']['fmi_s'] - best['pythonfmu']['model_s']):.3f}")
+        boundary = {b: sum(rate * exchange[(b, m)] for m, rate in CIRCLE_EXCHANGES_PER_MS.items()) for b in BINARIES}
+        for b in BINARIES:
+            step_s = walls[b] / 13005
+            print(f"   {b:10s} boundary {boundary[b]:6.1f} us per 1 ms step (from part 2's exchanges) = "
+                  f"{100 * boundary[b] * 1e-6 / step_s:4.1f} % of its {1e6 * step_s:5.1f} us step")
 
 
 if __name__ == "__main__":
