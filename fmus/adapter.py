@@ -9,17 +9,18 @@ from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call 
 * keeps inputs as plain floats and computes outputs lazily from the block's state and the current
   inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
 * saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
-  ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization;
+  ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization, encoded data-only (:mod:`.state_codec`: numbers,
+  strings, arrays; never pickle);
 * turns every exception into a log message naming the FMI call and the time before re-raising it, so
-  the importer's log shows it (pythonfmu maps any Python exception to fmi2Fatal).
+  the importer's log shows it (our binary, ``fmus/native/``, then answers fmi2Error for that instance only;
+  pythonfmu's own binary maps any Python exception to fmi2Fatal).
 """
 from __future__ import annotations
 
 import copy
-import pickle
 import traceback
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
@@ -28,6 +29,7 @@ from foundation.params import ParameterError
 from foundation.signals import named
 from foundation.typed import FieldError, Typed
 
+from . import state_codec
 from .ports import ScalarSpec, parameter_scalars, typed_from_scalars
 
 
@@ -333,7 +335,7 @@ class Adapter:
         for kind, name in entries:
             if kind == self._OUTPUT:
                 if outputs is None:
-                    outputs = self._outputs if self._outputs is not None else self._call("fmi2GetReal", self.outputs)
+                    outputs = self.current_outputs()
                 values.append(outputs[name])
             elif kind == self._INPUT:
                 values.append(self.inputs[name])
@@ -359,6 +361,18 @@ class Adapter:
                 self._call("fmi2SetReal", self._refuse_output_set, name)
         self._inputs_changed = True
         self._outputs = None
+
+    # --- bulk access for coopfmu's binary (fmus/bridge.py): set_real of every Real input, get_real of every output
+    def set_real_inputs(self, names: Sequence[str], values: Sequence[float]) -> None:
+        """Set the Real inputs ``names`` (all of them, in one go): what :meth:`set_real` does for inputs."""
+        self.inputs.update(zip(names, values))
+        self._inputs_changed = True
+        self._outputs = None
+
+    def current_outputs(self) -> Mapping[str, Any]:
+        """Every output by name, computed once from the block's state and the current inputs (as for
+        :meth:`get_real`); reading an output the block could not compute raises its error."""
+        return self._outputs if self._outputs is not None else self._call("fmi2GetReal", self.outputs)
 
     @staticmethod
     def _refuse_output_set(name: str) -> None:
@@ -424,9 +438,18 @@ class Seed002Adapter(Adapter):
     default_experiment = DefaultExperiment(step_size_s=0.009, stop_time_s=120.006)
 
 
-def state_to_bytes(state: Any) -> bytes:
-    return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+def state_to_bytes(state: Any, owner: str) -> bytes:
+    """A serialized FMU state for pythonfmu's own binaries: ``state`` encoded data-only, with the FMU and build it
+    belongs to (``owner``, e.g. ``"CoopfmuPlant 3f2a..."``)."""
+    return state_codec.encode({"owner": owner, "state": state})
 
 
-def state_from_bytes(data: bytes) -> Any:
-    return pickle.loads(data)
+def state_from_bytes(data: bytes, owner: str) -> Any:
+    """The state of :func:`state_to_bytes`; raises :class:`~fmus.state_codec.StateFormatError` for bytes of another
+    FMU or build and for anything that is not such a state (no code from ``data`` ever runs)."""
+    record = state_codec.decode(data)
+    if not isinstance(record, dict) or set(record) != {"owner", "state"}:
+        raise state_codec.StateFormatError("not a serialized coopfmu FMU state")
+    if record["owner"] != owner:
+        raise state_codec.StateFormatError(f"a state of {record['owner']!r}, not of this FMU ({owner!r})")
+    return record["state"]

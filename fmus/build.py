@@ -1,18 +1,20 @@
 """Build every coopfmu block as an FMI 2.0 co-simulation FMU with pythonfmu (``coopfmu build``).
 
 Each FMU carries the part of our packages its block runs (``resources/coopfmu_<hash>/``: the modules its
-adapter imports, directly or through our other modules, :mod:`fmus.shipping`; no parameter file, a block
-reads none) under a **project-unique module name** that includes a hash of the sources, and its FMU script
-is named ``coopfmu_<block>_<hash>``. All pythonfmu FMUs of a process share one interpreter and
-one ``sys.modules``, so two FMUs built from different sources can then never pick up each other's code, nor
-the host's installed ``plant``/``controller`` packages; FMUs built from the same sources share the
-(identical) modules, each FMU's folder coming first on the packages' paths for the modules it ships, and
-all state lives on the instances. Only third-party packages (numpy, scipy, pin) must be on the host, in the
-Python the importer runs pythonfmu with.
+adapter imports, directly or through our other modules, :mod:`fmus.shipping`, and the bridge our FMI binary
+drives the slave through; no parameter file, a block reads none) under a **project-unique module name**
+that includes a hash of the sources, and its FMU script is named ``coopfmu_<block>_<hash>``. All pythonfmu
+FMUs of a process share one interpreter and one ``sys.modules``, so two FMUs built from different sources can
+then never pick up each other's code, nor the host's installed ``plant``/``controller`` packages; FMUs built
+from the same sources share the (identical) modules, each FMU's folder coming first on the packages' paths
+for the modules it ships, and all state lives on the instances. Only third-party packages (numpy, scipy,
+pin) must be on the host, in the Python the importer runs pythonfmu with.
 
 After pythonfmu has written the archive, its ``modelDescription.xml`` is completed with a description and
 an SI unit on every Real variable (``UnitDefinitions``), the true output dependencies and ``min``/``max``
-where a parameter's typed range or the physics bounds a variable (:meth:`fmus.adapter.Adapter.interface`).
+where a parameter's typed range or the physics bounds a variable (:meth:`fmus.adapter.Adapter.interface`),
+and the log categories of our FMI binary, which then replaces pythonfmu's linux64 binary
+(:mod:`fmus.native_build`).
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ from .shipping import shipped_files
 
 
 class NativeLoaderUnavailable(UserWarning):
-    """The FMUs are built with pythonfmu's binary: this machine cannot compile the native loader."""
+    """The FMUs are built with pythonfmu's binary: this machine cannot compile our FMI binary (fmus/native/)."""
 
 
 #: Our packages an FMU's modules come from (each FMU ships only the modules its block imports, fmus/shipping.py).
@@ -97,6 +99,8 @@ _use_shipped_packages(_os.path.dirname(_os.path.abspath(__file__)))
 from {vendor}.{adapter_module} import {adapter_class} as _Adapter  # noqa: E402
 from {vendor}.fmus.adapter import state_from_bytes as _state_from_bytes, state_to_bytes as _state_to_bytes  # noqa: E402
 
+_STATE_OWNER = "{model_name} {version}"  # a serialized state names the FMU and build it belongs to
+
 
 class {model_name}(Fmi2Slave):
     description = {description!r}
@@ -157,13 +161,15 @@ class {model_name}(Fmi2Slave):
     def _set_fmu_state(self, state):
         self._adapter.set_state(state)
 
+    # pythonfmu's own binaries (win64, and linux64 on a machine without a C compiler) serialize through these:
+    # data only, never pickle (fmus/state_codec.py)
     @staticmethod
     def _fmu_state_to_bytes(state):
-        return _state_to_bytes(state)
+        return _state_to_bytes(state, _STATE_OWNER)
 
     @staticmethod
     def _fmu_state_from_bytes(data):
-        return _state_from_bytes(data)
+        return _state_from_bytes(data, _STATE_OWNER)
 '''
 
 _IMPORT = re.compile(r"^(\s*)(from|import)\s+(" + "|".join(REPO_PACKAGES) + r")(\b[\w.]*)(.*)$")
@@ -200,7 +206,7 @@ def source_hash() -> str:
     """Hash of every file an FMU ships, of the build script and of the pythonfmu version."""
     import pythonfmu
     digest = hashlib.sha256(pythonfmu.__version__.encode())
-    native_build.update_digest(digest)  # the native loader and the Python it records (fmus/native_build.py)
+    native_build.update_digest(digest)  # our FMI binary and the Python it records (fmus/native_build.py)
     for path in _source_files():
         digest.update(str(path.relative_to(_ROOT)).encode())
         digest.update(path.read_bytes())
@@ -222,10 +228,13 @@ def _rewrite_imports(text: str, vendor: str, path: Path) -> str:
     return "".join(out)
 
 
-def block_files(adapter_cls: type) -> list[Path]:
+def block_files(adapter_cls: type, binary_is_ours: bool) -> list[Path]:
     """What the FMU of ``adapter_cls`` ships: the modules its adapter imports, directly or through our other
-    modules. No parameter file: a block's FMU declares its own typed parameters and reads none."""
-    return shipped_files(_ROOT, [adapter_cls.__module__], REPO_PACKAGES)
+    modules, and, when its linux64 binary is ours (``binary_is_ours``), the Python side of that binary
+    (:data:`~fmus.native_build.BRIDGE_MODULE` and what it imports). No parameter file: a block's FMU declares its
+    own typed parameters and reads none."""
+    entry_modules = [adapter_cls.__module__] + ([native_build.BRIDGE_MODULE] if binary_is_ours else [])
+    return shipped_files(_ROOT, entry_modules, REPO_PACKAGES)
 
 
 def _vendor(dest: Path, vendor: str, files: Iterable[Path]) -> None:
@@ -274,7 +283,7 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
     with tempfile.TemporaryDirectory(prefix="coopfmu_build_") as tmp:
         src = Path(tmp) / "src"
         adapter_cls = getattr(importlib.import_module(block.adapter_module), block.adapter_class)
-        _vendor(src, vendor, block_files(adapter_cls))
+        _vendor(src, vendor, block_files(adapter_cls, binary_is_ours=native is not None))
         script = src / f"coopfmu_{block.script_stem}_{digest}.py"
         script.write_text(_SCRIPT.format(description=adapter_cls.description, adapter_module=block.adapter_module,
                                          adapter_class=block.adapter_class, vendor=vendor,
@@ -296,14 +305,16 @@ def build_block(block: BlockFmu, out_dir: Path, digest: str,
             for name in set(sys.modules) - modules_before:
                 if name.startswith((vendor, script.stem)):
                     del sys.modules[name]
-        # The adapter class declares the XML facts pythonfmu cannot write: units, descriptions, feedthrough, bounds.
+        # The adapter class declares the XML facts pythonfmu cannot write: units, descriptions, feedthrough, bounds;
+        # our binary adds the log categories it logs with.
         facts = adapter_cls.interface()
         patch_model_description(built, dependencies=facts.dependencies, units=facts.units,
                                 base_units={u: base_unit(u) for u in set(facts.units.values())},
                                 descriptions={k: v for k, v in facts.descriptions.items() if v},
-                                bounds=facts.ranges)
-        if native is not None:  # our loader as the linux64 binary (fmus/native_build.py)
-            native.install(built, block.model_name)
+                                bounds=facts.ranges,
+                                log_categories=native_build.LOG_CATEGORIES if native is not None else None)
+        if native is not None:  # our FMI binary as the linux64 binary (fmus/native_build.py)
+            native.install(built, block.model_name, bridge_module=f"{vendor}.{native_build.BRIDGE_MODULE}")
         tmp_target = target.with_suffix(".fmu.tmp")
         shutil.copy2(built, tmp_target)
         tmp_target.replace(target)

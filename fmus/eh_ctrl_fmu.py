@@ -57,7 +57,7 @@ _STATE_OUTPUTS = ("eh_phihat1", "eh_phihat2", "eh_delta_hat", "eh_dhat", "eh_rat
 
 class _Outputs(dict):
     """Outputs of which the feedthrough part could not be computed from the current inputs: reading one of
-    those re-raises the error (with its message: the FMU logs it and returns fmi2Fatal); they show as NaN
+    those re-raises the error (our binary answers that read with fmi2Error and the message); they show as NaN
     when the dict is iterated."""
 
     def __init__(self, values: dict[str, float], failed: tuple[str, ...], error: Exception):

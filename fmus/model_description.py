@@ -149,8 +149,9 @@ def patch_model_description(
     base_units: Mapping[str, Mapping[str, float]] | None = None,
     drop_exact_initial_unknowns: bool = False,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
+    log_categories: Mapping[str, str] | None = None,
 ) -> Path:
-    """Add feedthrough dependencies, units, descriptions and bounds to an FMU's XML.
+    """Add feedthrough dependencies, units, descriptions, bounds and log categories to an FMU's XML.
 
     Parameters:
         fmu_path: the ``.fmu`` to edit (FMI 2.0).
@@ -173,6 +174,8 @@ def patch_model_description(
             which FMI 2.0 does not allow there (fmucontainer lists every output), and the section if empty.
         bounds: ``{variable_name: (min, max)}`` for Real or Integer variables (``None``: that side unbounded);
             written as the type element's ``min``/``max``.
+        log_categories: ``{name: description}`` replacing ``LogCategories``: every category the FMU's binary
+            logs with (FMI 2.0 section 2.2.4: hosts select and filter messages by them).
 
     Returns:
         The path of the written FMU.
@@ -195,6 +198,8 @@ def patch_model_description(
         _set_model_structure(root, svs, index, dependencies, initial_dependencies, fmu)
     if drop_exact_initial_unknowns:
         _drop_exact_initial_unknowns(root, svs)
+    if log_categories is not None:
+        _set_log_categories(root, log_categories)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     _replace_model_description(fmu_path, target, xml)
     return target
@@ -264,6 +269,16 @@ def _set_bounds(svs: list, index: Mapping[str, int], name: str, low: float | Non
     for attribute, value in (("min", low), ("max", high)):
         if value is not None:
             element.set(attribute, text(value))
+
+
+def _set_log_categories(root: etree._Element, categories: Mapping[str, str]) -> None:
+    old = root.find("LogCategories")
+    if old is not None:
+        root.remove(old)
+    node = etree.Element("LogCategories")
+    for name, description in categories.items():
+        etree.SubElement(node, "Category", name=name, description=description)
+    _insert_in_order(root, node, _MD_CHILD_ORDER)
 
 
 def _replace_model_description(fmu_path: Path, target: Path, xml: bytes) -> None:

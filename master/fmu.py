@@ -484,7 +484,8 @@ class FmuInstance:
             if self.failed_status is None:
                 try:
                     self.slave.terminate()
-                except Exception as e:
+                except Exception as e:  # e.g. refused: a call interrupted by a second signal left it in error
+                    self.teardown = "freed after a failed fmi2Terminate"
                     errors.append(f"{self.name}: fmi2Terminate: {e}")
             try:
                 self.slave.freeInstance()  # also unloads the library

@@ -238,9 +238,9 @@ class InterruptGuard:
     """SIGINT and SIGTERM become a request to stop after the current macro step (:meth:`check`).
 
     The handlers only set a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run
-    in this interpreter: a KeyboardInterrupt there became fmi2Fatal).  A second signal aborts at once: the
-    handler raises :class:`RunInterrupted` wherever Python code runs (``aborted`` keeps it for an FMU that
-    swallows it into fmi2Fatal).  Installed only in the main thread (Python allows signal handlers nowhere
+    in this interpreter: with pythonfmu's binary a KeyboardInterrupt there becomes fmi2Fatal, with coopfmu's
+    fmi2Error for that instance).  A second signal aborts at once: the handler raises :class:`RunInterrupted`
+    wherever Python code runs (``aborted`` keeps it for an FMU that swallows it into an error status).  Installed only in the main thread (Python allows signal handlers nowhere
     else) and not over a signal that is ignored (``nohup``, background jobs); the previous handlers are
     restored on exit.
     """
@@ -270,7 +270,10 @@ class InterruptGuard:
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.requested is not None:
-            self.aborted = RunInterrupted(signum, aborted=True)
+            # the first abort names the signal: an FMU that caught it inside its Python re-raises it once its
+            # call returned (coopfmu's binary does so with PyErr_SetInterrupt, which always simulates SIGINT)
+            if self.aborted is None:
+                self.aborted = RunInterrupted(signum, aborted=True)
             raise self.aborted
         self.requested = signum
         # os.write: safe wherever the main thread was interrupted (print could re-enter a buffered write)

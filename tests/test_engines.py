@@ -23,6 +23,7 @@ time, each engine in its own process) and are collected by the tests that need t
 """
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -31,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 import pytest
+from fmpy import read_model_description
 
 from coopfmu.ecos_run import run_ecos
 from coopfmu.libcosim_run import run_libcosim
@@ -288,3 +290,53 @@ def test_omsimulator_refuses_the_multi_rate_export_naming_why(exports, omsimulat
 
     with pytest.raises(OmsimulatorError, match='Unexpected tag "ssd:Annotations"'):
         run_omsimulator(exports["multi"], tmp_path / "oms", 0.018, 300, omsimulator)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# a block that raises
+# ---------------------------------------------------------------------------------------------------------------
+
+#: a contact stiffness the plants' fixed 1 ms RK4 step cannot integrate: the object's contact mode,
+#: sqrt(k / m) = sqrt(1e9 / 0.4) = 5e4 rad/s, times the step is 50, far beyond RK4's stability limit of ~2.8, so
+#: the tool-tip force grows without bound and a plant's state becomes non-finite within a few steps
+UNSTABLE_STIFFNESS = "object.normal_stiffness_N_per_m=1e9"
+RAISE_STOP_S = 0.05
+_BLOCK_ERROR = re.compile(r"\[fmi2Error\] (plant_A465|plant_A255)/(\w+): fmi2DoStep at t = ([0-9.e+-]+) s: "
+                          r"FloatingPointError: plant robot [12]: state became non-finite")
+
+
+def test_a_block_that_raises_in_omsimulator_is_reported_with_its_message_and_category(own_fmu_dir, omsimulator,
+                                                                                    tmp_path):
+    """A Python exception in a block's step is fmi2Error from our binary, logged in a category the FMU declares
+    (pythonfmu's binary logged it with a NULL category, on which OMSimulator aborts the whole process):
+    OMSimulator shows the block's message, ends the run at that step and exits normally; our runner fails with
+    that message and keeps the rows up to the failure."""
+    from coopfmu.omsimulator_run import OmsimulatorError
+
+    sc = get_scenario("circle")
+    system = sc.system(sc.load_params(["rate=uniform", UNSTABLE_STIFFNESS]), own_fmu_dir)
+    ssp = write_ssp(tmp_path / "unstable.ssp", system)
+    work = tmp_path / "oms"
+    work.mkdir()
+    proc = subprocess.run([str(omsimulator), str(ssp), "--mode=cs", f"--stopTime={RAISE_STOP_S!r}",
+                           f"--resultFile={work / 'out.csv'}", f"--tempDir={work}", f"--workingDir={work}"],
+                          capture_output=True, text=True, encoding="utf-8", errors="replace", timeout=600, cwd=work)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, f"OMSimulator did not end normally ({proc.returncode}):\n{log[-3000:]}"
+    found = _BLOCK_ERROR.search(log)
+    assert found, f"OMSimulator did not report the block's exception:\n{log[-3000:]}"
+    category, failed_at_s = found.group(2), float(found.group(3))
+    declared = [c.name for c in read_model_description(str(own_fmu_dir / "CoopfmuPlant.fmu")).logCategories]
+    assert category == "logStatusError" and category in declared, (category, declared)
+    assert 0.0 < failed_at_s < RAISE_STOP_S, "the run should fail in its first steps"
+    times = read_csv(work / "out.csv")["time"]
+    # it ends the run at the failing step (and writes one row more at the stop time: the failed step's values)
+    assert times[-2] == pytest.approx(failed_at_s, abs=1e-9) and times[-1] == pytest.approx(RAISE_STOP_S), times
+
+    with pytest.raises(OmsimulatorError, match=r"FloatingPointError: plant robot [12]: state became non-finite"):
+        run_omsimulator(ssp, tmp_path / "run", RAISE_STOP_S, 600, omsimulator)
+    recorded = read_csv(tmp_path / "run" / "results.csv")["time"]
+    base_step_s = system.step_size
+    # every 1 ms row before the failing step, none from it (OMSimulator's rows there hold the failed step's values)
+    assert np.allclose(recorded, np.arange(len(recorded)) * base_step_s, rtol=0, atol=1e-12), recorded
+    assert recorded[-1] == pytest.approx(failed_at_s - base_step_s, abs=1e-9), (recorded, failed_at_s)

@@ -44,7 +44,7 @@ DRIVER = TESTS / "fmu_driver.py"
 PLANT, CONTACT, OBSERVER, CONTROLLER = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver",
                                         "CoopfmuHybridController")
 ALL = (PLANT, CONTACT, OBSERVER, CONTROLLER)
-FMI_ERROR, FMI_FATAL = 3, 4
+FMI_ERROR = 3
 AXES = ("x", "y", "z")
 #: the controller runs from inside the circle motion (t_i = 1 s < t0 < t_f = 11 s), so its references move
 CONTROLLER_T0 = 2.0
@@ -803,8 +803,9 @@ def test_a_broken_source_fails_the_build_naming_the_file(tmp_path):
 def _expect_failure(out: dict[str, Any], op: str) -> tuple[dict[str, Any], str]:
     last = out["results"][-1]
     assert not last["ok"] and last["op"] == op, out["results"]
-    # pythonfmu maps every Python exception to fmi2Fatal; fmi2Error would be the better status
-    assert last["status"] in (FMI_ERROR, FMI_FATAL), last
+    # our binary: a Python exception of the model is fmi2Error for its instance (fmi2Fatal only for an unusable
+    # interpreter, tests/test_fmi_binary.py)
+    assert last["status"] == FMI_ERROR, last
     errors = [m["message"] for msgs in out["logs"].values() for m in msgs if m["status"] >= FMI_ERROR]
     assert errors, f"the FMU logged nothing: {out['logs']}"
     return last, "\n".join(errors)
@@ -918,6 +919,29 @@ def test_a_restored_state_between_instants_continues_identically(built_fmus, par
     _, first = rows(out, "k", 1)
     _, again = rows(out, "k", 2)
     assert np.array_equal(first, again)
+
+
+def test_a_rollback_from_between_instants_to_the_start_or_an_instant_continues_identically(built_fmus, params, h):
+    """A state without a clock (saved before the first step) or without held outputs (saved on an instant) restores
+    into the instance while it holds outputs between two instants: our binary checks a restored state against the
+    instance's own, and those parts are there only at times."""
+    fast = sampled_inputs(CONTROLLER, params, 30, h / 9)
+    t0 = start_time(CONTROLLER)
+    calls = []
+    for saved in (0, 9):  # 9 steps of h/9: on the second instant
+        key = f"k{saved}"
+        rest = dict(op="run", id=key, t0=t0, h=h / 9, k0=saved, inputs=fast[saved:])
+        calls += [{"op": "load", "id": key, "fmu": str(built_fmus[CONTROLLER])},
+                  {"op": "init", "id": key, "start": t0},
+                  {"op": "run", "id": key, "t0": t0, "h": h / 9, "inputs": fast[:saved]},
+                  {"op": "get_state", "id": key, "key": "s"}, rest,  # ends between instants (30 ms)
+                  {"op": "set_state", "id": key, "key": "s"}, rest]
+    out = drive(calls)
+    for saved in (0, 9):
+        _, first = rows(out, f"k{saved}", 1)
+        _, again = rows(out, f"k{saved}", 2)
+        assert np.array_equal(first, again), saved
+        assert np.ptp(first, axis=0).max() > 0.0, "the run after the saved point should change the outputs"
 
 
 def test_capability_flags_and_variabilities_say_the_truth(built_fmus):

@@ -150,6 +150,5 @@ def test_the_readme_folder_table_names_every_module(package):
     names = [p.name for p in folder.glob("*.py") if p.name != "__init__.py" or package == "coopfmu/scenarios"]
     names += [f"{p.name}/" for p in folder.iterdir() if p.is_dir() and p.name != "__pycache__"
               and not (package == "coopfmu" and p.name == "scenarios")]
-    missing = [n for n in names if f"`{n}`" not in row and not (n.endswith("_fmu.py") and "`*_fmu.py`" in row)
-               and not (package == "fmus" and n == "native/" and "`native/coopfmu_loader.c`" in row)]
+    missing = [n for n in names if f"`{n}`" not in row and not (n.endswith("_fmu.py") and "`*_fmu.py`" in row)]
     assert not missing, f"README's {package}/ row does not name {missing}"

@@ -134,14 +134,18 @@ def _shipped(fmu: Path) -> set[str]:
 @pytest.mark.parametrize("model", MODELS)
 def test_an_fmu_ships_only_what_its_block_runs(built_fmus, model):
     from fmus.build import BLOCKS, block_files
+    from fmus.native_build import has_loader
     import importlib
 
     block = next(b for b in BLOCKS if b.model_name == model)
     adapter = getattr(importlib.import_module(block.adapter_module), block.adapter_class)
     root = Path(__file__).resolve().parent.parent
-    expected = {str(p.relative_to(root)) for p in block_files(adapter)} | {"__init__.py"}
+    assert has_loader(built_fmus[model]), "the test session builds the FMUs with our binary (fmus/native/)"
+    expected = {str(p.relative_to(root)) for p in block_files(adapter, binary_is_ours=True)} | {"__init__.py"}
     shipped = _shipped(built_fmus[model])
     assert shipped == expected, (sorted(shipped - expected), sorted(expected - shipped))
+    # what our binary runs: the bridge it drives the slave through and the data-only state format
+    assert {"fmus/bridge.py", "fmus/state_codec.py"} <= shipped
     for tooling in ("fmus/build.py", "fmus/native_build.py", "fmus/c_build.py", "fmus/shipping.py",
                     "fmus/model_description.py"):
         assert tooling not in shipped, tooling
