@@ -155,16 +155,14 @@ def patch_model_description(
 
     Parameters:
         fmu_path: the ``.fmu`` to edit (FMI 2.0).
-        dependencies: ``{output_name: [input_name, ...]}``; written to
-            ``ModelStructure/Outputs/Unknown/@dependencies``.  An empty list
-            declares *no* direct feedthrough.  Outputs not in the mapping are left
-            as they are (absent attribute = depends on all inputs).
-        units: ``{variable_name: unit}`` for Real variables; adds the unit to
-            ``UnitDefinitions`` (once) and sets ``<Real unit=...>``.
+        dependencies: ``{output_name: [input_name, ...]}``; written to ``ModelStructure/Outputs/Unknown/@dependencies``.
+            An empty list declares *no* direct feedthrough. Outputs not in the mapping are left as they are (absent
+            attribute = depends on all inputs).
+        units: ``{variable_name: unit}`` for Real variables; adds the unit to ``UnitDefinitions`` (once) and sets
+            ``<Real unit=...>``.
         descriptions: ``{variable_name: text}`` sets ``ScalarVariable/@description``.
-        initial_dependencies: ``{name: [names]}`` for ``ModelStructure/InitialUnknowns``
-            (created if missing).  FMI 2.0 lists there only outputs with
-            ``initial="approx"/"calculated"`` (and calculated parameters, states):
+        initial_dependencies: ``{name: [names]}`` for ``ModelStructure/InitialUnknowns`` (created if missing). FMI 2.0
+            lists there only outputs with ``initial="approx"/"calculated"`` (and calculated parameters, states):
             leave ``None`` for FMUs whose outputs are ``initial="exact"``.
         output_path: write the result here instead of replacing ``fmu_path``.
         base_units: ``{unit_name: {"kg": 1, "m": 2, "s": -2, ...}}``: SI exponents written as the

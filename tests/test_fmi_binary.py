@@ -283,6 +283,16 @@ def test_exit_with_a_live_instance_or_after_unloading_is_clean(probe, sequence_f
         assert out.status("doStep") == FMI_OK and out.proc.stderr == "", out.stderr
 
 
+def test_instances_live_on_when_the_host_closes_and_reopens_the_library(probe, sequence_fmu):
+    """A host may dlclose and dlopen the binary while an instance lives (ecos does when two components share one
+    FMU): the binary is never unloaded, so its registry still knows the first instance and both step."""
+    out = run_probe(probe, sequence_fmu, "misuse", "reload-live")
+    assert out.status("dlclose") == 0 and out.status("dlopen") == 0, out.stdout
+    for call in ("a-enter", "a-doStep", "b-enter", "b-doStep"):
+        assert out.status(call) == FMI_OK, (call, out.stdout, out.proc.stderr)
+    assert out.proc.stderr == "", out.proc.stderr
+
+
 _INTERRUPTED_HOST = """
 import sys
 from fmpy import read_model_description
@@ -335,7 +345,7 @@ def inputs_of(path: Path, n: int) -> list[dict]:
     return [{v.name: float(v.start or 0.0) + 1e-4 * (j + 1) * k for j, v in enumerate(inputs)} for k in range(n)]
 
 
-RESET_PARAMETERS = {"CoopfmuObjectContact": {"simulation.force_noise": True}}  # the noise generators reset too
+RESET_PARAMETERS = {"CoopfmuObjectContact": {"sensor1.noisy": True, "sensor2.noisy": True}}  # noise generators reset too
 
 
 def test_reset_makes_an_instance_that_reruns_like_a_fresh_one_to_the_bit(built_fmus):
@@ -361,26 +371,32 @@ def test_reset_makes_an_instance_that_reruns_like_a_fresh_one_to_the_bit(built_f
         assert not np.array_equal(fresh[0], fresh[-1]), f"{model}: the run should move the outputs"
 
 
+#: EH_Ctrl under force sensing (``sensing_mode`` 2) with a squeeze: with no force at its inputs the force's direction,
+#: hence the angular error, is undefined and the law cannot be evaluated
+FORCE_SENSING = {"sensing_mode": 2, "squeeze_force_N": 10.0}
+
+
 def test_a_physics_failure_is_an_error_of_that_instance_only(built_fmus):
-    """EH_Ctrl on its own with its inputs held at their start values (as the FMI Compliance Checker runs it): the
-    adaptation diverges and fmi2DoStep answers fmi2Error with the model's message; a second EH_Ctrl and an EH_Plant
-    in the same process step on, exactly as they do alone."""
+    """EH_Ctrl under force sensing with its inputs held at their start values (no force, as the FMI Compliance
+    Checker runs it): its law cannot be evaluated and the first call that needs it answers fmi2Error with the
+    model's message; a second EH_Ctrl and an EH_Plant in the same process step on, exactly as they do alone."""
     ctrl, plant = built_fmus["EH_Ctrl"], built_fmus["EH_Plant"]
     h = float(read_model_description(str(ctrl)).defaultExperiment.stepSize)
-    setup = [{"op": "load", "id": "diverges", "fmu": str(ctrl)}, {"op": "init", "id": "diverges"},
+    setup = [{"op": "load", "id": "fails", "fmu": str(ctrl)},
+             {"op": "init", "id": "fails", "parameters": FORCE_SENSING},
              {"op": "load", "id": "ctrl", "fmu": str(ctrl)}, {"op": "init", "id": "ctrl"},
              {"op": "load", "id": "plant", "fmu": str(plant)}, {"op": "init", "id": "plant"}]
     others = [{"op": "run", "id": "ctrl", "h": h, "inputs": [{"eh_f1_x": -0.5}] * 20},
               {"op": "run", "id": "plant", "h": h, "inputs": inputs_of(plant, 20)}]
-    out = drive(setup + [{"op": "run", "id": "diverges", "h": h, "inputs": [{}] * int(round(4.0 / h)),
-                          "continue": True}] + others)
+    out = drive(setup + [{"op": "run", "id": "fails", "h": h, "inputs": [{}] * 20, "continue": True}] + others)
     alone = drive(setup[2:] + others)
-    failed = results(out, "run", "diverges")[0]
+    failed = results(out, "run", "fails")[0]
     assert not failed["ok"] and failed["status"] == FMI_ERROR, failed
-    messages = [m for m in out["logs"]["diverges"] if m["status"] == FMI_ERROR]
+    messages = [m for m in out["logs"]["fails"] if m["status"] == FMI_ERROR]
     assert len(messages) == 1 and messages[0]["category"] == "logStatusError", messages
-    assert "fmi2DoStep at t = 3.456" in messages[0]["message"] and "delta_hat" in messages[0]["message"] \
-        and "the adaptation diverged" in messages[0]["message"], messages[0]
+    # the driver reads the outputs at t0 before the first step: that read is the first call that needs the law
+    assert messages[0]["message"].startswith("fmi2GetReal at t = 0.0 s: output 'eh_vr1_x' cannot be computed") \
+        and "force on end effector 1 is 0 N" in messages[0]["message"], messages[0]
     for id_ in ("ctrl", "plant"):
         ran = results(out, "run", id_)[0]
         assert ran["ok"] and ran["rows"] == results(alone, "run", id_)[0]["rows"], id_
@@ -392,7 +408,7 @@ def test_an_output_the_model_cannot_compute_is_an_error_when_read_the_others_are
     outputs cannot be computed; its state-only outputs can, and are read first, as a master reads them."""
     forces = {f"eh_f{i}_{a}": 0.0 for i in (1, 2) for a in "xy"}
     out = drive([{"op": "load", "id": "c", "fmu": str(built_fmus["EH_Ctrl"])},
-                 {"op": "init", "id": "c", "parameters": {"sensing.mode": "force"}},
+                 {"op": "init", "id": "c", "parameters": FORCE_SENSING},
                  {"op": "set", "id": "c", "values": forces},
                  {"op": "get", "id": "c", "names": ["eh_dhat", "eh_phihat1", "eh_rate_d"]},
                  {"op": "get", "id": "c", "names": ["eh_vr1_x"]}])

@@ -4,7 +4,7 @@
  *
  *   fmi_probe DIR MODEL GUID VARS sequence FUNCTION   one row of FMI 2.0's calling-sequence table: FUNCTION called
  *                                                     in every reachable state, each on a fresh instance
- *   fmi_probe DIR MODEL GUID VARS misuse SCENARIO     one misuse (see `scenarios` below)
+ *   fmi_probe DIR MODEL GUID VARS misuse SCENARIO     one misuse (see `misuse` below)
  *
  * VARS is "name=vr,name=vr,...": the variables the calls use. Output, one line each, in order:
  *   log <instance> <status> <category or NULL>: <message>   every logger call (formatted, printf-style)
@@ -375,6 +375,23 @@ static int misuse(const char *name) {
         call("doStep", F(fmi2DoStep)(c, 0.0, 0.1, fmi2True));
         if (!strcmp(name, "unload-live")) call("dlclose", dlclose(lib));
         /* exit with the instance alive (and, unloaded, its code gone) */
+    } else if (!strcmp(name, "reload-live")) {
+        /* what ecos does for a second component of one FMU: the library closed and opened again while the first
+         * component's instance lives, then both used through the reopened library */
+        fmi2Component a = instantiate("a");
+        char path[4096];
+        snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, model);
+        call("dlclose", dlclose(lib));
+        call("dlopen", (lib = dlopen(path, RTLD_NOW | RTLD_LOCAL)) ? 0 : -1);
+        fmi2Component b = instantiate("b");
+        fmi2Component both[2] = {a, b};
+        for (int k = 0; k < 2; k++) {
+            F(fmi2SetupExperiment)(both[k], fmi2False, 0.0, 0.0, fmi2False, 0.0);
+            call(k ? "b-enter" : "a-enter", F(fmi2EnterInitializationMode)(both[k]));
+            F(fmi2ExitInitializationMode)(both[k]);
+            call(k ? "b-doStep" : "a-doStep", F(fmi2DoStep)(both[k], 0.0, 0.1, fmi2True));
+            F(fmi2FreeInstance)(both[k]);
+        }
     } else {
         fprintf(stderr, "probe: unknown scenario %s\n", name);
         return 2;
