@@ -175,8 +175,7 @@ def patch_model_description(
         log_categories: ``{name: description}`` replacing ``LogCategories``: every category the FMU's binary
             logs with (FMI 2.0 section 2.2.4: hosts select and filter messages by them).
 
-    Returns:
-        The path of the written FMU.
+    Returns the path of the written FMU.
 
     Raises:
         KeyError: a name is not a variable of the FMU (message lists the names).
@@ -186,8 +185,7 @@ def patch_model_description(
     target = Path(output_path) if output_path is not None else fmu_path
     root = etree.fromstring(read_model_description_xml(fmu_path))
     svs, index = _variables(root)
-    fmu = str(fmu_path)
-    _set_descriptions(svs, index, descriptions or {}, fmu)
+    _set_descriptions(svs, index, descriptions or {}, fmu := str(fmu_path))
     if units:
         _set_units(root, svs, index, units, base_units or {}, fmu)
     for name, (low, high) in (bounds or {}).items():
