@@ -1,7 +1,7 @@
 """Run an SSP system in OMSimulator (OpenModelica's FMI/SSP engine) and record what our master records.
 
 OMSimulator runs as its own program, ``OMSimulator SYSTEM.ssp --mode=cs --stopTime=T --resultFile=F.csv``;
-the FMUs run in it through their native loader (no Python of ours in between). What it needs from the SSP
+the FMUs run in it through their own FMI binary (fmus/native/; no Python of ours in between). What it needs from the SSP
 and what it does (its ``Model.cpp``/``SystemWC.cpp``, and tools/omsimulator/README.md):
 
 * its own system annotation, the first of ``ssd:System`` (``oms:FixedStepMaster`` with the step; our writer
@@ -17,8 +17,11 @@ and what it does (its ``Model.cpp``/``SystemWC.cpp``, and tools/omsimulator/READ
   communication point. Its single row at the start time shows direct-feedthrough outputs before its initial
   exchange (e.g. the controllers' ``u`` as evaluated with the inputs at their start values): state outputs
   and everything after the start agree with our master's;
-* it aborts the whole process when an FMU logs a message with a NULL category (pythonfmu does so for a Python
-  exception in a block): the run then fails with OMSimulator's log.
+* it aborts the whole process when an FMU logs a message with a NULL category (pythonfmu's own binary does so
+  for a Python exception in a block); ours logs every message in a declared category. When an FMU fails a step
+  it logs the FMU's message, ends the run there, writes the failed step's values as a row at the step's start
+  and at the stop time, and exits with status 0: those two rows are dropped here and the run fails at the first
+  missing row with OMSimulator's error lines (the block's message among them), the rows before it kept.
 
 :func:`simulate` writes ``results.csv`` (our master's columns and rows, :mod:`coopfmu.engines`) and
 ``summary.json``; OMSimulator's own CSV and log stay beside them (``omsimulator.csv``, ``omsimulator.log``).
@@ -42,6 +45,8 @@ RESULT_FILE, LOG_FILE = "omsimulator.csv", "omsimulator.log"
 #: what OMSimulator itself writes into the run folder, beside results.csv and summary.json
 OMSIMULATOR_FILES = (RESULT_FILE, LOG_FILE)
 _TIME_TOLERANCE_S = 1e-9
+#: what OMSimulator logs when an FMU's fmi2DoStep did not return fmi2OK (it then ends the run, exit status 0)
+_STEP_FAILED = "fmi2_doStep failed"
 
 
 class OmsimulatorError(EngineError):
@@ -130,8 +135,14 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None, ex
         columns = _columns(rows[0], recording.summary["system"], recording.columns)
         by_time = _last_rows(rows[1:])
         times = sorted(by_time)
+        if any(_STEP_FAILED in line for line in messages):
+            # after a failed step it writes the failed step's values as the last row of the step's start time and
+            # as a row at the stop time: neither is a state the system reached
+            for t in times[-2:]:
+                del by_time[t]
+            del times[-2:]
         for k in range(system.n_steps + 1):
-            row = _row_at(by_time, times, system.time_at(k * system.macro_decimation))
+            row = _row_at(by_time, times, system.time_at(k * system.macro_decimation), messages)
             recording.write(k, [float(row[i]) for i in columns])
         # OMSimulator's own process (loading, simulating, writing its CSV), without the conversion to ours
         return {"omsimulator": str(program), "omsimulator_messages": messages,
@@ -183,11 +194,16 @@ def _last_rows(rows: Sequence[Sequence[str]]) -> dict[float, Sequence[str]]:
     return by_time
 
 
-def _row_at(by_time: dict[float, Sequence[str]], times: list[float], t: float) -> Sequence[str]:
+def _row_at(by_time: dict[float, Sequence[str]], times: list[float], t: float,
+            messages: Sequence[str]) -> Sequence[str]:
+    """The row at communication point ``t``. None there: the run ended early, which OMSimulator does with exit
+    status 0 when an FMU fails a step (it logs the FMU's message and stops): the error names those messages."""
     import bisect
     i = bisect.bisect_left(times, t - _TIME_TOLERANCE_S)
     if i == len(times) or abs(times[i] - t) > _TIME_TOLERANCE_S:
-        raise OmsimulatorError(f"OMSimulator's result has no row at t = {t!r} s")
+        errors = [line for line in messages if line.startswith("error:")]
+        raise OmsimulatorError(f"OMSimulator's result has no row at t = {t!r} s"
+                               + (f": {'; '.join(errors)}" if errors else ""))
     return by_time[times[i]]
 
 

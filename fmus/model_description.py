@@ -149,21 +149,20 @@ def patch_model_description(
     base_units: Mapping[str, Mapping[str, float]] | None = None,
     drop_exact_initial_unknowns: bool = False,
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
+    log_categories: Mapping[str, str] | None = None,
 ) -> Path:
-    """Add feedthrough dependencies, units, descriptions and bounds to an FMU's XML.
+    """Add feedthrough dependencies, units, descriptions, bounds and log categories to an FMU's XML.
 
     Parameters:
         fmu_path: the ``.fmu`` to edit (FMI 2.0).
-        dependencies: ``{output_name: [input_name, ...]}``; written to
-            ``ModelStructure/Outputs/Unknown/@dependencies``.  An empty list
-            declares *no* direct feedthrough.  Outputs not in the mapping are left
-            as they are (absent attribute = depends on all inputs).
-        units: ``{variable_name: unit}`` for Real variables; adds the unit to
-            ``UnitDefinitions`` (once) and sets ``<Real unit=...>``.
+        dependencies: ``{output_name: [input_name, ...]}``; written to ``ModelStructure/Outputs/Unknown/@dependencies``.
+            An empty list declares *no* direct feedthrough. Outputs not in the mapping are left as they are (absent
+            attribute = depends on all inputs).
+        units: ``{variable_name: unit}`` for Real variables; adds the unit to ``UnitDefinitions`` (once) and sets
+            ``<Real unit=...>``.
         descriptions: ``{variable_name: text}`` sets ``ScalarVariable/@description``.
-        initial_dependencies: ``{name: [names]}`` for ``ModelStructure/InitialUnknowns``
-            (created if missing).  FMI 2.0 lists there only outputs with
-            ``initial="approx"/"calculated"`` (and calculated parameters, states):
+        initial_dependencies: ``{name: [names]}`` for ``ModelStructure/InitialUnknowns`` (created if missing). FMI 2.0
+            lists there only outputs with ``initial="approx"/"calculated"`` (and calculated parameters, states):
             leave ``None`` for FMUs whose outputs are ``initial="exact"``.
         output_path: write the result here instead of replacing ``fmu_path``.
         base_units: ``{unit_name: {"kg": 1, "m": 2, "s": -2, ...}}``: SI exponents written as the
@@ -173,9 +172,10 @@ def patch_model_description(
             which FMI 2.0 does not allow there (fmucontainer lists every output), and the section if empty.
         bounds: ``{variable_name: (min, max)}`` for Real or Integer variables (``None``: that side unbounded);
             written as the type element's ``min``/``max``.
+        log_categories: ``{name: description}`` replacing ``LogCategories``: every category the FMU's binary
+            logs with (FMI 2.0 section 2.2.4: hosts select and filter messages by them).
 
-    Returns:
-        The path of the written FMU.
+    Returns the path of the written FMU.
 
     Raises:
         KeyError: a name is not a variable of the FMU (message lists the names).
@@ -185,8 +185,7 @@ def patch_model_description(
     target = Path(output_path) if output_path is not None else fmu_path
     root = etree.fromstring(read_model_description_xml(fmu_path))
     svs, index = _variables(root)
-    fmu = str(fmu_path)
-    _set_descriptions(svs, index, descriptions or {}, fmu)
+    _set_descriptions(svs, index, descriptions or {}, fmu := str(fmu_path))
     if units:
         _set_units(root, svs, index, units, base_units or {}, fmu)
     for name, (low, high) in (bounds or {}).items():
@@ -195,6 +194,8 @@ def patch_model_description(
         _set_model_structure(root, svs, index, dependencies, initial_dependencies, fmu)
     if drop_exact_initial_unknowns:
         _drop_exact_initial_unknowns(root, svs)
+    if log_categories is not None:
+        _set_log_categories(root, log_categories)
     xml = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     _replace_model_description(fmu_path, target, xml)
     return target
@@ -264,6 +265,16 @@ def _set_bounds(svs: list, index: Mapping[str, int], name: str, low: float | Non
     for attribute, value in (("min", low), ("max", high)):
         if value is not None:
             element.set(attribute, text(value))
+
+
+def _set_log_categories(root: etree._Element, categories: Mapping[str, str]) -> None:
+    old = root.find("LogCategories")
+    if old is not None:
+        root.remove(old)
+    node = etree.Element("LogCategories")
+    for name, description in categories.items():
+        etree.SubElement(node, "Category", name=name, description=description)
+    _insert_in_order(root, node, _MD_CHILD_ORDER)
 
 
 def _replace_model_description(fmu_path: Path, target: Path, xml: bytes) -> None:

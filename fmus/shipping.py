@@ -2,9 +2,10 @@
 third-party modules those import (what its host Python needs).
 
 Found by reading the sources (``ast``), never by importing them: ``from plant.arm import ArmPlant`` in a
-shipped module ships ``plant/arm.py`` with the package ``__init__.py`` files above it. Nothing else goes in:
-not the build tooling (``fmus/build.py``, the native loader's C source and its builder), not the C observer,
-no parameter file (a block's FMU declares its own typed parameters and reads none).
+shipped module ships ``plant/arm.py`` with the package ``__init__.py`` files above it; an FMU whose linux64
+binary is ours also ships that binary's Python side (``fmus/bridge.py``, an entry module of its own). Nothing else
+goes in: not the build tooling (``fmus/build.py``, the FMI binary's C sources and their builder), not the C
+observer, no parameter file (a block's FMU declares its own typed parameters and reads none).
 """
 from __future__ import annotations
 

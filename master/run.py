@@ -248,11 +248,11 @@ class InterruptGuard:
     """SIGINT and SIGTERM, from the first step to the written ``summary.json``.
 
     The first signal asks the run to stop after the current macro step (:meth:`check`): the handler only sets
-    a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run in this interpreter: a
-    KeyboardInterrupt there became fmi2Fatal).  A second signal cuts short what is waited for: while
+    a flag, so no exception is ever raised inside an FMU's code (pythonfmu FMUs run in this interpreter: with
+    pythonfmu's binary a KeyboardInterrupt there becomes fmi2Fatal, with coopfmu's fmi2Error for that instance).  A second signal cuts short what is waited for: while
     stepping (``phase`` "stepping") or freeing the FMUs ("freeing") the handler raises
     :class:`RunInterrupted` wherever Python code runs (``aborted`` keeps it for an FMU that swallows it into
-    fmi2Fatal).  While the observers are told and the summary is written ("closing") signals are only
+    an error status).  While the observers are told and the summary is written ("closing") signals are only
     recorded: the summary is always written.  Installed only in the main thread (Python allows signal
     handlers nowhere else) and not over a signal that is ignored (``nohup``, background jobs); the previous
     handlers are restored on exit.
@@ -286,7 +286,10 @@ class InterruptGuard:
     def _handle(self, signum: int, frame: Any) -> None:
         name = signal.Signals(signum).name
         if self.requested is not None and self.phase in self.RAISING_PHASES:
-            self.aborted = RunInterrupted(signum, aborted=True)
+            # the first abort names the signal: an FMU that caught it inside its Python re-raises it once its
+            # call returned (coopfmu's binary does so with PyErr_SetInterrupt, which always simulates SIGINT)
+            if self.aborted is None:
+                self.aborted = RunInterrupted(signum, aborted=True)
             raise self.aborted
         first = self.requested is None
         if first:

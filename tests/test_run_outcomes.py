@@ -33,7 +33,9 @@ MODES = support.C_FAULT_MODES
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory, c_fmus):
-    return {**support.build_all(tmp_path_factory.mktemp("outcome_fmus")), **c_fmus}
+    """The test FMUs; ``faulty_ours``: the Python faults behind coopfmu's FMI binary, as our block FMUs have it."""
+    ours = support.build_with_our_binary("coopfmu_test_faulty", tmp_path_factory.mktemp("outcome_fmus_ours"))
+    return {**support.build_all(tmp_path_factory.mktemp("outcome_fmus")), **c_fmus, "faulty_ours": ours}
 
 
 def system(fmus, fmu, stop=1.0, step=H, **params) -> SystemSpec:
@@ -123,6 +125,8 @@ def test_discard_that_cannot_be_retried_ends_discarded(fmus, tmp_path, fmu, para
     ("cfault", dict(mode=MODES["error"], fail_at=0.35), "fmi2Error", "freed after fmi2Error"),
     ("cfault", dict(mode=MODES["fatal"], fail_at=0.35), "fmi2Fatal", "left loaded after fmi2Fatal"),
     ("faulty", dict(mode=4, fail_at=0.35), "fmi2Fatal", "left loaded after fmi2Fatal"),
+    # a Python exception behind our binary is fmi2Error for that instance (pythonfmu's binary: fmi2Fatal)
+    ("faulty_ours", dict(mode=4, fail_at=0.35), "fmi2Error", "freed after fmi2Error"),
 ])
 def test_error_and_fatal_fail_the_run(fmus, tmp_path, fmu, params, status, teardown):
     with pytest.raises(MasterError) as info:
@@ -232,11 +236,11 @@ def test_non_positive_times_are_rejected(fmus, tmp_path, argv, message):
 
 # ---- signals -------------------------------------------------------------------------------------------------
 
-def _blocking_run(fmus, tmp_path):
+def _blocking_run(fmus, tmp_path, fmu="faulty"):
     """``coopfmu run`` of a system whose FMU blocks inside its Python do_step from t = 0.3 s until released,
     in a child that handles SIGINT/SIGTERM whatever the test process ignores."""
     marker = tmp_path / "blocked"
-    ssp = write_ssp(tmp_path / "blocking.ssp", system(fmus, "faulty", mode=7, fail_at=0.25, marker=str(marker)))
+    ssp = write_ssp(tmp_path / "blocking.ssp", system(fmus, fmu, mode=7, fail_at=0.25, marker=str(marker)))
     proc, lines = support.start([sys.executable, "-m", "coopfmu", "run", str(ssp), "--out", str(tmp_path / "out")])
     return proc, marker, lines
 
@@ -264,21 +268,29 @@ def test_signal_while_an_fmu_runs_stops_after_that_step(fmus, tmp_path, signum):
     whole_rows(out, 4)
 
 
-def test_second_ctrl_c_aborts_inside_the_fmu(fmus, tmp_path):
-    proc, marker, lines = _blocking_run(fmus, tmp_path)
+#: what is left of the FMU whose step the second signal aborted: pythonfmu's binary answers fmi2Fatal (left
+#: loaded); ours answers fmi2Error (refusing fmi2Terminate then) and raises the interrupt again in the master
+ABORTED_TEARDOWN = {"faulty": "left loaded after fmi2Fatal", "faulty_ours": "freed after a failed fmi2Terminate"}
+
+
+@pytest.mark.parametrize("fmu,signum", [("faulty", signal.SIGINT), ("faulty_ours", signal.SIGINT),
+                                        ("faulty_ours", signal.SIGTERM)])
+def test_second_signal_aborts_inside_the_fmu(fmus, tmp_path, fmu, signum):
+    proc, marker, lines = _blocking_run(fmus, tmp_path, fmu)
     try:
         _wait_for(marker.exists, "the FMU to block")
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _wait_for_line(lines, "received: stopping after the current step")
-        proc.send_signal(signal.SIGINT)  # never released: only the abort can end the step
+        proc.send_signal(signum)  # never released: only the abort can end the step
         proc.wait(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 130
+    assert proc.returncode == 128 + signum, "the exit status names the signal that aborted the run"
     out = tmp_path / "out"
     s = summary_of(out)
-    assert s["status"] == "interrupted" and "aborted at once by a second SIGINT" in s["error"]
-    assert s["steps"] == 3 and s["teardown"]["src"] == "terminated and freed"
+    name = signal.Signals(signum).name
+    assert s["status"] == "interrupted" and f"aborted at once by a second {name}" in s["error"], s["error"]
+    assert s["steps"] == 3 and s["teardown"] == {"src": "terminated and freed", "bad": ABORTED_TEARDOWN[fmu]}
     whole_rows(out, 3)
 
 
@@ -299,5 +311,7 @@ def test_plant_failure_names_the_component_and_its_robot(built_fmus, tmp_path):
     assert proc.returncode == 1
     s = summary_of(tmp_path / "out")
     assert s["status"] == "failed" and s["stopped_by"]["component"] == "plant_A255"
+    # our binary: the block's exception is fmi2Error of that instance, which is then only freed
+    assert s["stopped_by"]["status"] == "fmi2Error" and s["teardown"] == {"plant_A255": "freed after fmi2Error"}
     assert "component 'plant_A255'" in s["error"] and "plant robot 2: state became non-finite" in s["error"]
     assert "robot 1" not in s["error"]

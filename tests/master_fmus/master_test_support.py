@@ -49,6 +49,18 @@ def _build_python(stem: str, dest: Path) -> Path:
     return Path(fmu)
 
 
+def build_with_our_binary(stem: str, dest: Path) -> Path:
+    """The Python test FMU ``stem`` with coopfmu's FMI binary (fmus/native/) as its linux64 binary, as every block
+    FMU of ours has it: a Python exception is then fmi2Error for that instance (pythonfmu's binary: fmi2Fatal).
+
+    Raises ``fmus.c_build.CompilerMissing`` when this machine cannot compile the binary (the tests then fail).
+    """
+    from fmus.native_build import build_script_fmu
+
+    dest.mkdir(parents=True, exist_ok=True)
+    return build_script_fmu(HERE / f"{stem}.py", dest, dependencies=PYTHON_FMUS[stem][0])
+
+
 # The fault-injection C FMU, with and without variable communication step sizes (discard -> retry or stop).
 C_FAULT_MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="CoopfmuTestCfault" guid="{{8d3f2b61-5e0c-4a7b-9c1d-2f6e0a4b7c90}}"
@@ -100,7 +112,7 @@ _BUILT_C: dict[str, dict[str, Path]] = {}
 def build_c_fmus(dest: Path) -> dict[str, Path]:
     """The C test FMUs: 'cfault' (variable step sizes) and 'cfault_fixed' (fixed step), once per process.
 
-    Raises ``fmus.c_build.CompilerMissing`` (the only reason a test may skip) or ``CBuildError`` with the
+    Raises ``fmus.c_build.CompilerMissing`` (the tests then fail, saying so) or ``CBuildError`` with the
     compiler's messages (a test using a C FMU then fails).
     """
     from fmus.c_build import build_c_fmu
