@@ -107,6 +107,7 @@ from .errors import FmuTerminated, MasterError, StepDiscarded, format_time
 from .fmu import FmuInstance, VariableInfo
 from .graph import condensation_levels, gauss_seidel_order
 from .options import ALGORITHMS, FEEDTHROUGH, check_choice
+from .schedule import CompiledSchedule, why_not_compiled
 from .system import GRID_RTOL, Component, Connection, System
 
 __all__ = ["Algorithm", "FixedStepAlgorithm", "GaussSeidel", "Jacobi", "make_algorithm", "Runtime", "delay_table",
@@ -282,7 +283,8 @@ class Algorithm(ABC):
 
     @abstractmethod
     def report(self) -> dict[str, Any]:
-        """What the run's summary says of the algorithm at the end: ``algebraic_loops``, ``retried_steps``."""
+        """What the run's summary says of the algorithm at the end: ``algebraic_loops``, ``retried_steps``,
+        ``exchange`` (how the step loop exchanged values)."""
 
     def warnings(self) -> list[str]:
         """What the user should know of the plan before the first step (after :meth:`setup`)."""
@@ -312,6 +314,8 @@ class FixedStepAlgorithm(Algorithm):
 
     #: inputs fed by a same-rate component earlier in the order take its end-of-step value (Gauss-Seidel)
     look_ahead: ClassVar[bool] = False
+    #: step with the compiled schedule (master.schedule) where the system allows it; False: the generic exchange
+    compiled: ClassVar[bool] = True
 
     @staticmethod
     def same_rate_delay(src: str, dst: str, pos: Mapping[str, int]) -> tuple[int, str]:
@@ -334,6 +338,9 @@ class FixedStepAlgorithm(Algorithm):
         #: per component, how many discarded steps were completed in smaller pieces
         self.retried_steps: dict[str, int] = {}
         self.ended = None
+        #: the compiled step ticks (None: the generic exchange steps; ``why_generic`` says why)
+        self.schedule: CompiledSchedule | None = None
+        self.why_generic: str | None = "not set up (the run ended before its first step)"
 
     # -- the exchange plan ----------------------------------------------------
 
@@ -348,6 +355,9 @@ class FixedStepAlgorithm(Algorithm):
         self.stepping = self._stepping_order()
         if self.look_ahead:
             self._link_lookahead()
+        self.why_generic = why_not_compiled(self) if self.compiled else "the compiled schedule is switched off"
+        if self.why_generic is None:
+            self.schedule = CompiledSchedule(self)
 
     def _out_node(self, rt: Runtime, var: VariableInfo) -> _Out:
         o = rt.outs.get(var.name)
@@ -388,6 +398,10 @@ class FixedStepAlgorithm(Algorithm):
                                 o.dep_in_step.append(i)
 
     def _plan(self, mode: str) -> list[_Stage]:
+        """The stages of the exchange in topological order; outputs nothing reads (recorded only) of components
+        with direct feedthrough are read in a last stage, after every input is set: the block then computes its
+        outputs once per communication point (a state-only output read first would have it compute them once
+        more after its inputs change).  See :meth:`_read_late`."""
         nodes: list[Any] = list(self.outs) + list(self.ins)
         succ: dict[Any, list[Any]] = {}
         for o in self.outs:
@@ -406,13 +420,23 @@ class FixedStepAlgorithm(Algorithm):
             else:
                 (x,) = members
                 (st.set_groups if isinstance(x, _In) else st.get_groups).append(x)
-        plan = []
+        plan, late = [], []
         for level in sorted(stages):
             st = stages[level]
+            late += [o for o in st.get_groups if self._read_late(o, mode)]
             st.set_groups = _groups(st.set_groups)
-            st.get_groups = _groups(st.get_groups)
+            st.get_groups = _groups([o for o in st.get_groups if not self._read_late(o, mode)])
             plan.append(st)
+        if late:
+            plan.append(_Stage(get_groups=_groups(late)))
         return plan
+
+    @staticmethod
+    def _read_late(o: _Out, mode: str) -> bool:
+        """Whether output ``o`` is read in the exchange's last stage: nothing reads it (recorded only) and some
+        output of its component depends directly on a connected input (so the component computes its outputs
+        again once that input is set; a component without feedthrough is read once, early, whole)."""
+        return not o.consumers and any(i.dependents[mode] for i in o.rt.ins.values())
 
     def _stepping_order(self) -> list[Runtime]:
         """Gauss-Seidel order (same-rate edges only; see the module docstring); Jacobi steps in it too."""
@@ -468,6 +492,7 @@ class FixedStepAlgorithm(Algorithm):
                 {"mode": mode, "variables": lp.names, "solves": lp.solves, "max_iterations": lp.max_iterations}
                 for mode in MODES for lp in self.loops[mode]],
             retried_steps=dict(self.retried_steps),
+            exchange="compiled" if self.schedule is not None else f"generic: {self.why_generic}",
         )
 
     def reader(self, variables: Sequence[tuple[str, VariableInfo]]) -> Callable[[], list[Any]]:
@@ -480,7 +505,9 @@ class FixedStepAlgorithm(Algorithm):
         for cname, var in variables:
             rt = self.rts[cname]
             node = rt.outs.get(var.name) or rt.ins.get(var.name)
-            if node is not None:
+            if node is not None and self.schedule is not None:
+                getters.append(self.schedule.value_of(node))
+            elif node is not None:
                 getters.append(lambda node=node: node.value)
             else:
                 slot = len(fetched)
@@ -613,6 +640,8 @@ class FixedStepAlgorithm(Algorithm):
         for o in self.outs:
             o.stale = True
         self.exchange(0, True)
+        if self.schedule is not None:
+            self.schedule.load()
 
     def do_step(self, step: int) -> None:
         """The ``D`` base ticks of macro step ``step``."""
@@ -622,6 +651,9 @@ class FixedStepAlgorithm(Algorithm):
 
     def step_tick(self, m: int) -> None:
         """All due components step from ``t_m``; then the exchange at ``t_{m+1}``."""
+        if self.schedule is not None:
+            self.schedule.tick(m)
+            return
         for rt in self.stepping:
             if m % rt.d:
                 continue
@@ -637,16 +669,21 @@ class FixedStepAlgorithm(Algorithm):
         becomes an outcome (fmi2Error/fmi2Fatal already raised :class:`MasterError` in
         :meth:`FmuInstance.do_step`; fmi2Discard is handled by :meth:`_after_discard`).  A model that ended
         at the end of a step that ends a macro step keeps that step (``ended``); ending anywhere else raises."""
-        t, t_end = self.system.time_at(m), self.system.time_at(m + rt.d)
-        if not rt.inst.do_step(t, rt.d * self.h):
-            ended = self._after_discard(rt, t, t_end, 0)
-            if ended is not None:
-                at_end = abs(ended.time - t_end) <= GRID_RTOL * rt.d * self.h
-                if not (at_end and (m + rt.d) % self.D == 0):
-                    raise ended
-                self.ended, rt.ended = ended, True
+        if not rt.inst.do_step(self.system.time_at(m), rt.d * self.h):
+            self._discarded(rt, m)
         for o in rt.outs.values():
             o.stale = True
+
+    def _discarded(self, rt: Runtime, m: int) -> None:
+        """``rt``'s step from ``t_m`` returned fmi2Discard: retried, kept (the model ended at the end of a macro
+        step) or raised (both paths, the generic and the compiled, come here)."""
+        t, t_end = self.system.time_at(m), self.system.time_at(m + rt.d)
+        ended = self._after_discard(rt, t, t_end, 0)
+        if ended is not None:
+            at_end = abs(ended.time - t_end) <= GRID_RTOL * rt.d * self.h
+            if not (at_end and (m + rt.d) % self.D == 0):
+                raise ended
+            self.ended, rt.ended = ended, True
 
     def _after_discard(self, rt: Runtime, t: float, t_end: float, halvings: int) -> FmuTerminated | None:
         """fmi2Discard from ``fmi2DoStep(t, t_end - t)``: the FMU ended (the :class:`FmuTerminated` is returned:
