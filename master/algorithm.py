@@ -499,6 +499,9 @@ class FixedStepAlgorithm(Algorithm):
         """See :meth:`Algorithm.reader`: the connected outputs and inputs are the values the exchange already
         holds (no FMI call); parameters, locals and unconnected inputs are read with one call per component and
         type every time the function is called."""
+        nodes = [self.rts[c].outs.get(v.name) or self.rts[c].ins.get(v.name) for c, v in variables]
+        if self.schedule is not None and nodes and None not in nodes:  # the recorder's case: outputs only
+            return self.schedule.reader(nodes)
         getters: list[Callable[[], Any]] = []
         fetched: list[Any] = []
         by: dict[tuple[str, str], list[tuple[VariableInfo, int]]] = {}

@@ -78,6 +78,7 @@ class ResultsWriter:
         if len(types) != len(self.names):
             raise ValueError(f"{self.path}: {len(self.names)} column names but {len(types)} types")
         self._formats = [CELL_FORMATS[t] for t in types]
+        self._all_real = all(t == "Real" for t in types)
         self.rows = 0
         self._size = 0
         try:
@@ -90,7 +91,10 @@ class ResultsWriter:
         """One row: a value per column, in the order of ``names``."""
         if len(values) != len(self._formats):
             raise ValueError(f"{self.path}: a row of {len(values)} values for {len(self._formats)} columns")
-        line = ",".join([f(v) for f, v in zip(self._formats, values)]) + "\n"
+        if self._all_real:  # the common case at C speed: the same text as _real gives
+            line = ",".join(map(repr, map(float, values))) + "\n"
+        else:
+            line = ",".join([f(v) for f, v in zip(self._formats, values)]) + "\n"
         self._write(line.encode("utf-8"))
         self.rows += 1
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import operator
 from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from fmpy.fmi1 import FMICallException
@@ -291,6 +292,13 @@ class CompiledSchedule:
     def tick(self, m: int) -> None:
         for op in self.programs[m % self.alg.D]:
             op(m)
+
+    def reader(self, nodes: Sequence[Any]) -> Callable[[], list[Any]]:
+        """A function returning the current values of ``nodes``, in that order (one C-level gather)."""
+        values, get = self.values, operator.itemgetter(*[self.slot[node] for node in nodes])
+        if len(nodes) == 1:
+            return lambda: [get(values)]
+        return lambda: list(get(values))
 
     def value_of(self, node: Any) -> Callable[[], Any]:
         """A function returning ``node``'s current value."""
