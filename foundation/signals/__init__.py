@@ -9,6 +9,7 @@ reference records the same values under the same names in the same order (:func:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Iterable, Mapping, Sequence
 
 
@@ -51,10 +52,16 @@ def row(table: Iterable[Output], values: Mapping[str, Any]) -> list[float]:
         if len(output.names) == 1 and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
             out.append(float(v))
         else:
-            out.extend(float(x) for x in v)
+            out.extend(map(float, v))
     return out
 
 
+@lru_cache(maxsize=None)
+def _names_of(table: tuple[Output, ...]) -> tuple[str, ...]:
+    return tuple(names(table))
+
+
 def named(table: Iterable[Output], values: Mapping[str, Any]) -> dict[str, float]:
-    """``{variable name: value}`` of a table's variables (see :func:`row`)."""
-    return dict(zip(names(table), row(table, values)))
+    """``{variable name: value}`` of a table's variables (see :func:`row`); an FMU adapter's outputs at every
+    read, so a table given as a tuple (every table of this package) has its names listed once."""
+    return dict(zip(_names_of(table) if isinstance(table, tuple) else names(table), row(table, values)))
