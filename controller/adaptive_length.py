@@ -41,7 +41,6 @@ from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from foundation.typed import NON_NEGATIVE, POSITIVE, FieldError, Typed, param
 
@@ -419,6 +418,8 @@ def simulate_reduced_model(parameters: AdaptiveLengthParameters, true_length_m: 
         time_s = np.linspace(0.0, stop_time_s, int(round(stop_time_s / 0.01)) + 1)
     time_s = np.asarray(time_s, dtype=float)
     y0 = [initial_object_angle_rad, *parameters.initial_angle_estimates_rad, 1.0 / parameters.initial_length_m]
+    from scipy.integrate import solve_ivp  # here: scipy.integrate costs every coopfmu process 0.4 s to import
+
     sol = solve_ivp(reduced_model_rhs, (0.0, stop_time_s), y0, method="DOP853", t_eval=time_s,
                     args=(parameters, true_length_m), rtol=rtol, atol=atol,
                     max_step=parameters.excitation_period_s / 40.0)
