@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 import sys
@@ -207,6 +208,46 @@ def source_hash() -> str:
     return digest.hexdigest()[:12]
 
 
+#: in an FMU folder: the source hash and what it was computed from (:func:`current_source_hash`)
+SOURCE_HASH_RECORD = "coopfmu_source_hash.json"
+
+
+def _source_key() -> list:
+    """What decides the source hash, read without reading a source or starting a process: each shipped file's
+    path, size and modification time (and the native loader's), the interpreter, pythonfmu's version, the C
+    compiler found, and the modification times of the site-packages folders (an install there can change the
+    interpreter's default path, which the FMUs record)."""
+    import site
+
+    import pythonfmu
+    files = [*_source_files(), native_build.LOADER_SOURCE]
+    sites = [d for d in [*site.getsitepackages(), site.getusersitepackages()] if Path(d).is_dir()]
+    return [pythonfmu.__version__, sys.executable, sys.base_prefix, native_build._find_compiler(),
+            [[d, Path(d).stat().st_mtime_ns] for d in sites],
+            [[str(f), f.stat().st_size, f.stat().st_mtime_ns] for f in files]]
+
+
+def current_source_hash(out_dir: Path) -> str:
+    """:func:`source_hash` of the sources as they are (after :func:`check_sources`), computed only when
+    :func:`_source_key` differs from the one ``out_dir`` recorded with it: checking and hashing the sources
+    probes the toolchain and starts an interpreter (~0.3 s), so a run of unchanged sources reuses the hash."""
+    record = Path(out_dir) / SOURCE_HASH_RECORD
+    key = _source_key()
+    try:
+        known = json.loads(record.read_text(encoding="utf-8"))
+        if known["key"] == key:
+            return str(known["source_hash"])
+    except (OSError, ValueError, KeyError, TypeError):  # none yet, or unreadable: computed again below
+        pass
+    check_sources()
+    digest = source_hash()
+    record.parent.mkdir(parents=True, exist_ok=True)
+    tmp = record.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"source_hash": digest, "key": key}) + "\n", encoding="utf-8")
+    tmp.replace(record)  # whole or not at all: parallel builders each write their own temporary file
+    return digest
+
+
 def _rewrite_imports(text: str, vendor: str, path: Path) -> str:
     """``from plant.robot import X`` -> ``from coopfmu_<hash>.plant.robot import X``."""
     out = []
@@ -320,8 +361,7 @@ def build_all(out_dir: Path | str = "build/fmus", force: bool = False,
         ``{model_name: (path, rebuilt)}``.
     """
     out_dir = Path(out_dir)
-    check_sources()
-    digest = source_hash()
+    digest = current_source_hash(out_dir)
     result: dict[str, tuple[Path, bool]] = {}
     stale = []
     for block in blocks:
