@@ -709,7 +709,7 @@ def write_ssp(
     with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:  # no .tmp left
         zf.writestr(SSD_NAME, xml)
         for src, arc in copies.items():
-            zf.write(src, arc)
+            zf.write(src, arc, compress_type=zipfile.ZIP_STORED)  # an FMU is a zip already: copied, not deflated again
     return path
 
 
