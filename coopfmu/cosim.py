@@ -61,7 +61,9 @@ def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder
         t_build = time.perf_counter()
         ensure_fmus(Path(fmu_dir), sc.fmu_models)
         keys = {**sc.run_keys(params, "co-simulation"), "fmu_build_wall_time_s": time.perf_counter() - t_build}
+        t_ssp = time.perf_counter()
         ssp = write_ssp(folder.file(sc.ssp_file), sc.system(params, Path(fmu_dir), stop_time_s))
+        keys["ssp_write_wall_time_s"] = time.perf_counter() - t_ssp  # with fmu_build and init: the start-up
         result = run_system(ssp, folder, stop_time=sc.stop_time_s(params, stop_time_s), algorithm=algorithm,
                             progress=progress, real_time=real_time, summary_keys=keys)
         result.summary.update(sc.summarize(params, result.columns))
