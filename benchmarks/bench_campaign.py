@@ -5,8 +5,9 @@ The same grid (both controllers x ``--stiffnesses`` contact stiffnesses, ``--sto
 * bare: ``run_cosim`` of each run one after the other in this process, after one warm-up run (so
   imports and the first unpacking are not counted), without per-run plots, as the campaign runs them;
 * as a campaign on a ``LocalCluster`` of 1 worker, then of 2 workers (each run in a worker process, its
-  row appended to ``runs.csv``); the cluster's start-up is reported apart, the campaign's time runs from
-  the first submission to the last row.
+  row appended to ``runs.csv``), after one warm-up run in every worker (the same warm-up as the bare runs
+  have); the cluster's start-up and the warm-up are reported apart, the campaign's time runs from the first
+  submission to the last row.
 
 Printed: the throughput ratio (runs/s with 2 workers over runs/s with 1; goal >= 1.7 on 2 cores) and the
 per-run overhead of the 1-worker campaign over the bare runs (goal <= 10 %).
@@ -24,17 +25,30 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coopfmu.campaign.execute import dask_client, execute  # noqa: E402
+from coopfmu.campaign.execute import dask_client, execute, run_in_worker  # noqa: E402
 from coopfmu.campaign.plan import make_plan  # noqa: E402
 from coopfmu.campaign.store import open_campaign  # noqa: E402
 from coopfmu.cosim import ensure_fmus, run_cosim  # noqa: E402
 from coopfmu.scenarios import get_scenario  # noqa: E402
 
 
+def _warm_up(client, plan, fmu_dir: Path, folder: Path) -> None:
+    """One run in every worker before the campaign is timed, as the bare runs have one in this process before
+    they are timed: the worker's imports, its first load of the FMUs' modules and its first unpacking."""
+    workers = list(client.scheduler_info()["workers"])
+    futures = [client.submit(run_in_worker, plan.scenario, plan.overrides(plan.runs[0]), str(folder / f"w{k}"),
+                             str(fmu_dir), plan.stop_time_s, workers=[address], pure=False)
+               for k, address in enumerate(workers)]
+    for future in futures:
+        out = future.result()
+        assert out["status"] == "ok", out
+
+
 def _campaign(plan, fmu_dir: Path, workers: int, folder: Path) -> tuple[float, float, int]:
-    """(cluster start-up s, campaign wall s, ok runs)."""
+    """(cluster start-up and warm-up s, campaign wall s, ok runs)."""
     t0 = time.perf_counter()
     with dask_client(workers=workers) as client:
+        _warm_up(client, plan, fmu_dir, folder.with_name(folder.name + "_warmup"))
         startup = time.perf_counter() - t0
         table = open_campaign(folder, plan, resume=False)
         report = execute(plan, table, client, folder, fmu_dir, progress=False)
@@ -69,8 +83,8 @@ def main() -> None:
     print(f"grid: {n} circle runs of {args.stop_time} s (both controllers x k_n {args.stiffnesses}); "
           f"{os.cpu_count()} cores")
     print(f"bare runs in one process:   {bare:7.2f} s  ({bare / n:.3f} s per run)")
-    print(f"campaign, 1 worker:         {wall1:7.2f} s  ({wall1 / n:.3f} s per run; cluster start-up {start1:.2f} s)")
-    print(f"campaign, 2 workers:        {wall2:7.2f} s  ({wall2 / n:.3f} s per run; cluster start-up {start2:.2f} s)")
+    print(f"campaign, 1 worker:         {wall1:7.2f} s  ({wall1 / n:.3f} s per run; cluster start-up and warm-up {start1:.2f} s)")
+    print(f"campaign, 2 workers:        {wall2:7.2f} s  ({wall2 / n:.3f} s per run; cluster start-up and warm-up {start2:.2f} s)")
     print(f"throughput 2 vs 1 workers:  {wall1 / wall2:.2f} x   (goal >= 1.7)")
     print(f"per-run overhead, 1 worker: {100 * (wall1 / bare - 1):+.1f} %  (goal <= 10 %)")
 

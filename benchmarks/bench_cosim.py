@@ -1,70 +1,316 @@
-"""Co-simulation of the circle task against the monolithic reference, measured in one run.
+"""Where the circle co-simulation's step loop spends its time, per 1 ms base tick, measured in one run.
 
-Prints, for the chosen controller and stop time: wall time of the reference and of the co-simulation
-(FMUs already built), their ratio, both real-time factors, the master's FMU call counts, and the
-coupling error (RMS differences of normal force and tool-tip position). Optionally for several
-plant/contact exchange steps.
+Prints, for the chosen controller and stop time (FMUs built once, everything in this process unless said):
 
-    python benchmarks/bench_cosim.py [--controller proposed] [--stop-time 13.005] [--exchange 0.001 0.003]
+* the fused reference and the co-simulation's step loop (compiled exchange, and the generic exchange for
+  comparison), alternated ``--repeats`` times, the fastest of each: µs per tick, real-time factors, ratios;
+* one instrumented co-simulation run split into the rows of issue 19's table: master exchange and bookkeeping,
+  recording, FMI boundary (ctypes, the loader, pythonfmu's bridge and slave), adapters' Python, pure models;
+  the timers cost something themselves (the instrumented loop against the plain one says how much);
+* the whole ``coopfmu run circle`` process (a subprocess: start to exit), its start-up, step loop and plots
+  (plots timed apart, in this process, on the same columns);
+* the coupling error against the reference (RMS differences of normal force and tool-tip position), for each
+  plant/contact exchange step and algorithm asked for.
+
+* with ``--against REV``: the whole ``coopfmu run circle`` process (plots included) of this tree and of the tree
+  of git revision REV (exported, ``revision_trees.py``; its FMUs built by its own ``coopfmu build``), alternated
+  ``--repeats`` times, the fastest of each.
+
+    python benchmarks/bench_cosim.py [--controller proposed] [--stop-time 13.005] [--repeats 2] [--no-process]
+        [--exchange 0.001 0.003] [--algorithm jacobi gauss-seidel] [--stiffness K] [--against REV]
 """
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from foundation.signals import circle as sig
 from coopfmu.cosim import run_cosim
 from coopfmu.scenarios import get_scenario
-from coopfmu.scenarios.circle.reference import run_reference
 from fmus.build import build_all
+from foundation.signals import circle as sig
+from master import schedule as schedule_module
+from master.algorithm import FixedStepAlgorithm
+from master.observers import Recorder
+from master.run import _Execution
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from revision_trees import ROOT, describe_revision, export_revision  # noqa: E402
+
+#: the table's rows, in its order
+ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (ctypes, loader, pythonfmu)",
+        "adapters' Python", "pure models")
+
+
+class Clock:
+    """Seconds spent inside the wrapped calls of each kind (an inner call of the same kind counts once)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+        self.depth: dict[str, int] = {}
+
+    def wrap(self, kind: str, fn: Callable) -> Callable:
+        self.seconds.setdefault(kind, 0.0)
+        self.depth.setdefault(kind, 0)
+        perf = time.perf_counter
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if self.depth[kind]:
+                return fn(*args, **kwargs)
+            self.depth[kind] = 1
+            t0 = perf()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.seconds[kind] += perf() - t0
+                self.depth[kind] = 0
+
+        return timed
+
+
+@contextmanager
+def patched(owner: Any, name: str, value: Any) -> Iterator[None]:
+    old = owner.__dict__[name]
+    setattr(owner, name, value)
+    try:
+        yield
+    finally:
+        setattr(owner, name, old)
+
+
+def _time_blocks(clock: Clock, adapter: type) -> Callable:
+    """``adapter.ensure_block`` that times every public method the block's own class defines (the pure model);
+    the methods stay timed after the run."""
+    original, timed_classes = vars(adapter)["ensure_block"], set()
+
+    def ensure_block(self: Any) -> Any:
+        block = original(self)
+        cls = type(block)
+        if cls not in timed_classes:
+            timed_classes.add(cls)
+            for name, fn in list(vars(cls).items()):
+                if inspect.isfunction(fn) and not name.startswith("_") and name not in ("get_state", "set_state"):
+                    setattr(cls, name, clock.wrap("models", fn))
+        return block
+
+    return ensure_block
+
+
+def _time_fmi_calls(clock: Clock) -> Callable:
+    """``CompiledSchedule.__init__`` that wraps each raw FMI function pointer the plan calls in a timer."""
+    original = schedule_module.CompiledSchedule.__init__
+
+    def init(self: Any, alg: Any) -> None:
+        original(self, alg)
+        for fmi in self.fmis.values():
+            fmi.do_step = clock.wrap("fmi", fmi.do_step)
+        for program in self.programs:
+            for op in program:
+                if isinstance(op, schedule_module._Transfer):
+                    op.function = clock.wrap("fmi", op.function)
+
+    return init
+
+
+def shipped(module: str) -> list[Any]:
+    """The copies of our module ``module`` the FMUs loaded into this process: every FMU ships our packages under a
+    package of its build's own name (fmus/shipping.py), imported once per process by the first FMU."""
+    return [m for name, m in sys.modules.items() if name.endswith("." + module)]
+
+
+def instrumented_run(run: Callable[[], Any]) -> tuple[Any, dict[str, float]]:
+    """``run()`` (after a warm-up run loaded the FMUs' modules) with the timers in place; returns its result and
+    the seconds per kind (plus the step loop's)."""
+    clock = Clock()
+    with ExitStack() as stack:
+        for module in shipped("fmus.adapter"):
+            for name in ("get_real", "set_real", "do_step"):
+                stack.enter_context(patched(module.Adapter, name, clock.wrap("adapters", vars(module.Adapter)[name])))
+            stack.enter_context(patched(module.Adapter, "ensure_block", _time_blocks(clock, module.Adapter)))
+        for module in shipped("fmus.sampled"):
+            stack.enter_context(patched(module.SampledAdapter, "do_step",
+                                        clock.wrap("adapters", module.SampledAdapter.do_step)))
+        stack.enter_context(patched(schedule_module.CompiledSchedule, "__init__", _time_fmi_calls(clock)))
+        stack.enter_context(patched(Recorder, "step_complete", clock.wrap("recording", Recorder.step_complete)))
+        stack.enter_context(patched(_Execution, "step_loop", clock.wrap("loop", _Execution.step_loop)))
+        result = run()
+    return result, clock.seconds
+
+
+def breakdown(seconds: dict[str, float]) -> dict[str, float]:
+    """Seconds per row of the table from the nested timers."""
+    return {ROWS[0]: seconds["loop"] - seconds["recording"] - seconds["fmi"],
+            ROWS[1]: seconds["recording"],
+            ROWS[2]: seconds["fmi"] - seconds["adapters"],
+            ROWS[3]: seconds["adapters"] - seconds["models"],
+            ROWS[4]: seconds["models"]}
+
+
+def loop_seconds(run: Callable[[], Any]) -> float:
+    """Wall time of ``run()``'s step loop alone (one timer around it)."""
+    clock = Clock()
+    with patched(_Execution, "step_loop", clock.wrap("loop", _Execution.step_loop)):
+        run()
+    return clock.seconds["loop"]
+
+
+def paired(args: argparse.Namespace, cosim: Callable[[bool], Any], reference: Callable[[], Any]) -> dict[str, float]:
+    """Fastest of ``--repeats`` alternated runs: the reference, the compiled and the generic step loop [s]."""
+    best = {"reference": float("inf"), "compiled": float("inf"), "generic": float("inf")}
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        reference()
+        best["reference"] = min(best["reference"], time.perf_counter() - t0)
+        for compiled in (True, False):
+            with patched(FixedStepAlgorithm, "compiled", compiled):
+                best["compiled" if compiled else "generic"] = min(best["compiled" if compiled else "generic"],
+                                                                  loop_seconds(lambda: cosim(False)))
+    return best
+
+
+#: the measured process: the CLI's ``main`` after its imports, timed from the interpreter's start
+_PROCESS = """import sys, time
+t0 = time.perf_counter()
+from coopfmu import cli
+t1 = time.perf_counter()
+code = cli.main(sys.argv[1:])
+print("imports_s", t1 - t0, file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Callable[[Path], Any]
+                    ) -> dict[str, float]:
+    """The whole ``coopfmu run circle`` process [s] (start to exit, FMUs built) and its parts: the imports, the
+    start-up before the first step (building check, SSP, instantiation, initialization: the summary's
+    ``fmu_build_wall_time_s``, ``ssp_write_wall_time_s``, ``init_wall_time_s``), the step loop, the plots (timed
+    apart, in this process, on the same run's columns), and the rest (interpreter start, ending, summary)."""
+    out = tmp / "process"
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", _PROCESS, "run", "circle", "--controller", args.controller,
+                           "--stop-time", repr(args.stop_time), "--fmu-dir", str(fmu_dir), "--out", str(out)],
+                          check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, encoding="utf-8")
+    whole = time.perf_counter() - t0
+    imports = float(proc.stderr.split("imports_s")[-1].split()[0])
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    t0 = time.perf_counter()
+    (tmp / "plots_apart").mkdir()
+    plot(tmp / "plots_apart")
+    plots = time.perf_counter() - t0
+    startup = summary["fmu_build_wall_time_s"] + summary["ssp_write_wall_time_s"] + summary["init_wall_time_s"]
+    loop = summary["wall_time_s"] - summary["init_wall_time_s"]
+    return {"whole process": whole, "  imports of the CLI": imports,
+            "  start-up before the first step (FMUs built; after the imports)": startup,
+            "  step loop (and the master's ending)": loop, "  plots (timed apart)": plots,
+            "  the rest (interpreter start, scenario summary, exit)": whole - imports - startup - loop - plots}
+
+
+def _process_s(tree: Path, fmu_dir: Path, out: Path, args: argparse.Namespace) -> float:
+    """Wall time of one whole ``coopfmu run circle`` process running the code of ``tree``."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}  # before the editable install's finder on the import path
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "coopfmu", "run", "circle", "--controller", args.controller,
+                    "--stop-time", repr(args.stop_time), "--fmu-dir", str(fmu_dir), "--out", str(out)],
+                   check=True, stdout=subprocess.DEVNULL, env=env, cwd=tree)
+    return time.perf_counter() - t0
+
+
+def against(args: argparse.Namespace, fmu_dir: Path, tmp: Path) -> None:
+    """The whole process of this tree and of revision ``args.against``, alternated (FMUs built beforehand)."""
+    old = export_revision(args.against, tmp / "trees")
+    old_fmus = tmp / "old_fmus"
+    subprocess.run([sys.executable, "-m", "coopfmu", "build", "--out", str(old_fmus)], check=True,
+                   stdout=subprocess.DEVNULL, env={**os.environ, "PYTHONPATH": str(old)}, cwd=old)
+    best = {"this": float("inf"), "old": float("inf")}
+    for k in range(args.repeats):
+        best["this"] = min(best["this"], _process_s(ROOT, fmu_dir, tmp / f"this_{k}", args))
+        best["old"] = min(best["old"], _process_s(old, old_fmus, tmp / f"old_{k}", args))
+    print(f"whole `coopfmu run circle` process, plots included (fastest of {args.repeats} alternated): "
+          f"this tree {best['this']:.2f} s, {describe_revision(args.against)} {best['old']:.2f} s: "
+          f"{best['old'] / best['this']:.2f}x faster")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--controller", default="proposed", choices=["baseline", "proposed"])
     parser.add_argument("--stop-time", type=float, default=13.005)
+    parser.add_argument("--repeats", type=int, default=2, help="alternated plain runs of each side")
+    parser.add_argument("--no-process", action="store_true", help="skip the whole-process measurement")
     parser.add_argument("--exchange", type=float, nargs="+", default=[0.001],
-                        help="plant/contact exchange steps to measure [s]")
+                        help="plant/contact exchange steps of the coupling error [s]")
     parser.add_argument("--stiffness", type=float, default=None, help="k_n = k_t [N/m] (default: parameter file)")
     parser.add_argument("--algorithm", nargs="+", default=[None], choices=["gauss-seidel", "jacobi"],
-                        help="master algorithms to measure (default: the scenario's)")
+                        help="master algorithms of the coupling error (default: the scenario's)")
+    parser.add_argument("--against", help="git revision whose whole process to compare with (e.g. bf20c29)")
     args = parser.parse_args()
-
-    with tempfile.TemporaryDirectory() as tmp:
-        fmu_dir = Path(tmp) / "fmus"
+    sc = get_scenario("circle")
+    base = {"controller.variant": args.controller}
+    if args.stiffness is not None:
+        base.update({"object.normal_stiffness_N_per_m": args.stiffness,
+                     "object.tangential_stiffness_N_per_m": args.stiffness})
+    params = sc.load_params(base)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        fmu_dir = tmp / "fmus"
         build_all(fmu_dir)
-        base = {"controller.variant": args.controller}
-        if args.stiffness is not None:
-            base.update({"object.normal_stiffness_N_per_m": args.stiffness,
-                         "object.tangential_stiffness_N_per_m": args.stiffness})
-        params = get_scenario("circle").load_params(base)
-        t0 = time.perf_counter()
-        reference = run_reference(params, stop_time_s=args.stop_time)
-        ref_wall = time.perf_counter() - t0
-        print(f"circle, {args.controller}, {args.stop_time} s simulated")
-        print(f"reference:      wall {ref_wall:7.2f} s   real-time factor {args.stop_time / ref_wall:6.2f}")
+
+        def cosim(plots: bool, p: Any = params, algorithm: str | None = None) -> Any:
+            return run_cosim(sc, p, tmp / "run", fmu_dir, args.stop_time, algorithm=algorithm, progress=False,
+                             plots=plots, overwrite=True)
+
+        cosim(False)  # warm-up: imports, the first FMU extraction
+        best = paired(args, cosim, lambda: sc.run_reference(params, None, args.stop_time))
+        result, seconds = instrumented_run(lambda: cosim(False))
+        report(args, best, seconds, round(args.stop_time / result.summary["base_step_size"]))
+        if not args.no_process:
+            print("the whole `coopfmu run circle` process (FMUs built):")
+            figures = process_figures(args, fmu_dir, tmp, lambda d: sc.plot_run(d, params, result.columns))
+            for name, s in figures.items():
+                print(f"  {name:70s} {s:7.2f} s")
+        if args.against:
+            against(args, fmu_dir, tmp)
+        reference = sc.run_reference(params, None, args.stop_time)
         for exchange, algorithm in [(e, a) for e in args.exchange for a in args.algorithm]:
-            p = get_scenario("circle").load_params({**base, "cosimulation.plant_contact_step_s": exchange})
-            t0 = time.perf_counter()
-            cosim = run_cosim(get_scenario("circle"), p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
-                                     algorithm=algorithm, progress=False, plots=False)
-            wall = time.perf_counter() - t0
-            calls = sum(sum(c.values()) for c in cosim.summary["fmu_calls"].values())
-            print(f"co-simulation ({cosim.summary['algorithm']}, exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "
-                  f"{args.stop_time / wall:6.2f}   ratio to reference {wall / ref_wall:5.2f}   "
-                  f"FMU calls {calls} ({calls / max(cosim.summary['steps'], 1):.0f} per 9 ms step)")
-            for robot in p.robot_names:
-                i = p.robot(robot).index
-                lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
-                tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
-                d_lam = cosim.columns[lam] - reference.series[lam]
-                d_tip = np.linalg.norm(np.column_stack([cosim.columns[n] - reference.series[n] for n in tip]), axis=1)
-                print(f"    {robot}: normal force RMS diff {np.sqrt(np.mean(d_lam ** 2)):.2e} N "
-                      f"(max {np.max(np.abs(d_lam)):.2e}),  tool tip RMS diff {np.sqrt(np.mean(d_tip ** 2)) * 1e3:.2e} mm")
+            p = sc.load_params({**base, "cosimulation.plant_contact_step_s": exchange})
+            coupling(p, cosim(False, p, algorithm), reference, exchange)
+
+
+def coupling(p: Any, cosim: Any, reference: Any, exchange: float) -> None:
+    """The co-simulation's coupling error against the reference, per robot."""
+    print(f"coupling ({cosim.summary['algorithm']}, exchange {exchange * 1e3:g} ms):")
+    for robot in p.robot_names:
+        i = p.robot(robot).index
+        lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))
+        tip = [sig.column(sig.plant_component(robot), v) for v in sig.axes("ee")]
+        d_lam = cosim.columns[lam] - reference.series[lam]
+        d_tip = np.linalg.norm(np.column_stack([cosim.columns[n] - reference.series[n] for n in tip]), axis=1)
+        print(f"    {robot}: normal force RMS diff {np.sqrt(np.mean(d_lam ** 2)):.2e} N "
+              f"(max {np.max(np.abs(d_lam)):.2e}),  tool tip RMS diff {np.sqrt(np.mean(d_tip ** 2)) * 1e3:.2e} mm")
+
+
+def report(args: argparse.Namespace, best: dict[str, float], seconds: dict[str, float], ticks: int) -> None:
+    us = 1e6 / ticks
+    print(f"circle, {args.controller}, {args.stop_time} s simulated, {ticks} ticks of 1 ms "
+          f"(fastest of {args.repeats} alternated runs)")
+    for name in ("reference", "compiled", "generic"):
+        label = "fused reference" if name == "reference" else f"co-simulation step loop, {name} exchange"
+        print(f"  {label:45s} {best[name] * us:7.1f} µs/tick   real-time factor {args.stop_time / best[name]:6.2f}"
+              f"   / reference {best[name] / best['reference']:5.2f}")
+    print(f"one instrumented run (compiled exchange): loop {seconds['loop'] * us:.1f} µs/tick, of which the timers "
+          f"cost ~{(seconds['loop'] - best['compiled']) * us:.1f}")
+    parts = breakdown(seconds)
+    for name, s in parts.items():
+        print(f"  {name:45s} {s * us:7.1f} µs/tick   {100 * s / seconds['loop']:5.1f} %")
 
 
 if __name__ == "__main__":
