@@ -39,8 +39,9 @@ from .store import RUNS_DIR, RunsTable
 
 CONNECT_TIMEOUT_S = 10.0
 # allowed-failures 0: a run whose worker died is failed at once, not handed to the next worker (where it
-# could kill that one too)
-LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0}
+# could kill that one too); profile off: the worker's statistical profiler walks every thread's stack every
+# 10 ms under the GIL, time a run's Python code (all of it: models, adapters, master) waits for
+LOCAL_CLUSTER_CONFIG = {"distributed.scheduler.allowed-failures": 0, "distributed.worker.profile.enabled": False}
 
 _worker_cache: ExtractedFmuCache | None = None
 
