@@ -27,16 +27,15 @@ from __future__ import annotations
 import ctypes
 import math
 import operator
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2ValueReference
 
 from .fmu import _CTYPE
 
-if TYPE_CHECKING:
-    from .algorithm import FixedStepAlgorithm, Runtime, _In, _Out
-
+# The algorithm, its runtimes and its nodes (master.algorithm's FixedStepAlgorithm, Runtime, _In, _Out) are typed
+# Any here: algorithm.py imports this module, and master's modules import in one direction (tests/test_layers.py).
 __all__ = ["CompiledSchedule", "why_not_compiled"]
 
 #: the value of an input no call has set yet: unequal to every value, so the first due exchange sets it
@@ -44,7 +43,7 @@ _UNSET = object()
 _CALL_FAILED = (OSError, ctypes.ArgumentError)
 
 
-def why_not_compiled(alg: "FixedStepAlgorithm") -> str | None:
+def why_not_compiled(alg: Any) -> str | None:
     """Why ``alg`` (set up) cannot step with a compiled schedule, or ``None``: it can."""
     if alg.loops["step"]:
         return "an algebraic loop while stepping (solved by iteration in the generic exchange)"
@@ -116,7 +115,7 @@ class _SetInputs(_Transfer):
 
     __slots__ = ("rt", "in_slots", "src_slots", "scales", "deps", "all_deps")
 
-    def __init__(self, fmi: _Fmi, rt: "Runtime", inputs: Sequence["_In"], slot: dict[Any, int],
+    def __init__(self, fmi: _Fmi, rt: Any, inputs: Sequence[Any], slot: dict[Any, int],
                  values: list, stale: list):
         super().__init__(fmi, "set", [i.var for i in inputs], values, stale)
         self.rt = rt
@@ -165,7 +164,7 @@ class _GetOutputs(_Transfer):
 
     __slots__ = ("alg", "nodes", "slots", "always", "ahead", "real")
 
-    def __init__(self, fmi: _Fmi, alg: "FixedStepAlgorithm", outputs: Sequence["_Out"], slot: dict[Any, int],
+    def __init__(self, fmi: _Fmi, alg: Any, outputs: Sequence[Any], slot: dict[Any, int],
                  values: list, stale: list, always: bool, ahead: int):
         super().__init__(fmi, "get", [o.var for o in outputs], values, stale)
         self.alg, self.nodes, self.always, self.ahead = alg, list(outputs), always, ahead
@@ -210,7 +209,7 @@ class _DoStep:
 
     __slots__ = ("fmi", "alg", "rt", "t0", "h", "step_s", "out_slots", "stale")
 
-    def __init__(self, fmi: _Fmi, alg: "FixedStepAlgorithm", rt: "Runtime", slot: dict[Any, int], stale: list):
+    def __init__(self, fmi: _Fmi, alg: Any, rt: Any, slot: dict[Any, int], stale: list):
         self.fmi, self.alg, self.rt, self.stale = fmi, alg, rt, stale
         self.t0, self.h = alg.system.start_time, alg.system.base_step
         self.step_s = rt.d * alg.h  # the generic path's step length, the same product
@@ -241,7 +240,7 @@ class CompiledSchedule:
     ``m mod D`` (module docstring).  :meth:`load` takes the values the generic initialization left in the
     nodes; :meth:`tick` is the generic ``step_tick``; :meth:`value_of` reads a node's current value."""
 
-    def __init__(self, alg: "FixedStepAlgorithm"):
+    def __init__(self, alg: Any):
         self.alg = alg
         nodes: list[Any] = [*alg.outs, *alg.ins]
         self.slot: dict[Any, int] = {node: k for k, node in enumerate(nodes)}
@@ -275,7 +274,7 @@ class CompiledSchedule:
                                            False, 1))
         return ops
 
-    def _sets(self, inputs: Sequence["_In"], q: int) -> list[_SetInputs]:
+    def _sets(self, inputs: Sequence[Any], q: int) -> list[_SetInputs]:
         due = [i for i in inputs if q % i.period == 0]
         if not due:
             return []
