@@ -16,6 +16,9 @@ from plant.contact import ContactModel, ObjectContact, ObjectContactParams
 from .adapter import Adapter, DefaultExperiment, output_values, ports
 
 _TIP_INPUTS = {i: names(sig.tool_tip_inputs(i)) for i in (1, 2)}   # positions, then velocities
+#: per contact i = 1, 2: the output keys of its force, normal force, penetration and slip flag
+_CONTACT_KEYS = tuple((f"Fc{i}", sig.contact_port(i, "lambda"), sig.contact_port(i, "pen"), sig.contact_port(i, "slip"))
+                      for i in (1, 2))
 
 
 class ContactAdapter(Adapter):
@@ -56,9 +59,8 @@ class ContactAdapter(Adapter):
         self._set_tips()
         F_c, lam, delta, slip, x_o, v_o = self.block.outputs()
         values = {"obj": x_o, "obj_v": v_o}
-        for i in (1, 2):
-            values.update({f"Fc{i}": F_c[i - 1], sig.contact_port(i, "lambda"): lam[i - 1],
-                           sig.contact_port(i, "pen"): delta[i - 1], sig.contact_port(i, "slip"): slip[i - 1]})
+        for k, (force, normal, pen, slipping) in enumerate(_CONTACT_KEYS):
+            values[force], values[normal], values[pen], values[slipping] = F_c[k], lam[k], delta[k], slip[k]
         return output_values(sig.CONTACT_OUTPUTS, values)
 
     def step_block(self, t: float, h: float) -> None:

@@ -43,25 +43,39 @@ def names(table: Iterable[Output]) -> list[str]:
     return [n for output in table for n in output.names]
 
 
-def row(table: Iterable[Output], values: Mapping[str, Any]) -> list[float]:
-    """The values of a table's variables, in order, as Python floats, from ``values`` keyed by output key (a
-    vector's values as a sequence)."""
+def _layout_of(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]:
+    """A table's variable names and, per output, (key, whether it has one variable)."""
+    table = tuple(table)
+    return tuple(names(table)), tuple((output.key, len(output.names) == 1) for output in table)
+
+
+#: the layout of a table given as a tuple (every table of this package), made once: an FMU adapter's outputs go
+#: through it at every read
+_layout = lru_cache(maxsize=None)(_layout_of)
+
+
+def _laid_out(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]:
+    return _layout(table) if isinstance(table, tuple) else _layout_of(table)
+
+
+def _floats(layout: tuple[tuple[str, bool], ...], values: Mapping[str, Any]) -> list[float]:
     out: list[float] = []
-    for output in table:
-        v = values[output.key]
-        if len(output.names) == 1 and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
+    for key, single in layout:
+        v = values[key]
+        if single and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
             out.append(float(v))
         else:
             out.extend(map(float, v))
     return out
 
 
-@lru_cache(maxsize=None)
-def _names_of(table: tuple[Output, ...]) -> tuple[str, ...]:
-    return tuple(names(table))
+def row(table: Iterable[Output], values: Mapping[str, Any]) -> list[float]:
+    """The values of a table's variables, in order, as Python floats, from ``values`` keyed by output key (a
+    vector's values as a sequence)."""
+    return _floats(_laid_out(table)[1], values)
 
 
 def named(table: Iterable[Output], values: Mapping[str, Any]) -> dict[str, float]:
-    """``{variable name: value}`` of a table's variables (see :func:`row`); an FMU adapter's outputs at every
-    read, so a table given as a tuple (every table of this package) has its names listed once."""
-    return dict(zip(_names_of(table) if isinstance(table, tuple) else names(table), row(table, values)))
+    """``{variable name: value}`` of a table's variables (see :func:`row`)."""
+    variables, layout = _laid_out(table)
+    return dict(zip(variables, _floats(layout, values)))
