@@ -53,14 +53,17 @@ ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (cty
 
 
 class Clock:
-    """Seconds spent inside the wrapped calls of each kind (an inner call of the same kind counts once)."""
+    """Seconds spent inside the wrapped calls of each kind (an inner call of the same kind counts once), and how
+    many calls were timed."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
         self.depth: dict[str, int] = {}
 
     def wrap(self, kind: str, fn: Callable) -> Callable:
         self.seconds.setdefault(kind, 0.0)
+        self.calls.setdefault(kind, 0)
         self.depth.setdefault(kind, 0)
         perf = time.perf_counter
 
@@ -68,6 +71,7 @@ class Clock:
             if self.depth[kind]:
                 return fn(*args, **kwargs)
             self.depth[kind] = 1
+            self.calls[kind] += 1
             t0 = perf()
             try:
                 return fn(*args, **kwargs)
@@ -76,6 +80,24 @@ class Clock:
                 self.depth[kind] = 0
 
         return timed
+
+
+def timer_cost_s(samples: int = 200_000) -> float:
+    """What one timed call costs beyond the call itself [s]: a wrapped no-op against the bare no-op, the
+    fastest of five rounds.  The part of it outside a timer's own interval lands in the row of its caller."""
+    def noop(*args: Any) -> None:
+        return None
+
+    wrapped, best = Clock().wrap("x", noop), float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(samples):
+            noop(1)
+        t1 = time.perf_counter()
+        for _ in range(samples):
+            wrapped(1)
+        best = min(best, (time.perf_counter() - t1 - (t1 - t0)) / samples)
+    return best
 
 
 @contextmanager
@@ -128,7 +150,7 @@ def shipped(module: str) -> list[Any]:
     return [m for name, m in sys.modules.items() if name.endswith("." + module)]
 
 
-def instrumented_run(run: Callable[[], Any]) -> tuple[Any, dict[str, float]]:
+def instrumented_run(run: Callable[[], Any]) -> tuple[Any, Clock]:
     """``run()`` (after a warm-up run loaded the FMUs' modules) with the timers in place; returns its result and
     the seconds per kind (plus the step loop's)."""
     clock = Clock()
@@ -144,15 +166,17 @@ def instrumented_run(run: Callable[[], Any]) -> tuple[Any, dict[str, float]]:
         stack.enter_context(patched(Recorder, "step_complete", clock.wrap("recording", Recorder.step_complete)))
         stack.enter_context(patched(_Execution, "step_loop", clock.wrap("loop", _Execution.step_loop)))
         result = run()
-    return result, clock.seconds
+    return result, clock
 
 
-def breakdown(seconds: dict[str, float]) -> dict[str, float]:
-    """Seconds per row of the table from the nested timers."""
-    return {ROWS[0]: seconds["loop"] - seconds["recording"] - seconds["fmi"],
+def breakdown(seconds: dict[str, float], calls: dict[str, int], cost_s: float) -> dict[str, float]:
+    """Seconds per row of the table from the nested timers, each row less the cost of the timers of the calls
+    it makes (``calls`` of each kind times ``cost_s``): model calls are made by the adapters, adapter calls
+    inside the FMI boundary, FMI calls by the master."""
+    return {ROWS[0]: seconds["loop"] - seconds["recording"] - seconds["fmi"] - calls["fmi"] * cost_s,
             ROWS[1]: seconds["recording"],
-            ROWS[2]: seconds["fmi"] - seconds["adapters"],
-            ROWS[3]: seconds["adapters"] - seconds["models"],
+            ROWS[2]: seconds["fmi"] - seconds["adapters"] - calls["adapters"] * cost_s,
+            ROWS[3]: seconds["adapters"] - seconds["models"] - calls["models"] * cost_s,
             ROWS[4]: seconds["models"]}
 
 
@@ -270,8 +294,8 @@ def main() -> None:
 
         cosim(False)  # warm-up: imports, the first FMU extraction
         best = paired(args, cosim, lambda: sc.run_reference(params, None, args.stop_time))
-        result, seconds = instrumented_run(lambda: cosim(False))
-        report(args, best, seconds, round(args.stop_time / result.summary["base_step_size"]))
+        result, clock = instrumented_run(lambda: cosim(False))
+        report(args, best, clock, round(args.stop_time / result.summary["base_step_size"]))
         if not args.no_process:
             print("the whole `coopfmu run circle` process (FMUs built):")
             figures = process_figures(args, fmu_dir, tmp, lambda d: sc.plot_run(d, params, result.columns))
@@ -298,7 +322,7 @@ def coupling(p: Any, cosim: Any, reference: Any, exchange: float) -> None:
               f"(max {np.max(np.abs(d_lam)):.2e}),  tool tip RMS diff {np.sqrt(np.mean(d_tip ** 2)) * 1e3:.2e} mm")
 
 
-def report(args: argparse.Namespace, best: dict[str, float], seconds: dict[str, float], ticks: int) -> None:
+def report(args: argparse.Namespace, best: dict[str, float], clock: Clock, ticks: int) -> None:
     us = 1e6 / ticks
     print(f"circle, {args.controller}, {args.stop_time} s simulated, {ticks} ticks of 1 ms "
           f"(fastest of {args.repeats} alternated runs)")
@@ -306,11 +330,14 @@ def report(args: argparse.Namespace, best: dict[str, float], seconds: dict[str, 
         label = "fused reference" if name == "reference" else f"co-simulation step loop, {name} exchange"
         print(f"  {label:45s} {best[name] * us:7.1f} µs/tick   real-time factor {args.stop_time / best[name]:6.2f}"
               f"   / reference {best[name] / best['reference']:5.2f}")
-    print(f"one instrumented run (compiled exchange): loop {seconds['loop'] * us:.1f} µs/tick, of which the timers "
-          f"cost ~{(seconds['loop'] - best['compiled']) * us:.1f}")
-    parts = breakdown(seconds)
+    seconds, cost = clock.seconds, timer_cost_s()
+    timed = sum(n for kind, n in clock.calls.items() if kind != "loop")
+    parts = breakdown(seconds, clock.calls, cost)
+    loop = sum(parts.values())
+    print(f"one instrumented run (compiled exchange): loop {seconds['loop'] * us:.1f} µs/tick with {timed / ticks:.1f} "
+          f"timed calls per tick at {cost * 1e6:.2f} µs each; without them {loop * us:.1f} µs/tick:")
     for name, s in parts.items():
-        print(f"  {name:45s} {s * us:7.1f} µs/tick   {100 * s / seconds['loop']:5.1f} %")
+        print(f"  {name:45s} {s * us:7.1f} µs/tick   {100 * s / loop:5.1f} %")
 
 
 if __name__ == "__main__":
