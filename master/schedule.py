@@ -81,6 +81,21 @@ class _Fmi:
         return self.inst._fail(call, exc)
 
 
+def _gather(slots: Sequence[int]) -> Callable[[list], tuple]:
+    """A function giving the values at ``slots`` of a list as a tuple, in C (``operator.itemgetter``)."""
+    if len(slots) == 1:
+        (k,) = slots
+        return lambda values: (values[k],)
+    return operator.itemgetter(*slots)
+
+
+def _span(slots: Sequence[int]) -> slice | None:
+    """``slots`` as a slice when they are consecutive (the flat list is laid out so that most are), else None."""
+    if slots and list(slots) == list(range(slots[0], slots[0] + len(slots))):
+        return slice(slots[0], slots[0] + len(slots))
+    return None
+
+
 class _Transfer:
     """One FMI get or set call of variables of one component and type: preallocated value-reference and value
     arrays (all the variables, or a subset written into ``sub_vr``), the typed function, the conversion."""
@@ -113,7 +128,8 @@ class _Transfer:
 class _SetInputs(_Transfer):
     """Set the due inputs of one component and type that changed (the generic ``_set_inputs``)."""
 
-    __slots__ = ("rt", "in_slots", "src_slots", "scales", "deps", "all_deps")
+    __slots__ = ("rt", "in_slots", "src_slots", "scales", "deps", "all_deps", "sources", "current", "in_span",
+                 "deps_span", "trues")
 
     def __init__(self, fmi: _Fmi, rt: Any, inputs: Sequence[Any], slot: dict[Any, int],
                  values: list, stale: list):
@@ -129,26 +145,35 @@ class _SetInputs(_Transfer):
                            for i in inputs]
         self.deps = [[slot[o] for o in i.dependents["step"]] for i in inputs]
         self.all_deps = sorted({s for d in self.deps for s in d})
+        self.sources, self.current = _gather(self.src_slots), _gather(self.in_slots)
+        self.in_span, self.deps_span = _span(self.in_slots), _span(self.all_deps)
+        self.trues = [True] * len(self.all_deps)
 
     def __call__(self, m: int) -> None:
         if self.rt.ended:  # FMI 2.0: after fmi2Terminated only values may be read
             return
         values = self.values
-        new = [values[s] for s in self.src_slots]
+        new = self.sources(values)
         if self.scales is not None:
-            new = [v if sc is None else sc[0] * v + sc[1] for v, sc in zip(new, self.scales)]
-        old = [values[s] for s in self.in_slots]
+            new = tuple(v if sc is None else sc[0] * v + sc[1] for v, sc in zip(new, self.scales))
+        old = self.current(values)
         if new == old:
             return
-        changed = [k for k in range(self.n) if new[k] != old[k]]  # _UNSET differs from every value
-        if len(changed) == self.n:
+        if not any(map(operator.eq, new, old)):  # all changed (_UNSET equals no value): the common case in C
             self.arr[:] = new if self.convert is None else self.convert(new)
-            for s, v in zip(self.in_slots, new):
-                values[s] = v
-            for s in self.all_deps:
-                self.stale[s] = True
+            if self.in_span is not None:
+                values[self.in_span] = new
+            else:
+                for k, v in zip(self.in_slots, new):
+                    values[k] = v
+            if self.deps_span is not None:
+                self.stale[self.deps_span] = self.trues
+            else:
+                for s in self.all_deps:
+                    self.stale[s] = True
             self._call(self.vr_arr, self.n)
             return
+        changed = [k for k in range(self.n) if new[k] != old[k]]
         for j, k in enumerate(changed):
             self.sub_vr[j] = self.vrs[k]
             self.arr[j] = new[k] if self.convert is None else self.convert([new[k]])[0]
@@ -162,7 +187,7 @@ class _GetOutputs(_Transfer):
     """Read the needed outputs of one component and type: those stale (the exchange) or all (``always``: what
     a component hands on right after its step); the values are those at tick ``m + ahead``."""
 
-    __slots__ = ("alg", "nodes", "slots", "always", "ahead", "real")
+    __slots__ = ("alg", "nodes", "slots", "always", "ahead", "real", "span", "falses")
 
     def __init__(self, fmi: _Fmi, alg: Any, outputs: Sequence[Any], slot: dict[Any, int],
                  values: list, stale: list, always: bool, ahead: int):
@@ -170,29 +195,37 @@ class _GetOutputs(_Transfer):
         self.alg, self.nodes, self.always, self.ahead = alg, list(outputs), always, ahead
         self.real = self.type == "Real"
         self.slots = [slot[o] for o in outputs]
+        self.span, self.falses = _span(self.slots), [False] * self.n
 
     def __call__(self, m: int) -> None:
-        stale = self.stale
-        if self.always:
-            picked = None
-        else:
-            picked = [k for k, s in enumerate(self.slots) if stale[s]]
-            if not picked:
-                return
-            if len(picked) == self.n:
-                picked = None
+        picked = None if self.always else self._stale_positions()
+        if picked == []:
+            return
         if picked is None:
-            vals, slots = self._get(self.vr_arr, self.n), self.slots
+            vals = self._get(self.vr_arr, self.n)
         else:
             for j, k in enumerate(picked):
                 self.sub_vr[j] = self.vrs[k]
-            vals, slots = self._get(self.sub_vr, len(picked)), [self.slots[k] for k in picked]
+            vals = self._get(self.sub_vr, len(picked))
         if self.real and not math.isfinite(sum(vals)):  # a NaN or Inf makes the sum one (then each is checked)
             self._check(vals, picked, m + self.ahead)
-        values = self.values
-        for s, v in zip(slots, vals):
+        values, stale = self.values, self.stale
+        if picked is None and self.span is not None:
+            values[self.span], stale[self.span] = vals, self.falses
+            return
+        for s, v in zip(self.slots if picked is None else [self.slots[k] for k in picked], vals):
             values[s] = v
             stale[s] = False
+
+    def _stale_positions(self) -> list[int] | None:
+        """Positions of the stale outputs; None: all of them."""
+        if self.span is not None:
+            flags = self.stale[self.span]
+            if all(flags):
+                return None
+            return [k for k, flag in enumerate(flags) if flag]
+        picked = [k for k, s in enumerate(self.slots) if self.stale[s]]
+        return None if len(picked) == self.n else picked
 
     def _get(self, vr: Any, n: int) -> list[Any]:
         self._call(vr, n)
@@ -242,13 +275,26 @@ class CompiledSchedule:
 
     def __init__(self, alg: Any):
         self.alg = alg
-        nodes: list[Any] = [*alg.outs, *alg.ins]
+        nodes = self._layout(alg)
         self.slot: dict[Any, int] = {node: k for k, node in enumerate(nodes)}
         self.nodes = nodes
         self.values: list[Any] = [_UNSET] * len(nodes)
         self.stale: list[bool] = [True] * len(nodes)
         self.fmis = {name: _Fmi(rt.inst) for name, rt in alg.rts.items()}
         self.programs: list[list[Callable[[int], None]]] = [self._program(p) for p in range(alg.D)]
+
+    @staticmethod
+    def _layout(alg: Any) -> list[Any]:
+        """Every node once, in the order the exchange's groups hold them: a group's values, and the outputs its
+        inputs feed directly, then lie side by side in the flat list (slices, not loops, at run time)."""
+        order: dict[Any, None] = {}
+        for st in alg.plans["step"]:
+            for g in [*st.set_groups, *st.get_groups]:
+                order.update(dict.fromkeys(g.nodes))
+                for i in g.nodes if g in st.set_groups else ():
+                    order.update(dict.fromkeys(i.dependents["step"]))
+        order.update(dict.fromkeys([*alg.outs, *alg.ins]))
+        return list(order)
 
     def _program(self, p: int) -> list[Callable[[int], None]]:
         """The operations of a tick ``m`` with ``m mod D == p``: the due steps, then the exchange at ``m + 1``."""
