@@ -10,13 +10,16 @@ The same grid (both controllers x ``--stiffnesses`` contact stiffnesses, ``--sto
   submission to the last row.
 
 Printed: the throughput ratio (runs/s with 2 workers over runs/s with 1; goal >= 1.7 on 2 cores) and the
-per-run overhead of the 1-worker campaign over the bare runs (goal <= 10 %).
+per-run overhead of the 1-worker campaign over the bare runs (goal <= 10 %); and, because a shared machine's
+load drifts between those phases, the same overhead measured run by run, alternated: bare, bare with the FMU
+cache a worker keeps (``master.fmu_cache``: every FMU unpacked once), and in a warmed-up worker.
 
     python benchmarks/bench_campaign.py [--stop-time 2.007] [--stiffnesses 1e4 2e4 4e4 8e4]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
@@ -30,6 +33,7 @@ from coopfmu.campaign.plan import make_plan  # noqa: E402
 from coopfmu.campaign.store import open_campaign  # noqa: E402
 from coopfmu.cosim import ensure_fmus, run_cosim  # noqa: E402
 from coopfmu.scenarios import get_scenario  # noqa: E402
+from master.fmu_cache import ExtractedFmuCache, reusing  # noqa: E402
 
 
 def _warm_up(client, plan, fmu_dir: Path, folder: Path) -> None:
@@ -55,6 +59,34 @@ def _campaign(plan, fmu_dir: Path, workers: int, folder: Path) -> tuple[float, f
     return startup, report.wall_time_s, report.ok
 
 
+def _paired(sc, plan, fmu_dir: Path, folder: Path) -> dict[str, float]:
+    """Each run three ways, one after the other, the order turning each run (a shared machine's load drifts):
+    bare in this process, bare with an FMU cache as a worker keeps, and submitted to a warmed-up 1-worker
+    cluster (the task's whole round trip).  Seconds summed per way."""
+    total = {"bare": 0.0, "cached": 0.0, "worker": 0.0}
+    cache = ExtractedFmuCache(folder / "fmu_cache")
+
+    def bare(run, tag: str, with_cache: bool) -> None:
+        with reusing(cache) if with_cache else contextlib.nullcontext():
+            run_cosim(sc, sc.load_params(plan.overrides(run)), folder / tag / run.run_id, fmu_dir=fmu_dir,
+                      stop_time_s=plan.stop_time_s, progress=False, plots=False)
+
+    with dask_client(workers=1) as client:
+        _warm_up(client, plan, fmu_dir, folder / "warmup")
+        bare(plan.runs[0], "warmup_cached", True)
+        ways = {"bare": lambda run: bare(run, "bare", False), "cached": lambda run: bare(run, "cached", True),
+                "worker": lambda run: client.submit(run_in_worker, plan.scenario, plan.overrides(run),
+                                                    str(folder / "worker" / run.run_id), str(fmu_dir),
+                                                    plan.stop_time_s, pure=False).result()}
+        names = list(ways)
+        for k, run in enumerate(plan.runs):
+            for name in names[k % 3:] + names[:k % 3]:
+                t0 = time.perf_counter()
+                ways[name](run)
+                total[name] += time.perf_counter() - t0
+    return total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--stop-time", type=float, default=2.007)
@@ -77,6 +109,7 @@ def main() -> None:
             run_cosim(sc, sc.load_params(plan.overrides(run)), tmp / "bare" / run.run_id, fmu_dir=fmu_dir,
                       stop_time_s=plan.stop_time_s, progress=False, plots=False)
         bare = time.perf_counter() - t0
+        paired = _paired(sc, plan, fmu_dir, tmp / "paired")
         start1, wall1, ok1 = _campaign(plan, fmu_dir, 1, tmp / "c1")
         start2, wall2, ok2 = _campaign(plan, fmu_dir, 2, tmp / "c2")
     assert ok1 == ok2 == n, (ok1, ok2, n)
@@ -87,6 +120,10 @@ def main() -> None:
     print(f"campaign, 2 workers:        {wall2:7.2f} s  ({wall2 / n:.3f} s per run; cluster start-up and warm-up {start2:.2f} s)")
     print(f"throughput 2 vs 1 workers:  {wall1 / wall2:.2f} x   (goal >= 1.7)")
     print(f"per-run overhead, 1 worker: {100 * (wall1 / bare - 1):+.1f} %  (goal <= 10 %)")
+    print(f"paired, run by run (alternated; 1 warmed-up worker): bare {paired['bare'] / n:.3f} s, bare with the "
+          f"worker's FMU cache {paired['cached'] / n:.3f} s, in the worker {paired['worker'] / n:.3f} s per run: "
+          f"overhead {100 * (paired['worker'] / paired['bare'] - 1):+.1f} % over bare, "
+          f"{100 * (paired['worker'] / paired['cached'] - 1):+.1f} % over bare with the cache")
 
 
 if __name__ == "__main__":
