@@ -136,10 +136,10 @@ def _time_fmi_calls(clock: Clock) -> Callable:
         original(self, alg)
         for fmi in self.fmis.values():
             fmi.do_step = clock.wrap("fmi", fmi.do_step)
-        for program in self.programs:
-            for op in program:
-                if isinstance(op, schedule_module._Transfer):
-                    op.function = clock.wrap("fmi", op.function)
+        unique = {id(op): op for program in self.programs for op in program}  # phases share operations
+        for op in unique.values():
+            if isinstance(op, schedule_module._Transfer):
+                op.function = clock.wrap("fmi", op.function)
 
     return init
 

@@ -281,6 +281,7 @@ class CompiledSchedule:
         self.values: list[Any] = [_UNSET] * len(nodes)
         self.stale: list[bool] = [True] * len(nodes)
         self.fmis = {name: _Fmi(rt.inst) for name, rt in alg.rts.items()}
+        self._ops: dict[tuple, Any] = {}
         self.programs: list[list[Callable[[int], None]]] = [self._program(p) for p in range(alg.D)]
 
     @staticmethod
@@ -305,9 +306,9 @@ class CompiledSchedule:
             fmi = self.fmis[rt.name]
             for g in rt.la_in_groups:
                 ops += self._sets(g.nodes, p)
-            ops.append(_DoStep(fmi, alg, rt, self.slot, self.stale))
+            ops.append(self._op(("step", rt.name), lambda: _DoStep(fmi, alg, rt, self.slot, self.stale)))
             for g in rt.la_out_groups:
-                ops.append(_GetOutputs(fmi, alg, g.nodes, self.slot, self.values, self.stale, True, rt.d))
+                ops.append(self._get(g.nodes, True, rt.d))
         q = p + 1
         boundary = q % alg.D == 0
         for st in alg.plans["step"]:
@@ -316,16 +317,29 @@ class CompiledSchedule:
             for g in st.get_groups:
                 needed = [o for o in g.nodes if o.needed(q, boundary)]
                 if needed:
-                    ops.append(_GetOutputs(self.fmis[g.rt.name], alg, needed, self.slot, self.values, self.stale,
-                                           False, 1))
+                    ops.append(self._get(needed, False, 1))
         return ops
+
+    def _op(self, key: tuple, make: Callable[[], Any]) -> Any:
+        """The operation ``key`` names, made once: phases that move the same values share it (so a long macro
+        step of many phases holds as many operations as there are different ones, not one per phase)."""
+        op = self._ops.get(key)
+        if op is None:
+            op = self._ops[key] = make()
+        return op
+
+    def _get(self, outputs: Sequence[Any], always: bool, ahead: int) -> _GetOutputs:
+        fmi = self.fmis[outputs[0].rt.name]
+        return self._op(("get", always, ahead, *map(id, outputs)),
+                        lambda: _GetOutputs(fmi, self.alg, outputs, self.slot, self.values, self.stale, always, ahead))
 
     def _sets(self, inputs: Sequence[Any], q: int) -> list[_SetInputs]:
         due = [i for i in inputs if q % i.period == 0]
         if not due:
             return []
         fmi = self.fmis[due[0].rt.name]
-        return [_SetInputs(fmi, due[0].rt, due, self.slot, self.values, self.stale)]
+        return [self._op(("set", *map(id, due)),
+                         lambda: _SetInputs(fmi, due[0].rt, due, self.slot, self.values, self.stale))]
 
     def load(self) -> None:
         """Take over the values and staleness the generic exchange holds (after initialization)."""
