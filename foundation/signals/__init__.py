@@ -9,6 +9,7 @@ reference records the same values under the same names in the same order (:func:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Iterable, Mapping, Sequence
 
 
@@ -42,19 +43,39 @@ def names(table: Iterable[Output]) -> list[str]:
     return [n for output in table for n in output.names]
 
 
+def _layout_of(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]:
+    """A table's variable names and, per output, (key, whether it has one variable)."""
+    table = tuple(table)
+    return tuple(names(table)), tuple((output.key, len(output.names) == 1) for output in table)
+
+
+#: the layout of a table given as a tuple (every table of this package), made once: an FMU adapter's outputs go
+#: through it at every read
+_layout = lru_cache(maxsize=None)(_layout_of)
+
+
+def _laid_out(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]:
+    return _layout(table) if isinstance(table, tuple) else _layout_of(table)
+
+
+def _floats(layout: tuple[tuple[str, bool], ...], values: Mapping[str, Any]) -> list[float]:
+    out: list[float] = []
+    for key, single in layout:
+        v = values[key]
+        if single and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
+            out.append(float(v))
+        else:
+            out.extend(map(float, v))
+    return out
+
+
 def row(table: Iterable[Output], values: Mapping[str, Any]) -> list[float]:
     """The values of a table's variables, in order, as Python floats, from ``values`` keyed by output key (a
     vector's values as a sequence)."""
-    out: list[float] = []
-    for output in table:
-        v = values[output.key]
-        if len(output.names) == 1 and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
-            out.append(float(v))
-        else:
-            out.extend(float(x) for x in v)
-    return out
+    return _floats(_laid_out(table)[1], values)
 
 
 def named(table: Iterable[Output], values: Mapping[str, Any]) -> dict[str, float]:
     """``{variable name: value}`` of a table's variables (see :func:`row`)."""
-    return dict(zip(names(table), row(table, values)))
+    variables, layout = _laid_out(table)
+    return dict(zip(variables, _floats(layout, values)))
