@@ -220,13 +220,13 @@ SOURCE_HASH_RECORD = "coopfmu_source_hash.json"
 
 def _source_key() -> list:
     """What decides the source hash, read without reading a source or starting a process: each shipped file's
-    path, size and modification time (and the native loader's), the interpreter, pythonfmu's version, the C
+    path, size and modification time, the interpreter, pythonfmu's version, the C
     compiler found, and the modification times of the site-packages folders (an install there can change the
     interpreter's default path, which the FMUs record)."""
     import site
 
     import pythonfmu
-    files = [*_source_files(), native_build.LOADER_SOURCE]
+    files = _source_files()  # fmus/native/, our FMI binary's C sources, among them
     sites = [d for d in [*site.getsitepackages(), site.getusersitepackages()] if Path(d).is_dir()]
     return [pythonfmu.__version__, sys.executable, sys.base_prefix, native_build._find_compiler(),
             [[d, Path(d).stat().st_mtime_ns] for d in sites],
