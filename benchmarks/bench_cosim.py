@@ -51,7 +51,7 @@ def main() -> None:
             p = get_scenario("circle").load_params({**base, "cosimulation.plant_contact_step_s": exchange})
             t0 = time.perf_counter()
             cosim = run_cosim(get_scenario("circle"), p, Path(tmp) / f"run_{exchange}_{algorithm}", fmu_dir, args.stop_time,
-                                     algorithm=algorithm, progress=False, plots=False)
+                                     algorithm=algorithm, progress=False, plots=False, keep_columns=True)
             wall = time.perf_counter() - t0
             calls = sum(sum(c.values()) for c in cosim.summary["fmu_calls"].values())
             print(f"co-simulation ({cosim.summary['algorithm']}, exchange {exchange * 1e3:g} ms): wall {wall:7.2f} s   real-time factor "

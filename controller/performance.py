@@ -83,6 +83,39 @@ def rms_per_channel(signal: np.ndarray, time_s: np.ndarray | None = None,
     return np.sqrt(np.mean(np.asarray(s, float) ** 2, axis=0))
 
 
+class RunningL2:
+    """:func:`l2_index` accumulated over chunks of samples (a run of any length, one chunk at a time):
+    sqrt(sum_k ||e(t_k)||^2 / N) of every sample added; :meth:`value` is None before any."""
+
+    def __init__(self) -> None:
+        self.sum_squares = 0.0
+        self.samples = 0
+
+    def add(self, error: np.ndarray) -> None:
+        sq = _squared_norms(error)
+        self.sum_squares += float(np.sum(sq))
+        self.samples += sq.shape[0]
+
+    def value(self) -> float | None:
+        return float(np.sqrt(self.sum_squares / self.samples)) if self.samples else None
+
+
+class RunningChannelRMS:
+    """:func:`rms_per_channel` of a (N, d) signal accumulated over chunks of samples; None before any."""
+
+    def __init__(self) -> None:
+        self.sum_squares: np.ndarray | float = 0.0
+        self.samples = 0
+
+    def add(self, signal: np.ndarray) -> None:
+        s = np.asarray(signal, float)
+        self.sum_squares = self.sum_squares + np.sum(s ** 2, axis=0)
+        self.samples += s.shape[0]
+
+    def value(self) -> np.ndarray | None:
+        return np.sqrt(self.sum_squares / self.samples) if self.samples else None
+
+
 def saturated_sample_count(saturation_flags: np.ndarray) -> int:
     """Number of samples in which at least one channel was saturated; flags (N,) or (N, d)."""
     flags = np.asarray(saturation_flags, bool)

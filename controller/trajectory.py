@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, NamedTuple
+from typing import Iterable, Iterator, Mapping, NamedTuple
 
 import numpy as np
 
@@ -212,9 +212,9 @@ class CircleTask:
 
     def robot_reference_floats(self, name: str, t_s: float) -> tuple:
         """:meth:`robot_reference` as (x_d, xd_dot, xd_ddot, q_d (array), qd_dot, qd_ddot), sequences of Python
-        floats except q_d (the controllers' per-sample path). At the times of the last :meth:`check_reachable`
-        the tool-tip path, the IK solution and the Jacobian come from its memo."""
-        memo = self._reference_memo.get((name, t_s))
+        floats except q_d (the controllers' per-sample path). At the path points of the last
+        :meth:`check_reachable` the tool-tip path, the IK solution and the Jacobian come from its memo."""
+        memo = self._reference_memo.get((name, self._path_time(t_s)))
         if memo is not None:
             path, q_d, jacobian = memo
             return self._reference_from(name, path, q_d.copy(), jacobian)
@@ -234,49 +234,73 @@ class CircleTask:
         return RobotReference(np.array(x_d), np.array(xd_dot), np.array(xd_ddot), q_d, np.array(qd_dot),
                               np.array(qd_ddot))
 
-    def check_reachable(self, times_s: np.ndarray, max_condition_number: float = 1.0e3) -> None:
+    def _path_time(self, t_s: float) -> float:
+        """The time in [t_i, t_f] whose path point is that of ``t_s``: the path angle is the quintic of the
+        clamped time, so before t_i and after t_f it is the same point, bit for bit (the memo's key)."""
+        return min(max(t_s, self.start_time_s), self.end_time_s)
+
+    def sample_times(self, sample_time_s: float, n_samples: int) -> Iterator[float]:
+        """The sample times ``k * sample_time_s`` (k = 0..n_samples) at which the path can differ: the first,
+        those in [t_i, t_f] with one sample on either side, and the last -- before t_i and after t_f the path
+        stands still, so checking these is checking every sample, in a count bounded by the task, not the run."""
+        h = sample_time_s
+        first = max(0, math.floor(self.start_time_s / h) - 1)
+        last = min(n_samples, math.ceil(self.end_time_s / h) + 1)
+        yield 0.0
+        yield from (k * h for k in range(max(first, 1), last + 1))
+        if last < n_samples:
+            yield n_samples * h
+
+    def check_reachable(self, times_s: Iterable[float], max_condition_number: float = 1.0e3) -> None:
         """Reject a task before a run: every robot's path must be reachable and away from singularities.
 
         Args:
-            times_s: times to check (a run checks every sample).
+            times_s: times to check, in order (a run checks :meth:`sample_times`, i.e. every sample).
             max_condition_number: largest accepted condition number of J(q_d) (J^-1 is used for the rates).
 
         Raises:
             InverseKinematicsError: naming the first robot and time that fail.
         """
-        times = [float(t) for t in np.asarray(times_s, float).ravel()]
+        times: dict[float, float] = {}  # path time -> the first given time with that path point
+        for t in np.asarray(list(times_s), float).ravel().tolist():
+            times.setdefault(self._path_time(t), t)
         self._reference_memo = {}
         memo: dict[tuple[str, float], tuple] = {}
         for name in self.robot_names:
-            model = self.models[name]
-            paths, jacobians, solutions, ik_error = [], [], [], None
-            for t in times:
-                path = self._tool_tip_path_floats(name, t)
-                try:
-                    q_d = model.ik(np.array(path[0]))
-                except InverseKinematicsError as exc:
-                    ik_error = InverseKinematicsError(f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}")
-                    ik_error.__cause__ = exc
-                    break
-                paths.append(path)
-                solutions.append(q_d)
-                jacobians.append(model.jacobian_rows(q_d))
-            # The first failing time wins, whether it fails on the condition number or on reach.
-            if jacobians:
-                conds = np.linalg.cond(np.array(jacobians).reshape(-1, 3, 3))
-                bad = np.flatnonzero(~(conds <= max_condition_number))
-                if bad.size:
-                    k = int(bad[0])
-                    raise InverseKinematicsError(
-                        f"robot {name}: reference at t = {times[k]:.4f} s is too close to a singularity "
-                        f"(cond(J) = {conds[k]:.3g} > {max_condition_number:.3g}) at q = "
-                        f"{np.round(solutions[k], 4).tolist()} rad")
-            if ik_error is not None:
-                raise ik_error
-            # the paths as tuples: a caller cannot change the memo through what robot_reference_floats returns
-            memo.update({(name, t): (tuple(map(tuple, path)), q_d, J)
-                         for t, path, q_d, J in zip(times, paths, solutions, jacobians)})
+            memo.update(self._check_path(name, times, max_condition_number))
         self._reference_memo = memo
+
+    def _check_path(self, name: str, times: dict[float, float], max_condition_number: float) -> dict:
+        """:meth:`check_reachable` for robot ``name``: its memo entries, or InverseKinematicsError."""
+        model = self.models[name]
+        paths, jacobians, solutions, ik_error = [], [], [], None
+        for t in times.values():
+            path = self._tool_tip_path_floats(name, t)
+            try:
+                q_d = model.ik(np.array(path[0]))
+            except InverseKinematicsError as exc:
+                ik_error = InverseKinematicsError(f"robot {name}: reference at t = {t:.4f} s is unreachable: {exc}")
+                ik_error.__cause__ = exc
+                break
+            paths.append(path)
+            solutions.append(q_d)
+            jacobians.append(model.jacobian_rows(q_d))
+        given = list(times.values())
+        # The first failing time wins, whether it fails on the condition number or on reach.
+        if jacobians:
+            conds = np.linalg.cond(np.array(jacobians).reshape(-1, 3, 3))
+            bad = np.flatnonzero(~(conds <= max_condition_number))
+            if bad.size:
+                k = int(bad[0])
+                raise InverseKinematicsError(
+                    f"robot {name}: reference at t = {given[k]:.4f} s is too close to a singularity "
+                    f"(cond(J) = {conds[k]:.3g} > {max_condition_number:.3g}) at q = "
+                    f"{np.round(solutions[k], 4).tolist()} rad")
+        if ik_error is not None:
+            raise ik_error
+        # the paths as tuples: a caller cannot change the memo through what robot_reference_floats returns
+        return {(name, key): (tuple(map(tuple, path)), q_d, J)
+                for key, path, q_d, J in zip(times, paths, solutions, jacobians)}
 
 
 class _Solve3:

@@ -103,7 +103,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
         for name in ("results.csv", "summary.json"):  # what every reference writes
             folder.file(name)
         try:
-            result = sc.run_reference(params, folder.path, args.stop_time, update)
+            result = sc.run_reference(params, folder.path, args.stop_time, update, keep_series=False)
         finally:
             close()
     _print_summary(sc, params, result.summary)

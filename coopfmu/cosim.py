@@ -39,13 +39,16 @@ def ensure_fmus(fmu_dir: Path = DEFAULT_FMU_DIR,
 def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder, fmu_dir: Path = DEFAULT_FMU_DIR,
               stop_time_s: float | None = None, algorithm: str | None = None,
               progress: bool | Callable | None = None, real_time: bool | float = False,
-              plots: bool = True, overwrite: bool = False) -> RunResult:
+              plots: bool = True, overwrite: bool = False, keep_columns: bool = False) -> RunResult:
     """Co-simulate scenario ``sc`` with ``params``; write ``<sc.ssp_file>``, ``results.csv``,
     ``summary.json`` (master figures, the scenario's keys and figures) and the plots into ``out_dir``
     (a folder path, claimed here -- ``overwrite`` replaces a previous run's files -- or a claimed
     :class:`~master.RunFolder`).
 
     ``algorithm`` None runs the SSP's ``cf:Algorithm`` (the scenario's ``cosimulation.algorithm``).
+    The scenario's figures and plots are computed from ``results.csv`` read back in chunks (plots: a bounded,
+    evenly spaced read), so the memory a run takes does not grow with its stop time; ``keep_columns`` also
+    keeps every column in memory for :attr:`RunResult.columns` (they grow with the stop time).
     Parameters and the stop time are checked before anything is built or run.
 
     Raises:
@@ -63,12 +66,12 @@ def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder
         keys = {**sc.run_keys(params, "co-simulation"), "fmu_build_wall_time_s": time.perf_counter() - t_build}
         ssp = write_ssp(folder.file(sc.ssp_file), sc.system(params, Path(fmu_dir), stop_time_s))
         result = run_system(ssp, folder, stop_time=sc.stop_time_s(params, stop_time_s), algorithm=algorithm,
-                            progress=progress, real_time=real_time, summary_keys=keys)
-        result.summary.update(sc.summarize(params, result.columns))
+                            progress=progress, real_time=real_time, summary_keys=keys, keep_columns=keep_columns)
+        result.summary.update(sc.summarize_file(params, folder.path / "results.csv"))
         result.summary["figures"] = sc.figures(result.summary)
         result.write_summary()
         if plots:
-            result.summary["plots"] = [p.name for p in sc.plot_run(folder.path, params, result.columns)]
+            result.summary["plots"] = [p.name for p in sc.plot_run(folder.path, params)]
             folder.record_new_files()
             result.write_summary()
         return result

@@ -50,7 +50,8 @@ def runs(fmu_dir, tmp_path_factory, circle_reference):
     for controller in ("baseline", "proposed"):
         params = load_circle({"controller.variant": controller})
         out = tmp_path_factory.mktemp(f"cosim_{controller}")
-        cosim = run_cosim(get_scenario("circle"), params, out, fmu_dir, progress=False, plots=False)
+        cosim = run_cosim(get_scenario("circle"), params, out, fmu_dir, progress=False, plots=False,
+                          keep_columns=True)
         reference = circle_reference([f"controller.variant={controller}"])
         result[controller] = (cosim, reference, out)
     return result
@@ -127,7 +128,8 @@ def test_stiff_contact_stays_stable_and_accurate(fmu_dir, tmp_path):
     stiff = {"object.normal_stiffness_N_per_m": 1e5, "object.tangential_stiffness_N_per_m": 1e5}
     params = load_circle(stiff)
     stop = 3.006
-    cosim = run_cosim(get_scenario("circle"), params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False)
+    cosim = run_cosim(get_scenario("circle"), params, tmp_path, fmu_dir, stop_time_s=stop, progress=False, plots=False,
+                      keep_columns=True)
     reference = run_reference(params, stop_time_s=stop)
     for i in (1, 2):
         lam = sig.column(sig.CONTACT_COMPONENT, sig.contact_port(i, "lambda"))

@@ -81,7 +81,7 @@ def runs(fmu_dir, tmp_path_factory):
             params = _params(sensing__mode=mode, task__initial_length_m=d0)
             out = tmp_path_factory.mktemp(f"eh_{mode}_{d0}")
             run = run_cosim(get_scenario("uncertain-length"), params, out, fmu_dir, RUN_60_S, progress=False,
-                                             plots=(mode, d0) == ("oracle", 0.7))
+                                             plots=(mode, d0) == ("oracle", 0.7), keep_columns=True)
             result[(mode, d0)] = (run, out, params)
     return result
 
@@ -89,7 +89,7 @@ def runs(fmu_dir, tmp_path_factory):
 def _short_cosim(fmu_dir, tmp_path, algorithm=None, **overrides):
     params = _params(**overrides)
     return run_cosim(get_scenario("uncertain-length"), params, tmp_path, fmu_dir, SHORT_S, algorithm, progress=False,
-                     plots=False)
+                     plots=False, keep_columns=True)
 
 
 def _in_process(mode: str, d0: float, stop_s: float, **overrides):

@@ -16,7 +16,8 @@ compares or sweeps scenarios uses without branching on names. Its protocol::
     sc.summarize(params, columns)        # its figures from recorded columns (reference and co-simulation)
     sc.figures(summary)                  # flat {name: number} of its scalar figures (campaigns, compare)
     sc.figure_names(params, stop_time_s) # every name figures() can give such a run (runs.csv header)
-    sc.run_reference(params, out_dir, stop_time_s=None, progress=None)  # .summary, .series; same columns
+    sc.summarize_chunks(params, chunks)  # the same from consecutive chunks of rows (sc.summarize_file: a CSV)
+    sc.run_reference(params, out_dir, stop_time_s=None, progress=None, keep_series=True)  # .summary, .series
     sc.plot_run(run_dir, params, columns=None)     # -> written PNG paths
     sc.comparison                        # coopfmu.compare.ScenarioComparison: its table rows and figures
 

@@ -15,6 +15,8 @@ from foundation.values import is_finite_number
 #: ``cosimulation.rate``: each component at its own step (osp:StepSizeHint), or every component at the system's
 #: base step (single-rate: for engines that give every component one step, e.g. OMSimulator)
 RATES = ("multi", "uniform")
+#: the most rows of ``results.csv`` a run's plots read (evenly spaced; a longer run is drawn from every k-th row)
+PLOT_MAX_ROWS = 16384
 
 
 def rate_param() -> str:
@@ -122,7 +124,20 @@ class Scenario:
     # --- results ---------------------------------------------------------------------------------
     def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
         """The scenario's figures computed from recorded columns (reference and co-simulation alike)."""
+        from ..results import column_chunks
+        return self.summarize_chunks(params, column_chunks(columns))
+
+    def summarize_chunks(self, params: Mapping[str, Any],
+                         chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
+        """:meth:`summarize` of columns given in consecutive chunks of rows, holding one chunk at a time (the
+        same numbers, to rounding, whatever the chunks)."""
         raise NotImplementedError
+
+    def summarize_file(self, params: Mapping[str, Any], results_csv: Path) -> dict[str, Any]:
+        """:meth:`summarize` of a run's ``results.csv``, read in chunks: memory bounded whatever the run's
+        length."""
+        from ..results import read_csv_chunks
+        return self.summarize_chunks(params, read_csv_chunks(results_csv))
 
     def figures(self, summary: Mapping[str, Any]) -> dict[str, float | int]:
         """Flat ``{name: number}`` of the scenario's scalar figures in ``summary`` (None values left out)."""
@@ -134,15 +149,17 @@ class Scenario:
         raise NotImplementedError
 
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None,
-                      stop_time_s: float | None = None, progress: Callable[[int, int], None] | None = None):
+                      stop_time_s: float | None = None, progress: Callable[[int, int], None] | None = None,
+                      keep_series: bool = True):
         """The monolithic reference; with ``out_dir`` it writes ``results.csv`` and ``summary.json``.
-        The result has ``.summary`` and ``.series`` (the co-simulation's column names)."""
+        The result has ``.summary`` and ``.series`` (the co-simulation's column names; with ``out_dir`` and
+        ``keep_series`` False not kept: the run's memory does not grow with its length)."""
         raise NotImplementedError(f"scenario {self.name!r} has no monolithic reference (coopfmu run it)")
 
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
                  columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
-        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or its ``results.csv``); none by
-        default."""
+        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or a bounded read of its ``results.csv``,
+        :data:`PLOT_MAX_ROWS` rows at most); none by default."""
         return []
 
     def describe(self, summary: Mapping[str, Any]) -> list[str]:

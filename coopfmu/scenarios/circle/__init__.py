@@ -16,7 +16,7 @@ extrapolate it one step ahead.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -71,13 +71,15 @@ class CircleScenario(Scenario):
         return float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
 
     def check_run(self, params: CircleParameters, stop_time_s: float | None = None) -> None:
-        """The whole circle must be reachable (inverse kinematics at every sample) before time zero; first, the
-        run must be one the master takes (its step limit), before a list of every sample time is made."""
+        """The whole circle must be reachable (inverse kinematics at every sample: at the samples where the path
+        moves, :meth:`~controller.trajectory.CircleTask.sample_times`) before time zero; first, the run must be one
+        the master takes (its step limit)."""
         from master.system import check_step_count
         h = params.run.sample_time_s
         stop = self.stop_time_s(params, stop_time_s)
         check_step_count(0.0, stop, params.run.plant_contact_step_s, self.name)
-        params.circle_task().check_reachable([k * h for k in range(round(stop / h) + 1)])
+        task = params.circle_task()
+        task.check_reachable(task.sample_times(h, round(stop / h)))
         if params.run.mechanics == "container":
             from ...container import fmucontainer_missing_reason
             reason = fmucontainer_missing_reason()
@@ -92,10 +94,10 @@ class CircleScenario(Scenario):
     def run_keys(self, params: Mapping[str, Any], kind: str) -> dict[str, Any]:
         return scenario_keys(params, kind)
 
-    def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    def summarize_chunks(self, params: Mapping[str, Any], chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
         from .mechanics import member_columns
-        from .metrics import circle_summary
-        return circle_summary(params, member_columns(columns))
+        from .metrics import circle_summary_chunks
+        return circle_summary_chunks(params, map(member_columns, chunks))
 
     def figures(self, summary: Mapping[str, Any]) -> dict[str, float | int]:
         """``{"A465.position_index_m": ..., "A465.slip_samples": ..., "A255.force_index_n": ...}``."""
@@ -109,9 +111,9 @@ class CircleScenario(Scenario):
         return [f"{robot}.{name}" for robot in params.robot_names for name in ROBOT_FIGURES]
 
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
-                      progress: Callable[[int, int], None] | None = None):
+                      progress: Callable[[int, int], None] | None = None, keep_series: bool = True):
         from .reference import run_reference
-        return run_reference(params, out_dir, stop_time_s, progress)
+        return run_reference(params, out_dir, stop_time_s, progress, keep_series)
 
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
                  columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:

@@ -42,12 +42,19 @@ def container_system(spec: SystemSpec, params: CircleParameters, fmu_dir: Path) 
                             step_size_s=params.run.sample_time_s)
 
 
+def member_name(name: str) -> str | None:
+    """``<component>.<variable>`` of a recorded ``mechanics.<component>__<variable>``; None for another name."""
+    prefix = MECHANICS_COMPONENT + "."
+    if name.startswith(prefix) and SEPARATOR in name:
+        return sig.column(*split_container_port(name[len(prefix):]))
+    return None
+
+
 def member_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """``columns`` with each ``mechanics.<component>__<variable>`` also under ``<component>.<variable>``."""
-    prefix = MECHANICS_COMPONENT + "."
     named = dict(columns)
     for name, values in columns.items():
-        if name.startswith(prefix) and SEPARATOR in name:
-            component, variable = split_container_port(name[len(prefix):])
-            named[sig.column(component, variable)] = values
+        member = member_name(name)
+        if member is not None:
+            named[member] = values
     return named

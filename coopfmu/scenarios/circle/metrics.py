@@ -6,12 +6,14 @@ same ``component.variable`` names (``foundation.signals.circle``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 import numpy as np
 
 from controller import performance as perf
 from foundation.signals import circle as sig
+
+from ...results import column_chunks
 
 if TYPE_CHECKING:
     from .parameters import CircleParameters
@@ -59,27 +61,56 @@ class RobotSeries:
     slip: np.ndarray     # (N,) contact sliding (> 0.5)
 
 
-def _in_window(index: Callable[[np.ndarray], float], values: np.ndarray, window: np.ndarray) -> float | None:
-    # the motion window is empty for runs that stop before t_i
-    return index(values[window]) if window.any() else None
-
-
 #: the per-robot figures of :func:`circle_summary`, by name (campaign columns ``<robot>.<name>``)
-ROBOT_FIGURES: dict[str, Callable[[RobotSeries], float | int | None]] = {
-    "position_index_m": lambda s: perf.l2_index(s.e_pos),
-    "force_index_n": lambda s: perf.l2_index(s.e_force),
-    "position_index_motion_m": lambda s: _in_window(perf.l2_index, s.e_pos, s.window),
-    "force_index_motion_n": lambda s: _in_window(perf.l2_index, s.e_force, s.window),
-    "max_position_error_m": lambda s: float(np.max(np.linalg.norm(s.e_pos, axis=1))),
-    "max_force_error_n": lambda s: float(np.max(np.abs(s.e_force))),
-    "min_normal_force_n": lambda s: float(np.min(s.lam)),
-    "slip_samples": lambda s: int(np.count_nonzero(s.slip > 0.5)),
-    "saturated_samples": lambda s: int(np.count_nonzero(np.any(s.usat > 0.5, axis=1))),
-    "rms_command_v": lambda s: float(np.max(perf.rms_per_channel(s.u))),  # largest per-joint RMS
-    "max_command_v": lambda s: float(np.max(np.abs(s.u))),
-    "observer_rms_velocity_error_rad_s": lambda s: perf.l2_index(s.qdot - s.qhatdot),
-    "observer_max_velocity_error_rad_s": lambda s: float(np.max(np.abs(s.qdot - s.qhatdot))),
-}
+ROBOT_FIGURES = ("position_index_m", "force_index_n", "position_index_motion_m", "force_index_motion_n",
+                 "max_position_error_m", "max_force_error_n", "min_normal_force_n", "slip_samples",
+                 "saturated_samples", "rms_command_v", "max_command_v", "observer_rms_velocity_error_rad_s",
+                 "observer_max_velocity_error_rad_s")
+
+
+class RobotFigures:
+    """One robot's :data:`ROBOT_FIGURES` accumulated over chunks of samples (:meth:`add` a chunk's
+    :class:`RobotSeries`): the L2 indices (spec §6) as sums of squares, the extremes and the counts, so a run
+    of any length is summarized one chunk at a time. The motion-window indices are None for a run that
+    stops before t_i."""
+
+    def __init__(self) -> None:
+        self.position, self.force = perf.RunningL2(), perf.RunningL2()
+        self.position_motion, self.force_motion = perf.RunningL2(), perf.RunningL2()
+        self.observer, self.command = perf.RunningL2(), perf.RunningChannelRMS()
+        self.largest = {"max_position_error_m": -np.inf, "max_force_error_n": -np.inf, "max_command_v": -np.inf,
+                        "observer_max_velocity_error_rad_s": -np.inf, "min_normal_force_n": -np.inf}
+        self.counts = {"slip_samples": 0, "saturated_samples": 0}
+
+    def add(self, s: RobotSeries) -> None:
+        if s.lam.shape[0] == 0:
+            return
+        velocity_error = s.qdot - s.qhatdot
+        self.position.add(s.e_pos)
+        self.force.add(s.e_force)
+        self.position_motion.add(s.e_pos[s.window])
+        self.force_motion.add(s.e_force[s.window])
+        self.observer.add(velocity_error)
+        self.command.add(s.u)
+        for name, values in (("max_position_error_m", np.linalg.norm(s.e_pos, axis=1)),
+                             ("max_force_error_n", np.abs(s.e_force)), ("max_command_v", np.abs(s.u)),
+                             ("observer_max_velocity_error_rad_s", np.abs(velocity_error)),
+                             ("min_normal_force_n", -s.lam)):  # the smallest force: the largest of -lambda
+            self.largest[name] = max(self.largest[name], float(np.max(values)))
+        self.counts["slip_samples"] += int(np.count_nonzero(s.slip > 0.5))
+        self.counts["saturated_samples"] += int(np.count_nonzero(np.any(s.usat > 0.5, axis=1)))
+
+    def figures(self) -> dict[str, float | int | None]:
+        """``{name: value}`` in the order of :data:`ROBOT_FIGURES`."""
+        command = self.command.value()
+        values = {"position_index_m": self.position.value(), "force_index_n": self.force.value(),
+                  "position_index_motion_m": self.position_motion.value(),
+                  "force_index_motion_n": self.force_motion.value(),
+                  **{k: float(v) for k, v in self.largest.items()},
+                  "min_normal_force_n": -self.largest["min_normal_force_n"], **self.counts,
+                  "rms_command_v": None if command is None else float(np.max(command)),  # largest per-joint RMS
+                  "observer_rms_velocity_error_rad_s": self.observer.value()}
+        return {name: values[name] for name in ROBOT_FIGURES}
 
 
 def robot_series(params: "CircleParameters", series: Mapping[str, np.ndarray], robot: str) -> RobotSeries:
@@ -112,9 +143,15 @@ def at_samples(params: "CircleParameters", series: Mapping[str, np.ndarray]) -> 
 def circle_summary(params: "CircleParameters", series: Mapping[str, np.ndarray]) -> dict[str, Any]:
     """``{"robots": {name: {...}}}`` with the §6 indices and the secondary metrics of each robot, over the
     controllers' sample instants (spec §6 counts samples)."""
-    series = at_samples(params, series)
-    robots: dict[str, Any] = {}
-    for r in params.robot_names:
-        s = robot_series(params, series, r)
-        robots[r] = {name: figure(s) for name, figure in ROBOT_FIGURES.items()}
-    return {"robots": robots}
+    return circle_summary_chunks(params, column_chunks(series))
+
+
+def circle_summary_chunks(params: "CircleParameters", chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    """:func:`circle_summary` of the columns given in consecutive chunks of rows (e.g.
+    :func:`coopfmu.results.read_csv_chunks` of a run's ``results.csv``): what it holds is one chunk."""
+    figures = {r: RobotFigures() for r in params.robot_names}
+    for chunk in chunks:
+        chunk = at_samples(params, chunk)
+        for r, accumulated in figures.items():
+            accumulated.add(robot_series(params, chunk, r))
+    return {"robots": {r: accumulated.figures() for r, accumulated in figures.items()}}

@@ -22,7 +22,7 @@ from controller.trajectory import CircleTask
 from foundation.signals import circle as sig
 
 from ...plotting import DPI, plt, save_figure as _save
-from ...results import read_csv
+from ...results import decimation_stride, read_csv_decimated
 from .parameters import CircleParameters
 
 ROBOT_COLOURS = {"A465": "tab:blue", "A255": "tab:orange"}
@@ -274,8 +274,9 @@ def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
             controller names the figures).
         params: the run's parameters; the default circle parameters when omitted (a run's
             ``--set`` overrides are not stored with it yet).
-        columns: the run's recorded columns (a run just made has them in memory); read from
-            ``results.csv`` when None.
+        columns: the run's recorded columns; when None, read from ``results.csv`` (at most
+            :data:`~coopfmu.scenarios.base.PLOT_MAX_ROWS` evenly spaced rows: a longer run is drawn, and the
+            figures' titles computed, from every k-th sample, which the title then says).
 
     Returns:
         The written PNG paths.
@@ -285,14 +286,15 @@ def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
     """
     run_dir = Path(run_dir)
     csv_path = run_dir / "results.csv"
-    series = _read_results(csv_path) if columns is None else columns
     from .mechanics import member_columns  # a container run records mechanics.<component>__<variable>
-    series = member_columns(series)
     if params is None:
         from . import SCENARIO
         params = SCENARIO.load_params()
+    series, stride = _read_results(csv_path, params) if columns is None else (columns, 1)
+    series = member_columns(series)
+    title = _run_title(run_dir) + (f"; drawn from every {stride}th sample" if stride > 1 else "")
     try:
-        return plot_circle_series(series, params, run_dir, _run_title(run_dir))
+        return plot_circle_series(series, params, run_dir, title)
     except PlotError as exc:
         raise PlotError(str(exc).replace("results:", f"{csv_path}:", 1)) from None
 
@@ -348,10 +350,28 @@ def plot_comparison(summaries: Mapping[str, Mapping[str, Any]], out_path: Path) 
     return _save(fig, out_path)
 
 
-def _read_results(csv_path: Path) -> dict[str, np.ndarray]:
+def plotted_columns(params: CircleParameters) -> set[str]:
+    """The columns the figures of one run draw (``component.variable``)."""
+    names = {sig.column(sig.CONTACT_COMPONENT, v) for v in sig.axes("obj")}
+    for r in params.robot_names:
+        p, o, c = sig.plant_component(r), sig.observer_component(r), sig.controller_component(r)
+        names |= {sig.column(p, v) for v in (*sig.axes("ee"), *sig.joints("qdot_true"))}
+        names |= {sig.column(c, v) for v in (*sig.axes("xd"), "lambda_d")}
+        names |= {sig.column(o, v) for v in sig.joints("qhatdot")}
+        names.add(sig.column(sig.CONTACT_COMPONENT, sig.contact_port(params.robot(r).index, "lambda")))
+    return names
+
+
+def _read_results(csv_path: Path, params: CircleParameters) -> tuple[dict[str, np.ndarray], int]:
+    """(the plotted columns of at most PLOT_MAX_ROWS evenly spaced rows of ``csv_path``, the stride they were
+    taken at): a bounded read whatever the run's length."""
+    from ..base import PLOT_MAX_ROWS
+    from .mechanics import member_name
     if not csv_path.is_file():
         raise PlotError(f"{csv_path}: no such file (a run folder holds results.csv)")
+    wanted = plotted_columns(params) | {"time"}
+    keep = lambda name: name in wanted or member_name(name) in wanted  # noqa: E731
     try:
-        return read_csv(csv_path)
+        return (read_csv_decimated(csv_path, PLOT_MAX_ROWS, keep), decimation_stride(csv_path, PLOT_MAX_ROWS))
     except (ValueError, StopIteration) as exc:
         raise PlotError(f"{csv_path}: not a readable results CSV: {exc}") from exc

@@ -34,14 +34,15 @@ import numpy as np
 from controller.hybrid import HybridController
 from foundation.signals import circle as sig
 from foundation.signals import names, row as signal_row
+from master.system import check_step_count
 from observer.velocity import VelocityObserver
 from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
 from plant.contact import ContactModel, STATE_SIZE as OBJECT_STATE
 from plant.integrate import rk4_step_floats, substep_count
 from plant.sensors import Encoder, ForceSensor
 
-from ...results import CsvRecorder, recorded_run, write_json_atomic
-from .metrics import circle_summary, scenario_keys
+from ...results import CsvRecorder, column_chunks, read_csv_chunks, recorded_run, write_json_atomic
+from .metrics import circle_summary_chunks, scenario_keys
 from .parameters import CircleParameters, CircleRun
 
 
@@ -65,10 +66,12 @@ class SimulationError(RuntimeError):
 class ReferenceResult:
     summary: dict[str, Any]
     columns: list[str]
-    data: np.ndarray                      # (samples, 1 + len(columns)), first column time [s]
+    data: np.ndarray | None               # (samples, 1 + len(columns)), first column time [s]; None: not kept
     series: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if self.data is None:
+            return
         self.series = {"time": self.data[:, 0]}
         self.series.update({c: self.data[:, k + 1] for k, c in enumerate(self.columns)})
 
@@ -246,8 +249,9 @@ class CircleReference:
         return n_steps
 
     def run(self, stop_time_s: float, recorder: CsvRecorder | None = None,
-            progress: Callable[[int, int], None] | None = None) -> np.ndarray:
-        """Simulate from 0 to ``stop_time_s`` (a whole number of samples); return the logged rows."""
+            progress: Callable[[int, int], None] | None = None, keep_rows: bool = True) -> np.ndarray | None:
+        """Simulate from 0 to ``stop_time_s`` (a whole number of samples); return the logged rows (None unless
+        ``keep_rows``: then only ``recorder`` gets them, and the run's memory does not grow with its length)."""
         h = self.h
         n_steps = self.sample_count(stop_time_s)
         n_sub = substep_count(h, self.internal_step_s, "reference")
@@ -258,7 +262,8 @@ class CircleReference:
             if not all(map(math.isfinite, row)):
                 bad = [c for c, v in zip(_columns(self.robots), row) if not math.isfinite(v)]
                 raise SimulationError(f"non-finite signal at t = {t:.6f} s: {', '.join(bad[:5])}")
-            rows.append([t, *row])
+            if keep_rows:
+                rows.append([t, *row])
             if recorder is not None:
                 recorder.write(t, row)
             if progress is not None:
@@ -274,27 +279,34 @@ class CircleReference:
             self.state = np.array(x)
             for sensor in self.force_sensors:  # a new noise draw per sample, as the contact FMU does
                 sensor.draw()
-        return np.array(rows, float)
+        return np.array(rows, float) if keep_rows else None
 
 
 def run_reference(params: CircleParameters, out_dir: Path | None = None, stop_time_s: float | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> ReferenceResult:
+                  progress: Callable[[int, int], None] | None = None, keep_series: bool = True) -> ReferenceResult:
     """Run the reference; with ``out_dir`` write ``results.csv`` (flushed as it goes) and ``summary.json``.
 
-    Every problem that can be found before time zero (parameters, reachability of the whole circle) is
-    raised before any file is created.
+    Every problem that can be found before time zero (more samples than the master's step limit, parameters,
+    reachability of the whole circle) is raised before any file is created. ``keep_series`` False (with
+    ``out_dir``): the rows go to ``results.csv`` only and the summary is computed from it read back in chunks,
+    so the memory the run takes does not grow with its length (``result.series`` is then empty).
     """
     stop = float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
     sim = CircleReference(params)
-    sim.task.check_reachable(np.arange(sim.sample_count(stop) + 1) * sim.h)
+    check_step_count(0.0, stop, sim.h, "the circle reference (cell.sample_time_s)")
+    n_samples = sim.sample_count(stop)
+    sim.task.check_reachable(sim.task.sample_times(sim.h, n_samples))
     columns = _columns(sim.robots)
     base = {**scenario_keys(params, "monolithic-reference"),
             "stop_time_s": stop, "sample_time_s": sim.h, "internal_step_s": sim.internal_step_s}
-    data, wall = recorded_run(out_dir, columns, base, lambda recorder: sim.run(stop, recorder, progress))
+    keep = keep_series or out_dir is None
+    data, wall = recorded_run(out_dir, columns, base, lambda recorder: sim.run(stop, recorder, progress, keep))
     result = ReferenceResult(summary={}, columns=columns, data=data)
-    summary = {**base, "status": "completed", "simulated_time_s": float(data[-1, 0]), "wall_time_s": wall,
-               "real_time_factor": float(data[-1, 0]) / wall if wall > 0 else None}
-    summary.update(circle_summary(params, result.series))
+    end_s = n_samples * sim.h  # the last sample's time, as the run computes it
+    summary = {**base, "status": "completed", "simulated_time_s": end_s, "wall_time_s": wall,
+               "real_time_factor": end_s / wall if wall > 0 else None}
+    chunks = column_chunks(result.series) if keep else read_csv_chunks(Path(out_dir) / "results.csv")
+    summary.update(circle_summary_chunks(params, chunks))
     result.summary = summary
     if out_dir is not None:
         write_json_atomic(Path(out_dir) / "summary.json", summary)

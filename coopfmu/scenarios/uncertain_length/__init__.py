@@ -7,7 +7,7 @@ Modules: :mod:`.system` (the SSP system of EH_Plant, EH_Object and EH_Ctrl, and 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -74,9 +74,9 @@ class UncertainLengthScenario(Scenario):
         from .metrics import scenario_keys
         return scenario_keys(params, kind)
 
-    def summarize(self, params: Mapping[str, Any], columns: Mapping[str, np.ndarray]) -> dict[str, Any]:
-        from .metrics import scenario_summary
-        return scenario_summary(params, columns)
+    def summarize_chunks(self, params: Mapping[str, Any], chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
+        from .metrics import scenario_summary_chunks
+        return scenario_summary_chunks(params, chunks)
 
     def figures(self, summary: Mapping[str, Any]) -> dict[str, float | int]:
         """``{"length_estimate_final_m": ..., "max_angle_error_deg": ..., "length_estimate_at_s.10": ...}``."""
@@ -89,14 +89,14 @@ class UncertainLengthScenario(Scenario):
         return [*FIGURE_KEYS, *(f"length_estimate_at_s.{t:g}" for t in SUMMARY_TIMES_S)]
 
     def run_reference(self, params: Mapping[str, Any], out_dir: Path | None, stop_time_s: float | None = None,
-                      progress: Callable[[int, int], None] | None = None):
+                      progress: Callable[[int, int], None] | None = None, keep_series: bool = True):
         from .reference import run
         if params.run.feedthrough != "resolve":
             # its reference is the resolved system only; a delayed one would be a different model
             raise P.ParameterError(f"cosimulation.feedthrough = {params.run.feedthrough!r}: the "
                                    "uncertain-length reference computes the resolved system only (co-simulate "
                                    "the delayed one with coopfmu run uncertain-length --feedthrough delay)")
-        return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress)
+        return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress, keep_series=keep_series)
 
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
                  columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:

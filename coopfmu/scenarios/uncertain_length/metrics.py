@@ -5,12 +5,14 @@ The same function serves the in-process reference and the co-simulation, because
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 import numpy as np
 
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
+
+from ...results import column_chunks
 
 if TYPE_CHECKING:
     from .parameters import UncertainLengthParameters
@@ -43,18 +45,36 @@ def scenario_summary(params: "UncertainLengthParameters", columns: Mapping[str, 
     sample nearest each time, None past the end), ``max_angle_error_deg`` (max |eps_i| over both robots),
     ``max_internal_force_n`` (max |internal force| of the object), ``final_grasp_distance_m``.
     """
-    t = np.asarray(columns["time"], float)
-    d_hat = np.asarray(columns[column(CTRL, "eh_dhat")], float)
+    return scenario_summary_chunks(params, column_chunks(columns))
+
+
+def scenario_summary_chunks(params: "UncertainLengthParameters",
+                            chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    """:func:`scenario_summary` of the columns given in consecutive chunks of rows (one chunk held at a time)."""
     h = params.run.sample_time_s
-    at: dict[str, float | None] = {}
-    for ts in SUMMARY_TIMES_S:
-        k = int(round((ts - t[0]) / h))
-        at[f"{ts:g}"] = float(d_hat[k]) if 0 <= k < t.size else None
-    eps = np.concatenate([np.asarray(columns[column(CTRL, f"eh_eps{i}")], float) for i in ROBOTS])
+    d_hat_name, dist_name = column(CTRL, "eh_dhat"), column(OBJECT, "eh_dist")
+    at: dict[str, float | None] = {f"{ts:g}": None for ts in SUMMARY_TIMES_S}
+    t0, offset, max_eps, max_fint, last = None, 0, -np.inf, -np.inf, None
+    for chunk in chunks:
+        n = len(chunk["time"])
+        if n == 0:
+            continue
+        t0 = float(chunk["time"][0]) if t0 is None else t0
+        d_hat = np.asarray(chunk[d_hat_name], float)
+        for ts in SUMMARY_TIMES_S:
+            k = int(round((ts - t0) / h)) - offset
+            if 0 <= k < n:
+                at[f"{ts:g}"] = float(d_hat[k])
+        eps = np.concatenate([np.asarray(chunk[column(CTRL, f"eh_eps{i}")], float) for i in ROBOTS])
+        max_eps = max(max_eps, float(np.max(np.abs(eps))))
+        max_fint = max(max_fint, float(np.max(np.abs(chunk[column(OBJECT, "eh_fint")]))))
+        last, offset = (float(d_hat[-1]), float(chunk[dist_name][-1])), offset + n
+    if last is None:
+        raise ValueError("no recorded rows to summarize")
     return {
-        "length_estimate_final_m": float(d_hat[-1]),
+        "length_estimate_final_m": last[0],
         "length_estimate_at_s": at,
-        "max_angle_error_deg": float(np.degrees(np.max(np.abs(eps)))),
-        "max_internal_force_n": float(np.max(np.abs(columns[column(OBJECT, "eh_fint")]))),
-        "final_grasp_distance_m": float(columns[column(OBJECT, "eh_dist")][-1]),
+        "max_angle_error_deg": float(np.degrees(max_eps)),
+        "max_internal_force_n": max_fint,
+        "final_grasp_distance_m": last[1],
     }

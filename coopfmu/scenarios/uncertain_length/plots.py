@@ -12,6 +12,7 @@ from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 
 from ...plotting import plt, save_figure as _save
 from ...results import read_csv
+from ..base import PLOT_MAX_ROWS
 from .metrics import NAME, compressed_grasp_length_m
 
 #: PNG files written by :func:`plot_uncertain_length_run`, in order
@@ -40,11 +41,12 @@ def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
                               columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
     """``length_estimate.png``, ``angle_errors.png`` and ``internal_force.png`` of one run in ``out_dir``.
 
-    ``columns``: the recorded columns; read from ``out_dir/results.csv`` when None.
+    ``columns``: the recorded columns; read from ``out_dir/results.csv`` when None (at most
+    :data:`~coopfmu.scenarios.base.PLOT_MAX_ROWS` evenly spaced rows: memory bounded for a run of any length).
     """
     out_dir = Path(out_dir)
     if columns is None:
-        columns = read_csv(out_dir / "results.csv")
+        columns = read_csv(out_dir / "results.csv", max_rows=PLOT_MAX_ROWS)
     t = np.asarray(columns["time"], float)
     title = _label(params)
     d_true = params.object.length_m
@@ -91,7 +93,7 @@ def plot_length_overlay(run_dirs: Sequence[Path], out_path: Path) -> Path:
             summary = json.loads(summary_path.read_text(encoding="utf-8"))
             if summary.get("scenario") != NAME:
                 raise ValueError(f"{run_dir}: not an uncertain-length run (scenario {summary.get('scenario')!r})")
-            cols = read_csv(csv_path)
+            cols = read_csv(csv_path, max_rows=PLOT_MAX_ROWS)
             name = column(CTRL, "eh_dhat")
             if name not in cols:
                 raise ValueError(f"{csv_path}: no column {name!r}")

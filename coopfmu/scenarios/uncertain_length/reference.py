@@ -44,11 +44,12 @@ from foundation import params as params_mod
 from foundation.signals import column, names, row as signal_row
 from foundation.signals import uncertain_length as sig
 from foundation.signals.uncertain_length import CTRL, OBJECT, PLANT
+from master.system import check_step_count
 from plant.planar_object import PlanarGraspedObject
 from plant.velocity_effector import VelocityEffectors
 
-from ...results import CsvRecorder, recorded_run, write_json_atomic
-from .metrics import scenario_keys, scenario_summary
+from ...results import CsvRecorder, column_chunks, read_csv_chunks, recorded_run, write_json_atomic
+from .metrics import scenario_keys, scenario_summary_chunks
 from .parameters import UncertainLengthParameters
 
 
@@ -57,11 +58,13 @@ def step_count(params: UncertainLengthParameters, stop_time_s: float | None = No
     ``simulation.stop_time_s``); the run length must be a positive whole multiple of the sample time.
 
     Raises:
+        master.SystemCheckError: more steps than the master takes (naming ``--stop-time``).
         foundation.params.ParameterError: naming the keys, with the nearest valid stop time.
     """
     run = params.run
     stop = float(stop_time_s if stop_time_s is not None else run.stop_time_s)
     t0_s, h_s = run.start_time_s, run.sample_time_s
+    check_step_count(t0_s, stop, h_s, "the uncertain-length run (simulation.sample_time_s)")
     span = (stop - t0_s) / h_s
     if not (math.isfinite(span) and round(span) >= 1 and abs(span - round(span)) <= 1e-6):
         raise params_mod.ParameterError(
@@ -94,8 +97,9 @@ def recorded_columns() -> list[str]:
 
 
 def _simulate(params: UncertainLengthParameters, n_steps: int, recorder: CsvRecorder | None,
-              progress: Callable[[int, int], None] | None) -> tuple[np.ndarray, np.ndarray]:
-    """The exchange of the module docstring for ``n_steps`` steps; (time [s], rows in recorded_columns order)."""
+              progress: Callable[[int, int], None] | None, keep_rows: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The exchange of the module docstring for ``n_steps`` steps; (time [s], rows in recorded_columns order;
+    none unless ``keep_rows``: then only ``recorder`` gets them)."""
     t0_s, h_s = params.run.start_time_s, params.run.sample_time_s
     effectors = VelocityEffectors.of(params.effectors)
     obj = PlanarGraspedObject(params.object)
@@ -119,10 +123,12 @@ def _simulate(params: UncertainLengthParameters, n_steps: int, recorder: CsvReco
         # 4. plant -> object: the velocities held over the coming step
         v1, v2 = effectors.velocity_m_s(0), effectors.velocity_m_s(1)
         obj.set_effector_velocities(v1, v2)
-        rows.append(signal_row(sig.PLANT_OUTPUTS, {"x1": x1, "x2": x2, "v1": v1, "v2": v2})
-                    + signal_row(sig.OBJECT_OUTPUTS, o.signals()) + signal_row(sig.CTRL_OUTPUTS, c.signals()))
+        row = (signal_row(sig.PLANT_OUTPUTS, {"x1": x1, "x2": x2, "v1": v1, "v2": v2})
+               + signal_row(sig.OBJECT_OUTPUTS, o.signals()) + signal_row(sig.CTRL_OUTPUTS, c.signals()))
+        if keep_rows:
+            rows.append(row)
         if recorder is not None:
-            recorder.write(t_s, rows[-1])
+            recorder.write(t_s, row)
         if progress is not None:
             progress(n, n_steps)
         if n == n_steps:
@@ -130,13 +136,13 @@ def _simulate(params: UncertainLengthParameters, n_steps: int, recorder: CsvReco
         obj.step(t_s, h_s)
         ctrl.step(t_s, h_s)
         effectors.step(h_s)
-    return t0_s + h_s * np.arange(n_steps + 1), np.array(rows, float)
+    return t0_s + h_s * np.arange(n_steps + 1), np.array(rows, float).reshape(-1, len(recorded_columns()))
 
 
 def run(params: UncertainLengthParameters | None = None,
         overrides: Mapping[str, Any] | Iterable[str] | None = None, stop_time_s: float | None = None,
-        out_dir: Path | None = None,
-        progress: Callable[[int, int], None] | None = None) -> UncertainLengthResult:
+        out_dir: Path | None = None, progress: Callable[[int, int], None] | None = None,
+        keep_series: bool = True) -> UncertainLengthResult:
     """Simulate model (b) in-process.
 
     Args:
@@ -144,6 +150,8 @@ def run(params: UncertainLengthParameters | None = None,
         overrides: applied when ``params`` is None, e.g. ``{"sensing.mode": "force"}``.
         stop_time_s: end of the run (default ``simulation.stop_time_s``), a whole number of steps.
         out_dir: where to write ``results.csv`` (flushed as it goes) and ``summary.json``; no files when None.
+        keep_series: False (with ``out_dir``): the rows go to ``results.csv`` only, the summary is computed from
+            it read back in chunks and ``series`` holds only ``time`` (memory bounded whatever the run's length).
 
     Returns:
         Columns sampled at every grid point ``t0 + n h`` (n = 0..N), outputs of the blocks at that
@@ -159,12 +167,14 @@ def run(params: UncertainLengthParameters | None = None,
         raise ValueError("give either loaded params or overrides, not both")
     n_steps = step_count(params, stop_time_s)
     base = {**scenario_keys(params, "monolithic-reference"), "sample_time_s": params.run.sample_time_s}
+    keep = keep_series or out_dir is None
     (time_s, data), wall = recorded_run(out_dir, recorded_columns(), base,
-                                        lambda recorder: _simulate(params, n_steps, recorder, progress))
-    series = {"time": time_s, **{name: data[:, k] for k, name in enumerate(recorded_columns())}}
+                                        lambda recorder: _simulate(params, n_steps, recorder, progress, keep))
+    series = {"time": time_s, **({name: data[:, k] for k, name in enumerate(recorded_columns())} if keep else {})}
     summary = {**base, "status": "completed", "simulated_time_s": float(time_s[-1]), "wall_time_s": wall,
                "real_time_factor": float(time_s[-1] - time_s[0]) / wall if wall > 0 else None}
-    summary.update(scenario_summary(params, series))
+    chunks = column_chunks(series) if keep else read_csv_chunks(Path(out_dir) / "results.csv")
+    summary.update(scenario_summary_chunks(params, chunks))
     if out_dir is not None:
         write_json_atomic(Path(out_dir) / "summary.json", summary)
     return UncertainLengthResult(time_s, series, summary)
