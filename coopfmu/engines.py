@@ -20,6 +20,7 @@ Engines that run the FMUs in the calling process (libcosim, ecos) run in a child
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -32,8 +33,10 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from master.errors import RunInterrupted
 from master.options import folder_path, positive_seconds
 from master.results import ResultsWriter
+from master.run import InterruptGuard
 from master.run_folder import OutputFolderError, RunFolder
 
 from .results import read_csv, write_json_atomic
@@ -83,6 +86,9 @@ class Recording:
                                         "steps": 0, "simulated_time_s": 0.0}
         self.system: Any = None
         self._writer: ResultsWriter | None = None
+        #: the master's signal guard while the engine runs (:func:`recorded_run`): a first SIGINT/SIGTERM ends
+        #: the run after the row being written, as our master ends it after the current macro step
+        self.interrupts: InterruptGuard | None = None
 
     @property
     def columns(self) -> list[str]:
@@ -101,10 +107,12 @@ class Recording:
         """The row of macro step ``step`` (0 = the start time)."""
         self._writer.write_row([self.system.time_at(step * self.system.macro_decimation), *values])
         self.summary["steps"] = step
+        if self.interrupts is not None:
+            self.interrupts.check()  # RunInterrupted after a signal: the run ends with this step's row
 
     def fail(self, exc: BaseException) -> None:
         self.summary["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        self.summary["error"] = f"{type(exc).__name__}: {exc}"
+        self.summary["error"] = str(exc) if isinstance(exc, RunInterrupted) else f"{type(exc).__name__}: {exc}"
 
     def finish(self, **extra: Any) -> dict[str, Any]:
         """Close ``results.csv`` and write ``summary.json``; when that fails too (a full disk), say so on stderr."""
@@ -127,19 +135,30 @@ def recorded_run(engine: str, ssp_path: Path, out_dir: Path, stop_time_s: float 
                  body: Callable[[Recording, Any], dict[str, Any] | None]) -> dict[str, Any]:
     """Plan the run, then ``body(recording, system)`` runs the engine and writes the rows; the summary says
     ``completed`` when it returns (its dict, if any, is added to the summary) and carries the error otherwise
-    (``failed``; ``interrupted`` after Ctrl-C, whose ``KeyboardInterrupt`` goes on once the summary is written)."""
+    (``failed``).
+
+    Signals as our master handles them (:class:`master.run.InterruptGuard`): a first SIGINT or SIGTERM ends the
+    run after the step in progress (``interrupted``), a second one cuts that step short; ``summary.json`` is
+    written whatever comes meanwhile, then the :class:`master.RunInterrupted` (or a ``KeyboardInterrupt``) goes
+    on, carrying the exit code 128 + the signal number."""
     recording = Recording(engine, ssp_path, out_dir)
-    try:
-        recording.start(*plan_run(ssp_path, stop_time_s))  # SystemCheckError: every problem before time zero
-        recording.summary.update(body(recording, recording.system) or {})
-        recording.summary["status"] = "completed"
-    except KeyboardInterrupt as exc:
-        recording.fail(exc)
-        recording.finish()
-        raise
-    except Exception as exc:  # ResultsWriteError too: the file and the OS error
-        recording.fail(exc)
-    return recording.finish()
+    interrupted: KeyboardInterrupt | None = None
+    with InterruptGuard() as interrupts:
+        recording.interrupts = interrupts
+        try:
+            recording.start(*plan_run(ssp_path, stop_time_s))  # SystemCheckError: every problem before time zero
+            recording.summary.update(body(recording, recording.system) or {})
+            recording.summary["status"] = "completed"
+        except (Exception, KeyboardInterrupt) as exc:  # ResultsWriteError too: the file and the OS error
+            # a second signal that aborted a step inside an FMU (then fmi2Fatal or an engine error) is an interruption
+            stop = interrupts.aborted if interrupts.aborted is not None else exc
+            recording.fail(stop)
+            interrupted = stop if isinstance(stop, KeyboardInterrupt) else None
+        interrupts.phase = "closing"  # signals are only recorded now: the summary is written
+        summary = recording.finish()
+    if interrupted is not None:
+        raise interrupted
+    return summary
 
 
 #: what every engine run writes into its folder (registered before it is written: master.run_folder)
@@ -187,18 +206,41 @@ def run_in_child(module: str, engine: str, ssp_path: str | os.PathLike, out_dir:
         command.append("--overwrite")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(_PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
                PYTHONUTF8="1")
-    proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", timeout=timeout_s, env=env,
-                          cwd=str(_PACKAGE_ROOT))
-    if proc.returncode == 2:  # the folder or an option refused: what is in out_dir is not this run's
-        raise EngineError(f"{engine} run of {ssp_path} refused:\n{proc.stderr[-4000:]}")
-    return read_run(ssp_path, out, engine, proc.stderr)
+    returncode, stderr = _wait_for_child(command, env, timeout_s)
+    if returncode == 2:  # the folder or an option refused: what is in out_dir is not this run's
+        raise EngineError(f"{engine} run of {ssp_path} refused:\n{stderr[-4000:]}")
+    return read_run(ssp_path, out, engine, stderr)
+
+
+def _wait_for_child(command: list[str], env: dict[str, str], timeout_s: float | None) -> tuple[int, str]:
+    """(exit code, stderr) of the runner's child. Ctrl-C here (a ``KeyboardInterrupt``) lets the child end its
+    run as an interrupted one -- it gets SIGINT, its summary is written -- before it goes on (the child is killed
+    only if it has not ended within 30 s); past ``timeout_s`` the child is killed (``TimeoutExpired``)."""
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, encoding="utf-8",
+                            env=env, cwd=str(_PACKAGE_ROOT))
+    try:
+        _, stderr = proc.communicate(timeout=timeout_s)
+        return proc.returncode, stderr
+    except KeyboardInterrupt:
+        # a terminal's Ctrl-C reached the child too (it ends after its current step); else it is sent on
+        for grace_s, forward in ((1.0, False), (30.0, True)):
+            if forward and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.communicate(timeout=grace_s)
+        raise
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
 
 
 def engine_main(prog: str, engine: str, simulate: Callable[..., dict[str, Any]], argv: Sequence[str] | None = None,
                 add_arguments: Callable[[Any], None] | None = None, files: Sequence[str] = ()) -> None:
     """The command line of an engine runner: ``SSP --out DIR [--overwrite] [--stop-time T]``, the folder
     claimed by :func:`run_in_folder`; exits 0 when completed, 1 when the run failed, 2 for a refused folder or
-    option (argparse names the option), 130 after Ctrl-C (its summary written, no traceback).
+    option (argparse names the option), 128 + N after signal N (SIGINT: 130, SIGTERM: 143; its summary
+    written, nothing ``.tmp`` left, no traceback).
 
     Leaves without finalizing the interpreter: everything is written and flushed, and the FMUs' embedded
     Python (pinocchio, scipy) can crash while an interpreter that hosted them finalizes.
@@ -224,10 +266,10 @@ def engine_main(prog: str, engine: str, simulate: Callable[..., dict[str, Any]],
                                 files)
     except OutputFolderError as exc:
         parser.exit(2, f"{prog}: {exc}\n")
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted; results.csv and summary.json in {out} hold the completed steps",
+    except KeyboardInterrupt as exc:  # RunInterrupted (SIGINT/SIGTERM) carries 128 + the signal number
+        print(f"{prog}: {exc or 'interrupted'}; results.csv and summary.json in {out} hold the completed steps",
               file=sys.stderr)
-        _leave(128 + signal.SIGINT)
+        _leave(getattr(exc, "exit_code", 128 + signal.SIGINT))
     print(json.dumps({k: summary.get(k) for k in ("engine", "system", "status", "error", "steps",
                                                   "simulated_time_s", "wall_time_s")}))
     _leave(0 if summary["status"] == "completed" else 1)

@@ -25,6 +25,7 @@ and what it does (its ``Model.cpp``/``SystemWC.cpp``, and tools/omsimulator/READ
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import shutil
@@ -125,7 +126,7 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None, ex
         program = find_omsimulator(executable)
         started = time.perf_counter()
         rows, messages = _run(program, Path(ssp_path).resolve(), Path(out_dir).resolve(), system.stop_time,
-                              timeout_s)
+                              timeout_s, recording.interrupts)
         omsimulator_wall_s = time.perf_counter() - started
         columns = _columns(rows[0], recording.summary["system"], recording.columns)
         by_time = _last_rows(rows[1:])
@@ -140,28 +141,54 @@ def simulate(ssp_path: Path, out_dir: Path, stop_time_s: float | None = None, ex
     return recorded_run("OMSimulator", ssp_path, out_dir, stop_time_s, body)
 
 
-def _run(program: Path, ssp: Path, out: Path, stop_time_s: float,
-         timeout_s: float | None) -> tuple[list[list[str]], list[str]]:
+def _run(program: Path, ssp: Path, out: Path, stop_time_s: float, timeout_s: float | None,
+         interrupts: Any = None) -> tuple[list[list[str]], list[str]]:
     """OMSimulator's CSV rows (header first) and its warning and error lines; its log goes to
     ``out/omsimulator.log``. A run fails on a non-zero exit or no rows (an FMU's error message alone does not
     fail it: fmucontainer's FMU logs "Solver configure" as an error when it starts)."""
     with tempfile.TemporaryDirectory(prefix="coopfmu_oms_") as tmp:
         command = [str(program), str(ssp), "--mode=cs", f"--stopTime={stop_time_s!r}",
                    f"--resultFile={out / RESULT_FILE}", f"--tempDir={tmp}", f"--workingDir={tmp}"]
-        proc = subprocess.run(command, capture_output=True, text=True, encoding="utf-8", errors="replace",
-                              timeout=timeout_s, cwd=tmp)
-    log = proc.stdout + proc.stderr
+        returncode, log = _wait_for_omsimulator(command, tmp, timeout_s, interrupts)
     (out / LOG_FILE).write_text(log, encoding="utf-8")
+    if interrupts is not None:
+        interrupts.check()  # a signal (also one OMSimulator got from the terminal itself) ends it interrupted
     messages = [line for line in log.splitlines() if line.startswith(("error:", "warning:"))]
-    if proc.returncode != 0 or not (out / RESULT_FILE).is_file():
+    if returncode != 0 or not (out / RESULT_FILE).is_file():
         errors = [line for line in messages if line.startswith("error:")]
-        raise OmsimulatorError(f"OMSimulator exited with {proc.returncode} on {ssp}: "
+        raise OmsimulatorError(f"OMSimulator exited with {returncode} on {ssp}: "
                                f"{'; '.join(errors) or log[-2000:]}")
     with open(out / RESULT_FILE, newline="", encoding="utf-8") as f:
         rows = [[v.strip() for v in row] for row in csv.reader(f) if row]
     if len(rows) < 2:
         raise OmsimulatorError(f"OMSimulator wrote no rows to {out / RESULT_FILE}")
     return rows, messages
+
+
+def _wait_for_omsimulator(command: list[str], cwd: str, timeout_s: float | None, interrupts: Any) -> tuple[int, str]:
+    """(exit code, stdout + stderr) of OMSimulator; one run is one step for the master's signal guard
+    ``interrupts``: a SIGINT or SIGTERM it received is sent on to OMSimulator, which is then waited for (killed
+    after 10 s; :func:`_run` then ends the run interrupted); whatever ends this wait, OMSimulator is not left
+    running. A run past ``timeout_s`` raises ``subprocess.TimeoutExpired``."""
+    with tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as log:
+        proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, cwd=cwd)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        try:
+            while proc.poll() is None:
+                if interrupts is not None and interrupts.requested is not None:
+                    proc.send_signal(interrupts.requested)
+                    with contextlib.suppress(subprocess.TimeoutExpired):  # then killed below
+                        proc.wait(timeout=10.0)
+                    break
+                if deadline is not None and time.monotonic() > deadline:
+                    raise subprocess.TimeoutExpired(command, timeout_s)
+                time.sleep(0.02)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        log.seek(0)
+        return proc.returncode, log.read()
 
 
 def _columns(header: Sequence[str], system_name: str, recorded: Sequence[str]) -> list[int]:
