@@ -162,13 +162,31 @@ def _fmu_parameter_overrides(target: str, items: Sequence[str]) -> dict[str, Any
         raise P.ParameterError(str(exc)) from None
 
 
+class OutputFileError(ValueError):
+    """An output file that is not to be written: it exists (without ``--overwrite``), is a folder or is empty."""
+
+
+def _check_output_file(path_text: str, overwrite: bool) -> Path:
+    """The file an export writes: new, or an existing file with ``overwrite`` (the writer replaces it
+    atomically, so the old file stays whole until the new one is complete), as ``--out`` folders follow."""
+    if not path_text.strip():
+        raise OutputFileError("the output file is empty: give a path, e.g. circle.ssp")
+    path = Path(path_text)
+    if path.is_dir():
+        raise OutputFileError(f"{path} is a folder: give the .ssp file to write, e.g. {path / 'system.ssp'}")
+    if path.exists() and not overwrite:
+        raise OutputFileError(f"{path} exists: give --overwrite to replace it")
+    return path
+
+
 def cmd_export_ssp(args: argparse.Namespace) -> int:
     from master import write_ssp
+    out = _check_output_file(args.out, args.overwrite)  # before anything is built
     sc = get_scenario(args.scenario)
     params = _scenario_params(sc, args)
     sc.check_run(params)  # an archive that cannot run is never written
     ensure_fmus(Path(args.fmu_dir), sc.fmu_models)
-    print(write_ssp(Path(args.out), sc.system(params, Path(args.fmu_dir))))
+    print(write_ssp(out, sc.system(params, Path(args.fmu_dir))))
     return 0
 
 
@@ -308,7 +326,9 @@ def _add_fmu_parsers(sub: Any, names: list[str]) -> None:
     """export-ssp, inspect, build, doctor, validate."""
     exp = sub.add_parser("export-ssp", help="write a scenario as a complete SSP archive (FMUs + parameters)")
     exp.add_argument("scenario", choices=names)
-    exp.add_argument("out", help="the .ssp file to write")
+    exp.add_argument("out", help="the .ssp file to write: new (see --overwrite)")
+    exp.add_argument("--overwrite", action="store_true",
+                     help="replace an existing .ssp file (atomically: it stays whole until the new one is written)")
     _add_scenario_options(exp)
     exp.add_argument("--fmu-dir", default=str(DEFAULT_FMU_DIR))
     exp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -358,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _usage_errors() -> dict[type, str]:
     """What the user asked for cannot be done (exit code 2), by error type: how the message starts."""
     return {P.ParameterError: "coopfmu: parameter error: ", OutputFolderError: "coopfmu: output folder: ",
+            OutputFileError: "coopfmu: output file: ",
             SystemCheckError: "coopfmu: ", UnknownTargetError: "coopfmu run: ", CampaignError: "coopfmu: campaign error: "}
 
 

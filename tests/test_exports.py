@@ -139,3 +139,23 @@ def test_the_reader_reads_the_earlier_feedthrough_annotation(tmp_path, built_fmu
             assert (read.algorithm, read.feedthrough) == ("gauss-seidel", "delay"), path.name
         finally:
             read.cleanup()
+
+
+def test_export_ssp_refuses_an_existing_file_unless_overwrite(fmu_dir, tmp_path, capsys):
+    """As ``--out`` folders: an existing .ssp is never replaced silently; ``--overwrite`` replaces it whole."""
+    from coopfmu.cli import main
+    target = tmp_path / "circle.ssp"
+    assert main(["export-ssp", "circle", str(target), "--fmu-dir", str(fmu_dir)]) == 0
+    multi_rate = target.read_bytes()
+    capsys.readouterr()
+    assert main(["export-ssp", "circle", "--rate", "uniform", str(target), "--fmu-dir", str(fmu_dir)]) == 2
+    err = capsys.readouterr().err
+    assert f"coopfmu: output file: {target} exists: give --overwrite to replace it" in err
+    assert target.read_bytes() == multi_rate, "the refused export left the file as it was"
+    assert main(["export-ssp", "circle", "--rate", "uniform", str(target), "--fmu-dir", str(fmu_dir),
+                 "--overwrite"]) == 0
+    assert float(_ssd(target).find(".//osp:FixedStepAlgorithm", NS).get("baseStepSize")) == 0.001  # the new one
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["circle.ssp"]  # nothing .tmp beside it
+    for bad, says in ((str(tmp_path), "is a folder"), ("", "the output file is empty")):
+        assert main(["export-ssp", "circle", bad, "--fmu-dir", str(fmu_dir), "--overwrite"]) == 2
+        assert says in capsys.readouterr().err
