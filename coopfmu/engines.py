@@ -33,13 +33,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from master.errors import RunInterrupted
 from master.options import folder_path, positive_seconds
 from master.results import ResultsWriter
-from master.run import InterruptGuard
 from master.run_folder import OutputFolderError, RunFolder
 
-from .results import read_csv, write_json_atomic
+from .results import ending, read_csv, run_guarded, write_json_atomic
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
@@ -88,7 +86,7 @@ class Recording:
         self._writer: ResultsWriter | None = None
         #: the master's signal guard while the engine runs (:func:`recorded_run`): a first SIGINT/SIGTERM ends
         #: the run after the row being written, as our master ends it after the current macro step
-        self.interrupts: InterruptGuard | None = None
+        self.interrupts: Any = None
 
     @property
     def columns(self) -> list[str]:
@@ -111,8 +109,7 @@ class Recording:
             self.interrupts.check()  # RunInterrupted after a signal: the run ends with this step's row
 
     def fail(self, exc: BaseException) -> None:
-        self.summary["status"] = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        self.summary["error"] = str(exc) if isinstance(exc, RunInterrupted) else f"{type(exc).__name__}: {exc}"
+        self.summary["status"], self.summary["error"] = ending(exc)
 
     def finish(self, **extra: Any) -> dict[str, Any]:
         """Close ``results.csv`` and write ``summary.json``; when that fails too (a full disk), say so on stderr."""
@@ -137,28 +134,27 @@ def recorded_run(engine: str, ssp_path: Path, out_dir: Path, stop_time_s: float 
     ``completed`` when it returns (its dict, if any, is added to the summary) and carries the error otherwise
     (``failed``).
 
-    Signals as our master handles them (:class:`master.run.InterruptGuard`): a first SIGINT or SIGTERM ends the
-    run after the step in progress (``interrupted``), a second one cuts that step short; ``summary.json`` is
-    written whatever comes meanwhile, then the :class:`master.RunInterrupted` (or a ``KeyboardInterrupt``) goes
-    on, carrying the exit code 128 + the signal number."""
+    Signals as our master handles them (:func:`coopfmu.results.run_guarded`): a first SIGINT or SIGTERM ends the
+    run after the row being written (:meth:`Recording.write`), a second one cuts that step short;
+    ``summary.json`` is written whatever comes meanwhile, then the :class:`master.RunInterrupted` (or a
+    ``KeyboardInterrupt``) goes on, carrying the exit code 128 + the signal number."""
     recording = Recording(engine, ssp_path, out_dir)
-    interrupted: KeyboardInterrupt | None = None
-    with InterruptGuard() as interrupts:
+
+    def run(interrupts: Any) -> None:
         recording.interrupts = interrupts
-        try:
-            recording.start(*plan_run(ssp_path, stop_time_s))  # SystemCheckError: every problem before time zero
-            recording.summary.update(body(recording, recording.system) or {})
-            recording.summary["status"] = "completed"
-        except (Exception, KeyboardInterrupt) as exc:  # ResultsWriteError too: the file and the OS error
-            # a second signal that aborted a step inside an FMU (then fmi2Fatal or an engine error) is an interruption
-            stop = interrupts.aborted if interrupts.aborted is not None else exc
+        recording.start(*plan_run(ssp_path, stop_time_s))  # SystemCheckError: every problem before time zero
+        recording.summary.update(body(recording, recording.system) or {})
+        recording.summary["status"] = "completed"
+
+    def end(stop: BaseException | None) -> None:
+        if stop is not None:  # ResultsWriteError too: the file and the OS error
             recording.fail(stop)
-            interrupted = stop if isinstance(stop, KeyboardInterrupt) else None
-        interrupts.phase = "closing"  # signals are only recorded now: the summary is written
-        summary = recording.finish()
-    if interrupted is not None:
-        raise interrupted
-    return summary
+        recording.finish()
+
+    _, stop = run_guarded(run, end)
+    if stop is not None and not isinstance(stop, Exception):  # KeyboardInterrupt (a signal), SystemExit
+        raise stop
+    return recording.summary
 
 
 #: what every engine run writes into its folder (registered before it is written: master.run_folder)

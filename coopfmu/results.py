@@ -12,10 +12,13 @@ from typing import Callable, Iterable, Iterator, Mapping, Sequence, TypeVar
 
 import numpy as np
 
+from master.errors import RunInterrupted
 from master.results import ResultsWriter, write_json_atomic
+from master.run import InterruptGuard
 
 __all__ = ["CHUNK_ROWS", "CsvRecorder", "column_chunks", "read_csv", "read_csv_chunks",
-           "decimation_stride", "read_csv_decimated", "recorded_run", "write_json_atomic"]
+           "decimation_stride", "read_csv_decimated", "recorded_run", "run_guarded", "ending",
+           "write_json_atomic"]
 
 T = TypeVar("T")
 
@@ -28,10 +31,14 @@ class CsvRecorder(ResultsWriter):
     def __init__(self, path: Path, columns: Sequence[str]):
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
+        #: the signal guard of the run (:func:`recorded_run`), checked after each row
+        self.interrupts: InterruptGuard | None = None
         super().__init__(path, ["time", *self.columns])
 
     def write(self, time_s: float, values: Iterable[float]) -> None:
         self.write_row([time_s, *values])
+        if self.interrupts is not None:
+            self.interrupts.check()  # RunInterrupted after a signal: the run ends with this row
 
 
 #: rows per chunk of :func:`read_csv_chunks` and :func:`column_chunks`: what a streaming reader holds at once
@@ -114,28 +121,62 @@ def read_csv_decimated(path: Path, max_rows: int, keep: Callable[[str], bool] | 
     return {name: np.concatenate([c[name] for c in kept]) for name in kept[0]}
 
 
+def ending(stop: BaseException | None) -> tuple[str, str | None]:
+    """(``status``, ``error``) of a run's summary that ``stop`` ended (None: it completed): ``interrupted`` after
+    a signal or Ctrl-C, else ``failed``, the error naming the exception."""
+    if stop is None:
+        return "completed", None
+    status = "interrupted" if isinstance(stop, KeyboardInterrupt) else "failed"
+    return status, str(stop) if isinstance(stop, RunInterrupted) else f"{type(stop).__name__}: {stop}"
+
+
+def run_guarded(body: Callable[[InterruptGuard], T],
+                end: Callable[[BaseException | None], None]) -> tuple[T | None, BaseException | None]:
+    """``body(interrupts)`` under the master's signal guard (:class:`master.run.InterruptGuard`: a first SIGINT or
+    SIGTERM asks the run to stop where ``body`` calls ``interrupts.check()``, a second one cuts short what it
+    waits for); then ``end(stop)`` whatever ended it, while signals are only recorded (the summary is always
+    written). ``stop``: None, or the exception that ended ``body`` (the aborting ``RunInterrupted`` when a second
+    signal stopped it inside an FMU). Returns ``(what body returned or None, stop)``."""
+    with InterruptGuard() as interrupts:
+        try:
+            value, stop = body(interrupts), None
+        except BaseException as exc:  # also SystemExit: the summary says how the run ended
+            value, stop = None, interrupts.aborted if interrupts.aborted is not None else exc
+        interrupts.phase = "closing"
+        end(stop)
+    return value, stop
+
+
 def recorded_run(out_dir: Path | None, columns: Sequence[str], base_summary: dict,
                  simulate: Callable[[CsvRecorder | None], T]) -> tuple[T, float]:
-    """Run ``simulate(recorder)`` recording into ``out_dir/results.csv`` (no files when ``out_dir`` is None).
+    """Run ``simulate(recorder)`` recording into ``out_dir/results.csv`` (no files when ``out_dir`` is None)
+    under the master's signal guard (:func:`run_guarded`): a SIGINT or SIGTERM ends it after the row being
+    written (:meth:`CsvRecorder.write`).
 
-    On any exception (also Ctrl-C) the CSV keeps every completed row and ``summary.json`` is written with
+    On any exception (also a signal) the CSV keeps every completed row and ``summary.json`` is written with
     ``base_summary``, ``status`` ("failed" | "interrupted"), ``error`` and ``samples_written``; then the
-    exception is re-raised. Returns ``(what simulate returned, wall time [s])``.
+    exception is raised (``master.RunInterrupted`` after a signal, with its exit code 128 + N). Returns
+    ``(what simulate returned, wall time [s])``.
     """
     recorder = CsvRecorder(Path(out_dir) / "results.csv", columns) if out_dir is not None else None
     wall0 = time.perf_counter()
-    try:
-        value = simulate(recorder)
-    except BaseException as exc:
+
+    def body(interrupts: InterruptGuard) -> T:
         if recorder is not None:
-            recorder.close()
-            status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-            write_json_atomic(Path(out_dir) / "summary.json",
-                              {**base_summary, "status": status,
-                               "error": f"{type(exc).__name__}: {exc}", "samples_written": recorder.rows,
-                               "wall_time_s": time.perf_counter() - wall0})
-        raise
-    wall = time.perf_counter() - wall0
-    if recorder is not None:
+            recorder.interrupts = interrupts
+        return simulate(recorder)
+
+    def end(stop: BaseException | None) -> None:
+        if recorder is None:
+            return
         recorder.close()
-    return value, wall
+        if stop is not None:
+            status, error = ending(stop)
+            write_json_atomic(Path(out_dir) / "summary.json",
+                              {**base_summary, "status": status, "error": error, "samples_written": recorder.rows,
+                               "wall_time_s": time.perf_counter() - wall0})
+
+    value, stop = run_guarded(body, end)
+    if stop is not None:
+        raise stop
+    return value, time.perf_counter() - wall0

@@ -35,9 +35,18 @@ def _data_rows(out: Path) -> int:
     return max(0, path.read_bytes().count(b"\n") - 1) if path.is_file() else 0
 
 
-def _children(pid: int) -> list[int]:
+def _children(pid: int, program: str) -> list[int]:
+    """The child processes of ``pid`` that run ``program`` (not, e.g., an ldconfig an import starts)."""
     path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(c) for c in path.read_text(encoding="utf-8").split()] if path.is_file() else []
+    found = []
+    for child in path.read_text(encoding="utf-8").split() if path.is_file() else []:
+        try:
+            command = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")[0].decode()
+        except OSError:
+            continue
+        if Path(command).name == program:
+            found.append(int(child))
+    return found
 
 
 def _alive(pid: int) -> bool:
@@ -83,8 +92,8 @@ def test_signal_to_the_omsimulator_runner_stops_omsimulator(long_ramp_ssp, tmp_p
                              "--omsimulator", str(omsimulator), "--stop-time", repr(STOP_S * 100)])
     children: list[int] = []
     try:
-        support.wait_for(lambda: children.extend(_children(proc.pid)) or children, "OMSimulator to start",
-                         timeout_s=120)
+        support.wait_for(lambda: children.extend(_children(proc.pid, "OMSimulator")) or children,
+                         "OMSimulator to start", timeout_s=120)
         proc.send_signal(signum)  # to the runner only: it sends the signal on to OMSimulator
         proc.wait(timeout=120)
         support.wait_for(lambda: not any(map(_alive, children)), "OMSimulator to end", timeout_s=10)
@@ -116,3 +125,24 @@ def test_ctrl_c_in_a_python_caller_lets_the_ecos_child_write_its_summary(long_ra
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "interrupted" and "SIGINT" in summary["error"]
     assert summary["steps"] == _data_rows(out) - 1
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_ends_a_reference_run_after_the_sample(tmp_path, signum):
+    """``coopfmu reference`` shares the runners' ending (coopfmu.results.run_guarded): interrupted, its summary."""
+    out = tmp_path / "out"
+    proc, _ = support.start([sys.executable, "-m", "coopfmu", "reference", "circle", "--out", str(out),
+                             "--stop-time", "1300.005"])
+    try:
+        support.wait_for(lambda: _data_rows(out) > 3, "the reference to write rows", timeout_s=120)
+        proc.send_signal(signum)
+        proc.wait(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + signum
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["status"] == "interrupted" and signal.Signals(signum).name in summary["error"], summary
+    assert summary["samples_written"] == _data_rows(out) > 3
+    assert not [p.name for p in out.iterdir() if ".tmp" in p.name]
+    lines = (out / "results.csv").read_text(encoding="utf-8").split("\n")
+    assert lines[-1] == "" and all(len(row.split(",")) == len(lines[0].split(",")) for row in lines[1:-1])
