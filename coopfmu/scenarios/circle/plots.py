@@ -292,7 +292,7 @@ def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
         params = SCENARIO.load_params()
     series, stride = _read_results(csv_path, params) if columns is None else (columns, 1)
     series = member_columns(series)
-    title = _run_title(run_dir) + (f"; drawn from every {stride}th sample" if stride > 1 else "")
+    title = _run_title(run_dir) + (f"; one sample in {stride} drawn" if stride > 1 else "")
     try:
         return plot_circle_series(series, params, run_dir, title)
     except PlotError as exc:
