@@ -42,7 +42,8 @@ class CsvRecorder(ResultsWriter):
 
 
 #: rows per chunk of :func:`read_csv_chunks` and :func:`column_chunks`: what a streaming reader holds at once
-CHUNK_ROWS = 4096
+#: (a circle row is about 2 kB of text and 107 floats: 512 rows take about 1.5 MB; 4096 took 20 MB at the peak)
+CHUNK_ROWS = 512
 
 
 def _header(path: Path, f) -> list[str]:

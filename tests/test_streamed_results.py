@@ -168,3 +168,22 @@ def test_reference_refuses_more_steps_than_the_master_before_time_zero(tmp_path,
     assert proc.returncode == 2, proc.stderr
     assert "--stop-time" in proc.stderr and "more than the 1e+10 steps a run may take" in proc.stderr
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_scenario_with_only_summarize_is_summarized_from_the_file(tmp_path):
+    """The protocol before summarize_chunks: a registered scenario that implements summarize still works."""
+    from coopfmu.scenarios import Scenario
+
+    class Whole(Scenario):
+        name = "whole"
+
+        def summarize(self, params, columns):
+            return {"rows": len(columns["time"]), "last_a": float(columns["a"][-1])}
+
+    recorder = CsvRecorder(tmp_path / "results.csv", ["a"])
+    for k in range(5000):
+        recorder.write(k * 0.5, [float(k) ** 2])
+    recorder.close()
+    assert Whole().summarize_file({}, tmp_path / "results.csv") == {"rows": 5000, "last_a": 4999.0 ** 2}
+    with pytest.raises(NotImplementedError, match="neither summarize_chunks nor summarize"):
+        Scenario().summarize_file({}, tmp_path / "results.csv")

@@ -15,7 +15,8 @@ from foundation.values import is_finite_number
 #: ``cosimulation.rate``: each component at its own step (osp:StepSizeHint), or every component at the system's
 #: base step (single-rate: for engines that give every component one step, e.g. OMSimulator)
 RATES = ("multi", "uniform")
-#: the most rows of ``results.csv`` a run's plots read (evenly spaced; a longer run is drawn from every k-th row)
+#: the most rows of ``results.csv`` a run's plots read by default (evenly spaced; a longer run is drawn from every
+#: k-th row); a scenario whose figures draw many lines reads fewer (the circle: 2048)
 PLOT_MAX_ROWS = 16384
 
 
@@ -130,8 +131,13 @@ class Scenario:
     def summarize_chunks(self, params: Mapping[str, Any],
                          chunks: Iterable[Mapping[str, np.ndarray]]) -> dict[str, Any]:
         """:meth:`summarize` of columns given in consecutive chunks of rows, holding one chunk at a time (the
-        same numbers, to rounding, whatever the chunks)."""
-        raise NotImplementedError
+        same numbers, to rounding, whatever the chunks). A scenario that implements only :meth:`summarize` gets
+        the chunks joined (its memory then grows with the run)."""
+        if type(self).summarize is Scenario.summarize:
+            raise NotImplementedError(f"scenario {self.name!r} implements neither summarize_chunks nor summarize")
+        parts = list(chunks)
+        return self.summarize(params, {name: np.concatenate([c[name] for c in parts]) for name in parts[0]}
+                              if parts else {"time": np.zeros(0)})
 
     def summarize_file(self, params: Mapping[str, Any], results_csv: Path) -> dict[str, Any]:
         """:meth:`summarize` of a run's ``results.csv``, read in chunks: memory bounded whatever the run's

@@ -31,6 +31,10 @@ _MOTION_SHADE = dict(color="0.92", zorder=0)
 
 # file names written by plot_circle_run, in order
 CIRCLE_FIGURES = ("paths_yz.png", "normal_force.png", "position_error.png", "joint_velocity.png")
+#: the most rows of ``results.csv`` the figures of a run read (every k-th row of a longer run): the four figures
+#: draw about 40 lines, whose drawing takes memory in proportion to their points; 2048 holds a 13 s run of
+#: 9 ms samples (1446 rows) whole
+CIRCLE_PLOT_MAX_ROWS = 2048
 
 
 class PlotError(ValueError):
@@ -275,8 +279,8 @@ def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
         params: the run's parameters; the default circle parameters when omitted (a run's
             ``--set`` overrides are not stored with it yet).
         columns: the run's recorded columns; when None, read from ``results.csv`` (at most
-            :data:`~coopfmu.scenarios.base.PLOT_MAX_ROWS` evenly spaced rows: a longer run is drawn, and the
-            figures' titles computed, from every k-th sample, which the title then says).
+            :data:`CIRCLE_PLOT_MAX_ROWS` evenly spaced rows: a longer run is drawn, and the figures' titles
+            computed, from every k-th sample, which the title then says).
 
     Returns:
         The written PNG paths.
@@ -363,15 +367,15 @@ def plotted_columns(params: CircleParameters) -> set[str]:
 
 
 def _read_results(csv_path: Path, params: CircleParameters) -> tuple[dict[str, np.ndarray], int]:
-    """(the plotted columns of at most PLOT_MAX_ROWS evenly spaced rows of ``csv_path``, the stride they were
+    """(the plotted columns of at most CIRCLE_PLOT_MAX_ROWS evenly spaced rows of ``csv_path``, the stride they were
     taken at): a bounded read whatever the run's length."""
-    from ..base import PLOT_MAX_ROWS
     from .mechanics import member_name
     if not csv_path.is_file():
         raise PlotError(f"{csv_path}: no such file (a run folder holds results.csv)")
     wanted = plotted_columns(params) | {"time"}
     keep = lambda name: name in wanted or member_name(name) in wanted  # noqa: E731
     try:
-        return (read_csv_decimated(csv_path, PLOT_MAX_ROWS, keep), decimation_stride(csv_path, PLOT_MAX_ROWS))
+        return (read_csv_decimated(csv_path, CIRCLE_PLOT_MAX_ROWS, keep),
+                decimation_stride(csv_path, CIRCLE_PLOT_MAX_ROWS))
     except (ValueError, StopIteration) as exc:
         raise PlotError(f"{csv_path}: not a readable results CSV: {exc}") from exc
