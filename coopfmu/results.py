@@ -111,8 +111,9 @@ def read_csv_decimated(path: Path, max_rows: int, keep: Callable[[str], bool] | 
     offset, last = 0, None
     for chunk in read_csv_chunks(path, keep=keep):
         n = len(next(iter(chunk.values())))
-        kept.append({name: values[(-offset) % stride::stride] for name, values in chunk.items()})
-        last = {name: values[-1:] for name, values in chunk.items()} if (offset + n - 1) % stride else None
+        # copies: a view would keep its whole chunk alive, and the chunks would add up to the whole file
+        kept.append({name: values[(-offset) % stride::stride].copy() for name, values in chunk.items()})
+        last = {name: values[-1:].copy() for name, values in chunk.items()} if (offset + n - 1) % stride else None
         offset += n
     if last is not None:
         kept.append(last)
