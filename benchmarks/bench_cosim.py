@@ -25,6 +25,7 @@ import argparse
 import inspect
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -218,7 +219,7 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
     """The whole ``coopfmu run circle`` process [s] (start to exit, FMUs built) and its parts: the imports, the
     start-up before the first step (building check, SSP, instantiation, initialization: the summary's
     ``fmu_build_wall_time_s``, ``ssp_write_wall_time_s``, ``init_wall_time_s``), the step loop, the plots (timed
-    apart, in this process, on the same run's columns), and the rest (interpreter start, ending, summary)."""
+    apart, in this process, from the same run's results.csv), and the rest (interpreter start, ending, summary)."""
     out = tmp / "process"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _PROCESS, "run", "circle", "--controller", args.controller,
@@ -228,8 +229,10 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
     imports = float(proc.stderr.split("imports_s")[-1].split()[0])
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     t0 = time.perf_counter()
-    (tmp / "plots_apart").mkdir()
-    plot(tmp / "plots_apart")
+    apart = tmp / "plots_apart"
+    apart.mkdir()
+    shutil.copyfile(out / "results.csv", apart / "results.csv")  # the plots read it, as the CLI's do
+    plot(apart)
     plots = time.perf_counter() - t0
     startup = summary["fmu_build_wall_time_s"] + summary["ssp_write_wall_time_s"] + summary["init_wall_time_s"]
     loop = summary["wall_time_s"] - summary["init_wall_time_s"]
@@ -288,9 +291,9 @@ def main() -> None:
         fmu_dir = tmp / "fmus"
         build_all(fmu_dir)
 
-        def cosim(plots: bool, p: Any = params, algorithm: str | None = None) -> Any:
+        def cosim(plots: bool, p: Any = params, algorithm: str | None = None, keep_columns: bool = False) -> Any:
             return run_cosim(sc, p, tmp / "run", fmu_dir, args.stop_time, algorithm=algorithm, progress=False,
-                             plots=plots, overwrite=True)
+                             plots=plots, overwrite=True, keep_columns=keep_columns)
 
         cosim(False)  # warm-up: imports, the first FMU extraction
         best = paired(args, cosim, lambda: sc.run_reference(params, None, args.stop_time))
@@ -298,7 +301,7 @@ def main() -> None:
         report(args, best, clock, round(args.stop_time / result.summary["base_step_size"]))
         if not args.no_process:
             print("the whole `coopfmu run circle` process (FMUs built):")
-            figures = process_figures(args, fmu_dir, tmp, lambda d: sc.plot_run(d, params, result.columns))
+            figures = process_figures(args, fmu_dir, tmp, lambda d: sc.plot_run(d, params))  # as the CLI: from results.csv
             for name, s in figures.items():
                 print(f"  {name:70s} {s:7.2f} s")
         if args.against:
@@ -306,7 +309,7 @@ def main() -> None:
         reference = sc.run_reference(params, None, args.stop_time)
         for exchange, algorithm in [(e, a) for e in args.exchange for a in args.algorithm]:
             p = sc.load_params({**base, "cosimulation.plant_contact_step_s": exchange})
-            coupling(p, cosim(False, p, algorithm), reference, exchange)
+            coupling(p, cosim(False, p, algorithm, keep_columns=True), reference, exchange)
 
 
 def coupling(p: Any, cosim: Any, reference: Any, exchange: float) -> None:
