@@ -5,7 +5,8 @@ Prints, for the chosen controller and stop time (FMUs built once, everything in 
 * the fused reference and the co-simulation's step loop (compiled exchange, and the generic exchange for
   comparison), alternated ``--repeats`` times, the fastest of each: µs per tick, real-time factors, ratios;
 * one instrumented co-simulation run split into the rows of issue 19's table: master exchange and bookkeeping,
-  recording, FMI boundary (ctypes, the loader, pythonfmu's bridge and slave), adapters' Python, pure models;
+  recording, FMI boundary (ctypes, our C binary, fmus/bridge.py's own Python), adapters' Python (the slave and the
+  adapter methods bridge.py calls, less the models), pure models; the boundary's share of the step loop (issue 15);
   the timers cost something themselves (the instrumented loop against the plain one says how much);
 * the whole ``coopfmu run circle`` process (a subprocess: start to exit), its start-up, step loop and plots
   (plots timed apart, in this process, on the same columns);
@@ -48,8 +49,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from revision_trees import ROOT, describe_revision, export_revision  # noqa: E402
 
 #: the table's rows, in its order
-ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (ctypes, loader, pythonfmu)",
+ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (ctypes, coopfmu binary, bridge)",
         "adapters' Python", "pure models")
+#: what fmus/bridge.py calls on a block's pythonfmu slave (the script fmus/build.py writes, forwarding to the
+#: adapter) and, for a coopfmu adapter, on the adapter itself (all Real inputs in, all outputs out)
+SLAVE_ENTRIES = ("do_step", "get_real", "set_real", "get_integer", "get_boolean", "set_integer", "set_boolean")
+ADAPTER_ENTRIES = ("set_real_inputs", "current_outputs")
 
 
 class Clock:
@@ -150,18 +155,32 @@ def shipped(module: str) -> list[Any]:
     return [m for name, m in sys.modules.items() if name.endswith("." + module)]
 
 
+def slave_classes() -> list[type]:
+    """The FMUs' slave classes loaded into this process (every FMU script's ``Fmi2Slave`` subclass)."""
+    from pythonfmu import Fmi2Slave
+    found = Fmi2Slave.__subclasses__()
+    if not found:
+        raise RuntimeError("no FMU script is loaded: instrumented_run needs a warm-up run first")
+    return found
+
+
 def instrumented_run(run: Callable[[], Any]) -> tuple[Any, Clock]:
     """``run()`` (after a warm-up run loaded the FMUs' modules) with the timers in place; returns its result and
-    the seconds per kind (plus the step loop's)."""
+    the seconds per kind (plus the step loop's).
+
+    The kinds nest as the calls do with coopfmu's binary: ``fmi`` (each raw FMI call of the master: ctypes, our C,
+    fmus/bridge.py) holds ``adapters`` (what bridge.py calls on the slave and the adapter, :data:`SLAVE_ENTRIES`,
+    :data:`ADAPTER_ENTRIES`), which holds ``models`` (the pure block's own methods)."""
     clock = Clock()
     with ExitStack() as stack:
+        for cls in slave_classes():
+            for name in SLAVE_ENTRIES:
+                if name in vars(cls):
+                    stack.enter_context(patched(cls, name, clock.wrap("adapters", vars(cls)[name])))
         for module in shipped("fmus.adapter"):
-            for name in ("get_real", "set_real", "do_step"):
+            for name in ADAPTER_ENTRIES:
                 stack.enter_context(patched(module.Adapter, name, clock.wrap("adapters", vars(module.Adapter)[name])))
             stack.enter_context(patched(module.Adapter, "ensure_block", _time_blocks(clock, module.Adapter)))
-        for module in shipped("fmus.sampled"):
-            stack.enter_context(patched(module.SampledAdapter, "do_step",
-                                        clock.wrap("adapters", module.SampledAdapter.do_step)))
         stack.enter_context(patched(schedule_module.CompiledSchedule, "__init__", _time_fmi_calls(clock)))
         stack.enter_context(patched(Recorder, "step_complete", clock.wrap("recording", Recorder.step_complete)))
         stack.enter_context(patched(_Execution, "step_loop", clock.wrap("loop", _Execution.step_loop)))
@@ -338,6 +357,12 @@ def report(args: argparse.Namespace, best: dict[str, float], clock: Clock, ticks
           f"timed calls per tick at {cost * 1e6:.2f} µs each; without them {loop * us:.1f} µs/tick:")
     for name, s in parts.items():
         print(f"  {name:45s} {s * us:7.1f} µs/tick   {100 * s / loop:5.1f} %")
+    negative = [name for name, s in parts.items() if s < 0.0]
+    if negative:
+        print(f"  INCONSISTENT: negative rows {negative} (a timer misses calls of its kind)")
+    boundary = parts[ROWS[2]]
+    print(f"  FMI boundary: {100 * boundary / loop:.1f} % of the step loop (issue 15's target <= 5 %), "
+          f"{clock.calls['fmi'] / ticks:.1f} FMI calls per tick at {1e6 * boundary / clock.calls['fmi']:.2f} µs each")
 
 
 if __name__ == "__main__":
