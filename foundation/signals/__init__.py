@@ -9,8 +9,13 @@ reference records the same values under the same names in the same order (:func:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+
+#: the dtype object of native float64 arrays (a singleton: compared by identity)
+_FLOAT64 = np.dtype(np.float64)
 
 
 def column(component: str, variable: str) -> str:
@@ -49,20 +54,30 @@ def _layout_of(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[st
     return tuple(names(table)), tuple((output.key, len(output.names) == 1) for output in table)
 
 
-#: the layout of a table given as a tuple (every table of this package), made once: an FMU adapter's outputs go
-#: through it at every read
-_layout = lru_cache(maxsize=None)(_layout_of)
+#: the layout of each table given as a tuple (every table of this package), made once: an FMU adapter's outputs go
+#: through it at every read. Keyed by identity (the table kept with its layout): hashing a table of frozen
+#: dataclasses costs more than the layout it finds
+_layouts: dict[int, tuple[tuple, tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]]] = {}
 
 
 def _laid_out(table: Iterable[Output]) -> tuple[tuple[str, ...], tuple[tuple[str, bool], ...]]:
-    return _layout(table) if isinstance(table, tuple) else _layout_of(table)
+    entry = _layouts.get(id(table))
+    if entry is not None and entry[0] is table:
+        return entry[1]
+    if not isinstance(table, tuple):
+        return _layout_of(table)
+    layout = _layout_of(table)
+    _layouts[id(table)] = (table, layout)
+    return layout
 
 
 def _floats(layout: tuple[tuple[str, bool], ...], values: Mapping[str, Any]) -> list[float]:
     out: list[float] = []
     for key, single in layout:
         v = values[key]
-        if single and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
+        if type(v) is np.ndarray and v.dtype is _FLOAT64 and v.ndim == 1:  # else the general path, as exact
+            out.extend(v.tolist())  # the same Python floats as float() of each element, in one call
+        elif single and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
             out.append(float(v))
         else:
             out.extend(map(float, v))
