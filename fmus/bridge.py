@@ -105,6 +105,8 @@ class Bridge:
         real_inputs = sorted((v for v in self._variables if v.type == 0 and v.causality == 2), key=lambda v: v.slot)
         self._real_inputs = [v.vr for v in real_inputs]  # slots n_real_outputs ... + len - 1 (see _table)
         self._real_input_names = [v.name for v in real_inputs]
+        #: Real input vr -> (name, slot): a subset of the inputs also goes to the adapter in one call (see _apply)
+        self._real_input_of = {v.vr: (v.name, v.slot) for v in real_inputs}
         self._getters = (slave.get_real, slave.get_integer, slave.get_boolean)
         # a coopfmu adapter takes and gives all Real inputs and outputs in one call each (fmus/adapter.py)
         adapter = getattr(slave, "_adapter", None)
@@ -232,6 +234,8 @@ class Bridge:
         if not n:
             return
         vrs = self._changed[:n].tolist()
+        if self._bulk is not None and self._some_real_inputs(vrs):
+            return
         slots = [self._real_slot[vr] for vr in vrs]
         if min(slots) >= 0:
             reals = self._values[0]
@@ -248,6 +252,18 @@ class Bridge:
                 values = self._values[t]
                 setters[t]([v.vr for v in group], [bool(values[v.slot]) if t == 2 else values[v.slot]
                                                    for v in group])
+
+    def _some_real_inputs(self, vrs: list[int]) -> bool:
+        """Hand the Real inputs ``vrs`` to a coopfmu adapter in one ``set_real_inputs`` (what ``set_real`` of
+        them does, without its per-reference table); False, nothing done, when one of them is not a Real input."""
+        entry = self._real_input_of
+        try:
+            taken = [entry[vr] for vr in vrs]
+        except KeyError:
+            return False
+        reals = self._values[0]
+        self._bulk.set_real_inputs([name for name, _ in taken], [reals[slot] for _, slot in taken])
+        return True
 
     def set_strings(self, vrs: list[int], values: list[str]) -> int:
         return self._entry("fmi2SetString", lambda: self.slave.set_string(list(vrs), list(values)) or OK)
