@@ -275,9 +275,6 @@ class Adapter:
         self.step_count = 0
         self._grid_step_s = None
 
-    def _grid_time(self, n: int) -> float:
-        return self.start_time_s + n * self._grid_step_s
-
     def exit_initialization_mode(self) -> None:
         self._call("fmi2ExitInitializationMode", self._rebuild)
 
@@ -286,16 +283,22 @@ class Adapter:
         self.ensure_block()
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        def step() -> bool:
+        """``fmi2DoStep`` (runs every step: no closure, no indirection beyond :meth:`step_over`)."""
+        try:
             if not step_size > 0.0:
                 raise ValueError(f"communication step size must be > 0 s, got {step_size!r}")
             self.ensure_block()
-            self.step_block(current_time, step_size)
-            self._advance_time(current_time, step_size)
+            self.step_over(current_time, step_size)
             self._outputs = None
             return True
+        except Exception as exc:
+            self._log_failure("fmi2DoStep", exc, current_time)
+            raise
 
-        return self._call("fmi2DoStep", step, t=current_time)
+    def step_over(self, current_time: float, step_size: float) -> None:
+        """Advance the block (built) over the communication step ``[current_time, current_time + step_size]``."""
+        self.step_block(current_time, step_size)
+        self._advance_time(current_time, step_size)
 
     def _advance_time(self, current_time: float, step_size: float) -> None:
         """Count the step and set ``time_s`` to its end: on a uniform grid ``t0 + n h`` from the step counter
@@ -303,8 +306,9 @@ class Adapter:
         self.step_count += 1
         if self._grid_step_s is None:
             self._grid_step_s = step_size
-        if step_size == self._grid_step_s and current_time == self._grid_time(self.step_count - 1):
-            self.time_s = self._grid_time(self.step_count)
+        grid_s, n = self._grid_step_s, self.step_count
+        if step_size == grid_s and current_time == self.start_time_s + (n - 1) * grid_s:
+            self.time_s = self.start_time_s + n * grid_s
         else:
             self._grid_step_s = float("nan")
             self.time_s = current_time + step_size
@@ -402,10 +406,15 @@ class Adapter:
         try:
             return fn(*args)
         except Exception as exc:
-            when = self.time_s if t is None else t
-            self.slave.log(f"{what} at t = {when:.12g} s: {type(exc).__name__}: {exc}\n"
-                           f"{traceback.format_exc(limit=4)}", Fmi2Status.error)
+            self._log_failure(what, exc, t)
             raise
+
+    def _log_failure(self, what: str, exc: Exception, t: float | None) -> None:
+        """Log the exception being handled as an error of the FMI call ``what`` at ``t`` (default: the block's
+        time), with its traceback."""
+        when = self.time_s if t is None else t
+        self.slave.log(f"{what} at t = {when:.12g} s: {type(exc).__name__}: {exc}\n"
+                       f"{traceback.format_exc(limit=4)}", Fmi2Status.error)
 
     # --- FMU state ------------------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:

@@ -118,30 +118,22 @@ class SampledAdapter(Adapter):
             return self._outputs
         return super().outputs()
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
-        def step() -> bool:
-            if not step_size > 0.0:
-                raise ValueError(f"communication step size must be > 0 s, got {step_size!r}")
-            self.ensure_block()
-            clock = self._sample_clock()
-            samples = clock.take(current_time, step_size)
-            lands = clock.at_instant(current_time + step_size)
-            held = self._held
-            for n in samples:
-                # an instant that is this communication point has the time the block already holds for it
-                at_start = clock.same_time(clock.instant(n), current_time)
-                t_n = self.time_s if at_start else clock.instant(n)
-                if n == samples[-1] and not lands:  # the outputs to hold until the next instant
-                    held = self._outputs_at(t_n, at_start)
-                # a step that is exactly one sample interval integrates over the master's step length
-                one_interval = at_start and lands and len(samples) == 1
-                self.step_block(t_n, step_size if one_interval else clock.period_s)
-            self._advance_time(current_time, step_size)
-            self._held = None if lands else held
-            self._outputs = None
-            return True
-
-        return self._call("fmi2DoStep", step, t=current_time)
+    def step_over(self, current_time: float, step_size: float) -> None:
+        clock = self._sample_clock()
+        samples = clock.take(current_time, step_size)
+        lands = clock.at_instant(current_time + step_size)
+        held = self._held
+        for n in samples:
+            # an instant that is this communication point has the time the block already holds for it
+            at_start = clock.same_time(clock.instant(n), current_time)
+            t_n = self.time_s if at_start else clock.instant(n)
+            if n == samples[-1] and not lands:  # the outputs to hold until the next instant
+                held = self._outputs_at(t_n, at_start)
+            # a step that is exactly one sample interval integrates over the master's step length
+            one_interval = at_start and lands and len(samples) == 1
+            self.step_block(t_n, step_size if one_interval else clock.period_s)
+        self._advance_time(current_time, step_size)
+        self._held = None if lands else held
 
     def _outputs_at(self, t_n: float, at_start: bool) -> Mapping[str, float]:
         """The outputs at instant ``t_n`` from the state there and the inputs held over the step (at the step's
