@@ -186,11 +186,9 @@ def update_digest(digest: "hashlib._Hash") -> None:
 
 #: warnings are errors: the binary is the FMI boundary of every FMU. Only the fmi2* functions are exported
 #: (FMI2_Export is visibility "default"; every FMU carries this same binary, so nothing else of it should be
-#: visible to another). Never unloaded (``-z nodelete``): the interpreter keeps the bridge's functions, which
-#: live in this library, and a host may dlclose and reload it while its instances live - ecos does, for the
-#: second component of one FMU - which would reset the registry of live instances and refuse the first.
-CFLAGS = ("-shared", "-fPIC", "-O2", "-std=gnu11", "-fvisibility=hidden", "-Wl,-z,nodelete", "-Wall", "-Wextra",
-          "-Werror")
+#: visible to another). While an instance lives the binary holds a reference to itself (coopfmu_fmi2.c,
+#: ``hold_library``): a host that closes and reopens it then (ecos) finds it loaded, its registry intact.
+CFLAGS = ("-shared", "-fPIC", "-O2", "-std=gnu11", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror")
 
 
 def compile_binary(out_dir: Path, tc: Toolchain) -> Path:

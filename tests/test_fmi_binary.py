@@ -285,11 +285,14 @@ def test_exit_with_a_live_instance_or_after_unloading_is_clean(probe, sequence_f
 
 def test_instances_live_on_when_the_host_closes_and_reopens_the_library(probe, sequence_fmu):
     """A host may dlclose and dlopen the binary while an instance lives (ecos does when two components share one
-    FMU): the binary is never unloaded, so its registry still knows the first instance and both step."""
+    FMU): the binary holds itself loaded while an instance lives, so its registry still knows the first instance
+    and both step; once none lives, closing the library unloads it (a process that runs many FMUs from fresh
+    folders keeps no copy of each)."""
     out = run_probe(probe, sequence_fmu, "misuse", "reload-live")
     assert out.status("dlclose") == 0 and out.status("dlopen") == 0, out.stdout
     for call in ("a-enter", "a-doStep", "b-enter", "b-doStep"):
         assert out.status(call) == FMI_OK, (call, out.stdout, out.proc.stderr)
+    assert out.status("dlclose-idle") == 0 and out.status("loaded-after-close") == 0, out.stdout
     assert out.proc.stderr == "", out.proc.stderr
 
 

@@ -18,6 +18,7 @@
 #define _GNU_SOURCE
 #include "coopfmu_internal.h"
 
+#include <dlfcn.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -74,9 +75,29 @@ static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 static Instance **g_live = NULL;
 static size_t g_n_live = 0, g_cap_live = 0;
 static volatile int g_fatal = 0;
+/* A reference to this library of its own, held while an instance lives: a host may dlclose and reopen the
+ * library meanwhile (ecos does for the second component of one FMU), which would otherwise unload it, reset the
+ * registry and refuse the live instance. Released when the last instance is freed, so that a process that runs
+ * many FMUs from fresh folders unloads each (the host's own handle keeps it loaded during that call). */
+static void *g_self = NULL;
+
+static void hold_library(void) {
+    Dl_info info;
+    if (!g_self && dladdr((void *)&hold_library, &info) && info.dli_fname)
+        g_self = dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD);
+}
+
+static void release_library_if_idle(void) {
+    pthread_mutex_lock(&g_lock);
+    void *self = g_n_live == 0 ? g_self : NULL;
+    if (self) g_self = NULL;
+    pthread_mutex_unlock(&g_lock);
+    if (self) dlclose(self);
+}
 
 static int registry_add(Instance *in) {
     pthread_mutex_lock(&g_lock);
+    hold_library();
     int ok = 1;
     if (g_n_live == g_cap_live) {
         size_t cap = g_cap_live ? 2 * g_cap_live : 16;
@@ -262,6 +283,7 @@ void fmi2FreeInstance(fmi2Component c) {
     coopfmu_log(in, fmi2OK, CAT_CALLS, "fmi2FreeInstance in state %s", coopfmu_state_name(current_state(in)));
     registry_find(c, 1);
     coopfmu_instance_free(in);
+    release_library_if_idle();
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,

@@ -392,6 +392,10 @@ static int misuse(const char *name) {
             call(k ? "b-doStep" : "a-doStep", F(fmi2DoStep)(both[k], 0.0, 0.1, fmi2True));
             F(fmi2FreeInstance)(both[k]);
         }
+        /* no instance lives: closing the library now unloads it (1: still loaded) */
+        call("dlclose-idle", dlclose(lib));
+        void *still = dlopen(path, RTLD_NOW | RTLD_NOLOAD);
+        call("loaded-after-close", still ? 1 : 0);
     } else {
         fprintf(stderr, "probe: unknown scenario %s\n", name);
         return 2;
