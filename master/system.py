@@ -614,24 +614,29 @@ def _set_decimations(components: Mapping[str, Component], h: float, steps: Mappi
     return ok
 
 
-def _too_many_steps(t0: float, stop: float, step: float) -> str | None:
+#: how a master run's step is made longer (the command line's option and the Python argument)
+STEP_SIZE_OPTION = "--step-size (stop_time= / step_size= in Python)"
+
+
+def _too_many_steps(t0: float, stop: float, step: float, step_option: str = STEP_SIZE_OPTION) -> str | None:
     """Why ``(stop - t0) / step`` base steps are refused (more than :data:`MAX_BASE_STEPS`), or ``None``."""
     n = (stop - t0) / step
     if n <= MAX_BASE_STEPS:
         return None
     return (f"{n:.3g} steps of {step:.12g} s from {t0:.12g} s to {stop:.12g} s are more than the "
-            f"{MAX_BASE_STEPS:.0e} steps a run may take: give a shorter --stop-time or a longer --step-size "
-            "(stop_time= / step_size= in Python)")
+            f"{MAX_BASE_STEPS:.0e} steps a run may take: give a shorter --stop-time or a longer {step_option}")
 
 
-def check_step_count(start_time_s: float, stop_time_s: float, step_s: float, where: str = "") -> None:
+def check_step_count(start_time_s: float, stop_time_s: float, step_s: float, where: str = "",
+                     step_option: str = STEP_SIZE_OPTION) -> None:
     """Refuse a run of more than :data:`MAX_BASE_STEPS` steps of ``step_s`` before anything is done for it
     (a caller that visits every step before the run, such as a scenario's check, calls this first).
+    ``step_option`` says how the caller's user makes the step longer (a scenario: its parameter, by ``--set``).
 
     Raises:
-        SystemCheckError: naming ``--stop-time`` and ``--step-size``.
+        SystemCheckError: naming ``--stop-time`` and ``step_option``.
     """
-    problem = _too_many_steps(start_time_s, stop_time_s, step_s)
+    problem = _too_many_steps(start_time_s, stop_time_s, step_s, step_option)
     if problem is not None:
         report = CheckReport()
         report.add(problem, where)

@@ -295,20 +295,21 @@ def test_when_the_summary_cannot_be_written_either_stderr_says_so(fmus, tmp_path
 
 # ---- 4. bounded by design -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("command,target,argv", [
-    (["coopfmu", "run"], "circle", ["--stop-time", "1e300"]),
-    (["master", "run"], "cfault", ["--stop-time", "1e12"]),
-    (["coopfmu", "run"], "cfault", ["--stop-time", "1", "--step-size", "1e-12"]),
+@pytest.mark.parametrize("command,target,argv,longer_step", [
+    (["coopfmu", "run"], "circle", ["--stop-time", "1e300"], "cosimulation.plant_contact_step_s (--set)"),
+    (["master", "run"], "cfault", ["--stop-time", "1e12"], "--step-size"),
+    (["coopfmu", "run"], "cfault", ["--stop-time", "1", "--step-size", "1e-12"], "--step-size"),
 ])
-def test_a_run_past_the_step_limit_is_refused_before_time_zero(fmus, tmp_path, command, target, argv):
+def test_a_run_past_the_step_limit_is_refused_before_time_zero(fmus, tmp_path, command, target, argv, longer_step):
     """coopfmu run circle --stop-time 1e300 was killed by the kernel at 23.7 GB; run Dahlquist.fmu
-    --stop-time 1e12 asked for 72.8 TiB; neither named --stop-time."""
+    --stop-time 1e12 asked for 72.8 TiB; neither named --stop-time. A scenario's step is its parameter (it refuses
+    --step-size), so its message names that parameter."""
     target = str(fmus[target]) if target in fmus else target
     proc = subprocess.run([sys.executable, "-m", *command, target, "--out", str(tmp_path / "out"), *argv],
                           capture_output=True, text=True, encoding="utf-8", timeout=120, cwd=ROOT)
     assert proc.returncode == 2, proc.stderr
     assert f"more than the {MAX_BASE_STEPS:.0e} steps a run may take" in proc.stderr
-    assert "--stop-time" in proc.stderr and "--step-size" in proc.stderr
+    assert f"give a shorter --stop-time or a longer {longer_step}" in proc.stderr, proc.stderr
 
 
 def test_without_kept_columns_a_run_holds_no_rows_in_memory(fmus, tmp_path):

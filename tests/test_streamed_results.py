@@ -160,13 +160,15 @@ def test_reference_after_the_motion_uses_the_path_it_checked():
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-@pytest.mark.parametrize("scenario", ["circle", "uncertain-length"])
-def test_reference_refuses_more_steps_than_the_master_before_time_zero(tmp_path, scenario):
+@pytest.mark.parametrize("scenario, step", [("circle", "cell.sample_time_s"),
+                                            ("uncertain-length", "simulation.sample_time_s")])
+def test_reference_refuses_more_steps_than_the_master_before_time_zero(tmp_path, scenario, step):
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "coopfmu", "reference", scenario, "--stop-time", "1e300",
                            "--out", str(out)], capture_output=True, text=True, encoding="utf-8", timeout=120)
     assert proc.returncode == 2, proc.stderr
-    assert "--stop-time" in proc.stderr and "more than the 1e+10 steps a run may take" in proc.stderr
+    assert "more than the 1e+10 steps a run may take" in proc.stderr
+    assert f"give a shorter --stop-time or a longer {step} (--set)" in proc.stderr, proc.stderr
     assert not out.exists() or not any(out.iterdir())
 
 

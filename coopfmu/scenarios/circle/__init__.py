@@ -77,7 +77,8 @@ class CircleScenario(Scenario):
         from master.system import check_step_count
         h = params.run.sample_time_s
         stop = self.stop_time_s(params, stop_time_s)
-        check_step_count(0.0, stop, params.run.plant_contact_step_s, self.name)
+        check_step_count(0.0, stop, params.run.plant_contact_step_s, self.name,
+                         "cosimulation.plant_contact_step_s (--set)")
         task = params.circle_task()
         task.check_reachable(task.sample_times(h, round(stop / h)))
         if params.run.mechanics == "container":

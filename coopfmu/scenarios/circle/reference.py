@@ -293,7 +293,7 @@ def run_reference(params: CircleParameters, out_dir: Path | None = None, stop_ti
     """
     stop = float(stop_time_s if stop_time_s is not None else params.run.stop_time_s)
     sim = CircleReference(params)
-    check_step_count(0.0, stop, sim.h, "the circle reference (cell.sample_time_s)")
+    check_step_count(0.0, stop, sim.h, "the circle reference (cell.sample_time_s)", "cell.sample_time_s (--set)")
     n_samples = sim.sample_count(stop)
     sim.task.check_reachable(sim.task.sample_times(sim.h, n_samples))
     columns = _columns(sim.robots)

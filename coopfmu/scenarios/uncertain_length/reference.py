@@ -64,7 +64,8 @@ def step_count(params: UncertainLengthParameters, stop_time_s: float | None = No
     run = params.run
     stop = float(stop_time_s if stop_time_s is not None else run.stop_time_s)
     t0_s, h_s = run.start_time_s, run.sample_time_s
-    check_step_count(t0_s, stop, h_s, "the uncertain-length run (simulation.sample_time_s)")
+    check_step_count(t0_s, stop, h_s, "the uncertain-length run (simulation.sample_time_s)",
+                     "simulation.sample_time_s (--set)")
     span = (stop - t0_s) / h_s
     if not (math.isfinite(span) and round(span) >= 1 and abs(span - round(span)) <= 1e-6):
         raise params_mod.ParameterError(
