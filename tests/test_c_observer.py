@@ -27,10 +27,11 @@ STOP_TIME_S = 1.8  # 200 controller samples: the observer's transient and the st
 
 
 def _require_compiler() -> None:
+    """A C compiler is part of the set-up (every FMU's binary is compiled, fmus/native/): its absence fails."""
     try:
         find_c_compiler()
     except CompilerMissing as exc:
-        pytest.skip(f"C observer not built: {exc}")
+        pytest.fail(f"C observer not built: {exc}")
 
 
 @pytest.fixture(scope="module")
