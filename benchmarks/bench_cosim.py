@@ -2,7 +2,7 @@
 
 Prints, for the chosen controller and stop time (FMUs built once, everything in this process unless said):
 
-* the fused reference and the co-simulation's step loop (compiled exchange, and the generic exchange for
+* the fused reference and the co-simulation's step loop (compiled exchange in C, in Python, and the generic exchange for
   comparison), alternated ``--repeats`` times, the fastest of each: µs per tick, real-time factors, ratios;
 * one instrumented co-simulation run split into the rows of issue 19's table: master exchange and bookkeeping,
   recording, FMI boundary (ctypes, our C binary, fmus/bridge.py's own Python), adapters' Python (the slave and the
@@ -43,12 +43,16 @@ from fmus.build import build_all
 from foundation.signals import circle as sig
 from master import schedule as schedule_module
 from master.algorithm import FixedStepAlgorithm
+from master.native_schedule import NativeSchedule
 from master.observers import Recorder
 from master.run import _Execution
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from revision_trees import ROOT, describe_revision, export_revision  # noqa: E402
 
+#: the step loops compared: name -> (FixedStepAlgorithm.compiled, .native)
+EXCHANGES = {"compiled exchange in C": (True, True), "compiled exchange in Python": (True, False),
+             "generic exchange": (False, False)}
 #: the table's rows, in its order
 ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (ctypes, coopfmu binary, bridge)",
         "adapters' Python", "pure models")
@@ -66,6 +70,8 @@ class Clock:
         self.seconds: dict[str, float] = {}
         self.calls: dict[str, int] = {}
         self.depth: dict[str, int] = {}
+        #: the C step loops of the run (their FMI calls timed in C)
+        self.native: list[Any] = []
 
     def wrap(self, kind: str, fn: Callable) -> Callable:
         self.seconds.setdefault(kind, 0.0)
@@ -135,11 +141,15 @@ def _time_blocks(clock: Clock, adapter: type) -> Callable:
 
 
 def _time_fmi_calls(clock: Clock) -> Callable:
-    """``CompiledSchedule.__init__`` that wraps each raw FMI function pointer the plan calls in a timer."""
+    """``CompiledSchedule.__init__`` that wraps each raw FMI function pointer the plan calls in a timer (the
+    schedule in Python), or has the C loop time its FMI calls itself (:class:`NativeSchedule`: read after the run
+    by :func:`_time_native_calls`, no timer cost of ours to subtract)."""
     original = schedule_module.CompiledSchedule.__init__
 
     def init(self: Any, alg: Any) -> None:
         original(self, alg)
+        if isinstance(self, NativeSchedule):
+            return
         for fmi in self.fmis.values():
             fmi.do_step = clock.wrap("fmi", fmi.do_step)
         unique = {id(op): op for program in self.programs for op in program}  # phases share operations
@@ -148,6 +158,29 @@ def _time_fmi_calls(clock: Clock) -> Callable:
                 op.function = clock.wrap("fmi", op.function)
 
     return init
+
+
+def _time_native_calls(clock: Clock) -> Callable:
+    """``NativeSchedule.load`` (after its set-up, before the first tick) that turns its C timers on."""
+    original = NativeSchedule.load
+
+    def load(self: Any) -> None:
+        original(self)
+        self.time_calls(True)
+        clock.native.append(self)
+
+    return load
+
+
+def add_native_calls(clock: Clock) -> None:
+    """Add the FMI calls the C step loops timed to the clock's ``fmi`` kind (``fmi_calls``: all FMI calls)."""
+    clock.calls.setdefault("fmi", 0)
+    clock.seconds.setdefault("fmi", 0.0)
+    clock.calls["fmi_calls"] = clock.calls["fmi"]
+    for schedule in clock.native:
+        clock.seconds["fmi"] += schedule.call_seconds()
+        clock.calls["fmi_calls"] += sum(f.n_set + f.n_get + f.n_do_step for f in schedule.c_fmus)
+        schedule.time_calls(False)
 
 
 def shipped(module: str) -> list[Any]:
@@ -183,9 +216,11 @@ def instrumented_run(run: Callable[[], Any]) -> tuple[Any, Clock]:
                 stack.enter_context(patched(module.Adapter, name, clock.wrap("adapters", vars(module.Adapter)[name])))
             stack.enter_context(patched(module.Adapter, "ensure_block", _time_blocks(clock, module.Adapter)))
         stack.enter_context(patched(schedule_module.CompiledSchedule, "__init__", _time_fmi_calls(clock)))
+        stack.enter_context(patched(NativeSchedule, "load", _time_native_calls(clock)))
         stack.enter_context(patched(Recorder, "step_complete", clock.wrap("recording", Recorder.step_complete)))
         stack.enter_context(patched(_Execution, "step_loop", clock.wrap("loop", _Execution.step_loop)))
         result = run()
+    add_native_calls(clock)
     return result, clock
 
 
@@ -209,16 +244,15 @@ def loop_seconds(run: Callable[[], Any]) -> float:
 
 
 def paired(args: argparse.Namespace, cosim: Callable[[bool], Any], reference: Callable[[], Any]) -> dict[str, float]:
-    """Fastest of ``--repeats`` alternated runs: the reference, the compiled and the generic step loop [s]."""
-    best = {"reference": float("inf"), "compiled": float("inf"), "generic": float("inf")}
+    """Fastest of ``--repeats`` alternated runs: the reference and the step loop of each exchange [s]."""
+    best = {"reference": float("inf"), **{name: float("inf") for name in EXCHANGES}}
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         reference()
         best["reference"] = min(best["reference"], time.perf_counter() - t0)
-        for compiled in (True, False):
-            with patched(FixedStepAlgorithm, "compiled", compiled):
-                best["compiled" if compiled else "generic"] = min(best["compiled" if compiled else "generic"],
-                                                                  loop_seconds(lambda: cosim(False)))
+        for name, (compiled, native) in EXCHANGES.items():
+            with patched(FixedStepAlgorithm, "compiled", compiled), patched(FixedStepAlgorithm, "native", native):
+                best[name] = min(best[name], loop_seconds(lambda: cosim(False)))
     return best
 
 
@@ -348,15 +382,15 @@ def report(args: argparse.Namespace, best: dict[str, float], clock: Clock, ticks
     us = 1e6 / ticks
     print(f"circle, {args.controller}, {args.stop_time} s simulated, {ticks} ticks of 1 ms "
           f"(fastest of {args.repeats} alternated runs)")
-    for name in ("reference", "compiled", "generic"):
-        label = "fused reference" if name == "reference" else f"co-simulation step loop, {name} exchange"
+    for name in ("reference", *EXCHANGES):
+        label = "fused reference" if name == "reference" else f"step loop, {name}"
         print(f"  {label:45s} {best[name] * us:7.1f} µs/tick   real-time factor {args.stop_time / best[name]:6.2f}"
               f"   / reference {best[name] / best['reference']:5.2f}")
     seconds, cost = clock.seconds, timer_cost_s()
-    timed = sum(n for kind, n in clock.calls.items() if kind != "loop")
+    timed = sum(n for kind, n in clock.calls.items() if kind not in ("loop", "fmi_calls"))
     parts = breakdown(seconds, clock.calls, cost)
     loop = sum(parts.values())
-    print(f"one instrumented run (compiled exchange): loop {seconds['loop'] * us:.1f} µs/tick with {timed / ticks:.1f} "
+    print(f"one instrumented run (compiled exchange, in C): loop {seconds['loop'] * us:.1f} µs/tick with {timed / ticks:.1f} "
           f"timed calls per tick at {cost * 1e6:.2f} µs each; without them {loop * us:.1f} µs/tick:")
     for name, s in parts.items():
         print(f"  {name:45s} {s * us:7.1f} µs/tick   {100 * s / loop:5.1f} %")
@@ -365,7 +399,8 @@ def report(args: argparse.Namespace, best: dict[str, float], clock: Clock, ticks
         print(f"  INCONSISTENT: negative rows {negative} (a timer misses calls of its kind)")
     boundary = parts[ROWS[2]]
     print(f"  FMI boundary: {100 * boundary / loop:.1f} % of the step loop (issue 15's target <= 5 %), "
-          f"{clock.calls['fmi'] / ticks:.1f} FMI calls per tick at {1e6 * boundary / clock.calls['fmi']:.2f} µs each")
+          f"{clock.calls['fmi_calls'] / ticks:.1f} FMI calls per tick at {1e6 * boundary / clock.calls['fmi_calls']:.2f} µs "
+          "each")
 
 
 if __name__ == "__main__":

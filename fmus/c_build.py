@@ -6,13 +6,13 @@ A missing compiler and a failed compilation are different errors (both fail a te
 """
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
 from typing import Sequence
+
+from foundation.c_compiler import CompilerMissing, find_c_compiler
 
 C_OBSERVER_DIR = Path(__file__).resolve().parent / "c_observer"
 C_OBSERVER_FMU = "CoopfmuCVelocityObserver.fmu"
@@ -22,22 +22,8 @@ COMMON_SOURCE = C_OBSERVER_DIR / "fmi2_common.c"
 CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-Werror", "-ffp-contract=off")
 
 
-class CompilerMissing(RuntimeError):
-    """No C compiler on this machine (see :func:`find_c_compiler`)."""
-
-
 class CBuildError(RuntimeError):
     """The C sources of an FMU did not compile, or its modelDescription does not name them."""
-
-
-def find_c_compiler() -> str:
-    """Path of the C compiler: ``$CC`` if set (as make and setuptools do), else cc, gcc or clang on PATH."""
-    names = [n for n in (os.environ.get("CC"), "cc", "gcc", "clang") if n]
-    for name in names:
-        path = shutil.which(name)
-        if path:
-            return path
-    raise CompilerMissing(f"no C compiler: none of {', '.join(names)} is on PATH")
 
 
 def fmi2_include_dir() -> Path:

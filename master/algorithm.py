@@ -107,6 +107,8 @@ from .errors import FmuTerminated, MasterError, StepDiscarded, format_time
 from .fmu import FmuInstance, VariableInfo
 from .graph import condensation_levels, gauss_seidel_order
 from .options import ALGORITHMS, FEEDTHROUGH, check_choice
+from .native_exchange import unavailable as native_unavailable
+from .native_schedule import NativeSchedule, why_not_native
 from .schedule import CompiledSchedule, why_not_compiled
 from .system import GRID_RTOL, Component, Connection, System
 
@@ -316,6 +318,8 @@ class FixedStepAlgorithm(Algorithm):
     look_ahead: ClassVar[bool] = False
     #: step with the compiled schedule (master.schedule) where the system allows it; False: the generic exchange
     compiled: ClassVar[bool] = True
+    #: run the compiled schedule's ticks in C (master.native_schedule) where it can; False: in Python
+    native: ClassVar[bool] = True
 
     @staticmethod
     def same_rate_delay(src: str, dst: str, pos: Mapping[str, int]) -> tuple[int, str]:
@@ -341,6 +345,8 @@ class FixedStepAlgorithm(Algorithm):
         #: the compiled step ticks (None: the generic exchange steps; ``why_generic`` says why)
         self.schedule: CompiledSchedule | None = None
         self.why_generic: str | None = "not set up (the run ended before its first step)"
+        #: why the compiled schedule runs in Python, not in C (None: in C, or no compiled schedule)
+        self.why_python: str | None = None
 
     # -- the exchange plan ----------------------------------------------------
 
@@ -357,7 +363,8 @@ class FixedStepAlgorithm(Algorithm):
             self._link_lookahead()
         self.why_generic = why_not_compiled(self) if self.compiled else "the compiled schedule is switched off"
         if self.why_generic is None:
-            self.schedule = CompiledSchedule(self)
+            self.why_python = why_not_native(self) if self.native else "the C step loop is switched off"
+            self.schedule = CompiledSchedule(self) if self.why_python else NativeSchedule(self)
 
     def _out_node(self, rt: Runtime, var: VariableInfo) -> _Out:
         o = rt.outs.get(var.name)
@@ -476,6 +483,8 @@ class FixedStepAlgorithm(Algorithm):
                          "'depends on all inputs' -- if they have no direct feedthrough, declare dependencies=\"\" "
                          "(e.g. fmus.model_description.patch_model_description for pythonfmu builds) to remove the loop")
             texts.append(text)
+        if self.schedule is not None and self.why_python and self.native and native_unavailable():
+            texts.append(f"the step loop runs in Python, not in C (slower, same values): {self.why_python}")
         return texts
 
     # -- what the run reports -------------------------------------------------
@@ -492,8 +501,14 @@ class FixedStepAlgorithm(Algorithm):
                 {"mode": mode, "variables": lp.names, "solves": lp.solves, "max_iterations": lp.max_iterations}
                 for mode in MODES for lp in self.loops[mode]],
             retried_steps=dict(self.retried_steps),
-            exchange="compiled" if self.schedule is not None else f"generic: {self.why_generic}",
+            exchange=self._exchange(),
         )
+
+    def _exchange(self) -> str:
+        """How the step loop exchanged values (the summary's ``exchange``)."""
+        if self.schedule is None:
+            return f"generic: {self.why_generic}"
+        return "compiled, in C" if self.why_python is None else f"compiled, in Python: {self.why_python}"
 
     def reader(self, variables: Sequence[tuple[str, VariableInfo]]) -> Callable[[], list[Any]]:
         """See :meth:`Algorithm.reader`: the connected outputs and inputs are the values the exchange already
@@ -649,6 +664,9 @@ class FixedStepAlgorithm(Algorithm):
     def do_step(self, step: int) -> None:
         """The ``D`` base ticks of macro step ``step``."""
         base = step * self.D
+        if self.schedule is not None:
+            self.schedule.run(base, base + self.D)
+            return
         for s in range(self.D):
             self.step_tick(base + s)
 

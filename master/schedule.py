@@ -352,6 +352,12 @@ class CompiledSchedule:
         for op in self.programs[m % self.alg.D]:
             op(m)
 
+    def run(self, m_begin: int, m_end: int) -> None:
+        """Ticks ``m_begin`` .. ``m_end - 1`` (a macro step's)."""
+        for m in range(m_begin, m_end):
+            for op in self.programs[m % self.alg.D]:
+                op(m)
+
     def reader(self, nodes: Sequence[Any]) -> Callable[[], list[Any]]:
         """A function returning the current values of ``nodes``, in that order (one C-level gather)."""
         values, get = self.values, operator.itemgetter(*[self.slot[node] for node in nodes])

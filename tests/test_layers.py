@@ -25,7 +25,7 @@ FORBIDDEN = {
     "master": ("foundation", "plant", "controller", "observer", "fmus", "coopfmu"),
 }
 # the generic modules of the foundation that the master (which knows nothing of robots) may use
-MASTER_MAY_IMPORT = {"foundation.values"}
+MASTER_MAY_IMPORT = {"foundation.values", "foundation.c_compiler"}
 
 
 def imported_packages(path: Path, allowed: bool = False) -> set[str]:

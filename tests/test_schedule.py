@@ -1,9 +1,11 @@
-"""The compiled exchange schedule (master/schedule.py) against the generic exchange it replaces in the step loop.
+"""The compiled exchange schedule (master/schedule.py, its ticks in Python or in C: master/native_schedule.py)
+against the generic exchange it replaces in the step loop.
 
 The schedule promises the generic exchange's calls, in its order, with its arguments: so every recorded value is
 equal to the bit, every call count equal, and every FMI status ends the run as the generic path ends it (the
 README's outcome table, tested row by row on the generic path in tests/test_run_outcomes.py).  Each system runs
-twice in one process, once per path (``FixedStepAlgorithm.compiled``).
+three times in one process, once per path (``FixedStepAlgorithm.compiled`` and ``.native``).  The C step loop is
+compiled with the machine's C compiler, which the tests require: without one the C path's checks fail.
 """
 from __future__ import annotations
 
@@ -68,18 +70,34 @@ def typed_ports(fmus) -> SystemSpec:
                       stop_time=0.7, step_size=0.1)
 
 
-def both_paths(monkeypatch, run) -> dict[bool, object]:
-    """``run()`` on the generic exchange, then on the compiled schedule."""
+#: the step loop's paths: name -> (FixedStepAlgorithm.compiled, .native)
+PATHS = {"generic": (False, False), "python": (True, False), "c": (True, True)}
+
+
+def all_paths(monkeypatch, run) -> dict[str, object]:
+    """``run()`` on the generic exchange, then on the compiled schedule in Python, then in C."""
     out = {}
-    for compiled in (False, True):
+    for name, (compiled, native) in PATHS.items():
         monkeypatch.setattr(FixedStepAlgorithm, "compiled", compiled)
-        out[compiled] = run()
+        monkeypatch.setattr(FixedStepAlgorithm, "native", native)
+        out[name] = run()
     return out
 
 
+def same_runs(runs: dict[str, object], real_only: bool = True) -> None:
+    """The compiled paths' runs equal the generic one's; the C path stepped in C when every value is Real."""
+    assert runs["generic"].summary["exchange"].startswith("generic")
+    assert runs["python"].summary["exchange"] == "compiled, in Python: the C step loop is switched off"
+    if real_only:
+        assert runs["c"].summary["exchange"] == "compiled, in C"
+    else:
+        assert runs["c"].summary["exchange"].startswith("compiled, in Python: ")
+        assert "is String (the C step loop exchanges Real, Integer and Boolean values)" in runs["c"].summary["exchange"]
+    for name in ("python", "c"):
+        same_run(runs["generic"], runs[name])
+
+
 def same_run(generic, compiled) -> None:
-    assert compiled.summary["exchange"] == "compiled"
-    assert generic.summary["exchange"].startswith("generic")
     assert list(generic.columns) == list(compiled.columns)
     for name, column in generic.columns.items():
         np.testing.assert_array_equal(compiled.columns[name], column, err_msg=name)
@@ -91,15 +109,15 @@ def same_run(generic, compiled) -> None:
 @pytest.mark.parametrize("feedthrough", ["resolve", "delay"])
 @pytest.mark.parametrize("build", [two_mass, chain, typed_ports])
 def test_compiled_schedule_gives_the_generic_values_and_calls(fmus, monkeypatch, algorithm, feedthrough, build):
-    runs = both_paths(monkeypatch, lambda: run_system(build(fmus), None, algorithm=algorithm,
-                                                      feedthrough=feedthrough))
-    same_run(runs[False], runs[True])
+    runs = all_paths(monkeypatch, lambda: run_system(build(fmus), None, algorithm=algorithm,
+                                                     feedthrough=feedthrough))
+    same_runs(runs, real_only=build is not typed_ports)
 
 
 def test_unchanged_inputs_are_not_set_again(fmus, monkeypatch):
     """The still ramp's output never changes: g2's input is set at t0 only, g2 is read once after its steps."""
     res = run_system(chain(fmus), None)
-    assert res.summary["exchange"] == "compiled"
+    assert res.summary["exchange"] == "compiled, in C"
     steps = res.summary["steps"]
     assert res.summary["fmu_calls"]["g2"]["set"] <= 3  # start values, Initialization Mode, nothing while stepping
     assert res.summary["fmu_calls"]["g2"]["doStep"] == steps
@@ -131,11 +149,11 @@ def test_fmi_statuses_end_the_run_as_on_the_generic_path(fmus, monkeypatch, tmp_
             res = e.result
         return res, (out / "results.csv").read_bytes()
 
-    runs = both_paths(monkeypatch, run)
-    (generic, generic_csv), (compiled, compiled_csv) = runs[False], runs[True]
-    assert compiled.summary["status"] == status
-    assert compiled_csv == generic_csv
-    same_run(generic, compiled)
+    runs = all_paths(monkeypatch, run)
+    for name in ("python", "c"):
+        assert runs[name][0].summary["status"] == status, name
+        assert runs[name][1] == runs["generic"][1], name
+    same_runs({name: res for name, (res, _) in runs.items()})
 
 
 def test_recording_only_outputs_are_read_after_every_input_is_set(fmus, monkeypatch):
