@@ -15,8 +15,10 @@ The same FMUs are measured with both linux64 binaries (pythonfmu's is put back i
    on the slave directly; the difference is what the boundary costs one exchange.
 3. **The circle co-simulation** (13.005 s): wall time and real-time factor with each binary, fresh processes in
    ABBA order (fastest run); the boundary per 1 ms step from part 2's exchanges (the contact once per step, the
-   plants twice, observers and controllers twice per 9 ms) and its share of the step. Target <= 5 %. (Timing every
-   FMI call inside the run would cost more than the calls themselves.)
+   plants twice, observers and controllers twice per 9 ms) and its share of the step: an upper bound, since those
+   exchanges go through the master's FmuInstance and fmpy, and the master's C step loop (master/native/exchange.c)
+   calls the binary directly. The share measured inside the run, every FMI call timed in C, is
+   benchmarks/bench_cosim.py's (issue 15's target <= 5 %).
 
     python benchmarks/bench_fmi_overhead.py [--fmus CoopfmuObjectContact CoopfmuPlant EH_Plant] [--calls 2000]
                                             [--repeats 7] [--circle-runs 3] [--skip-circle]
@@ -309,7 +311,8 @@ def main() -> None:
         for b in BINARIES:
             step_s = walls[b] / 13005
             print(f"   {b:10s} boundary {boundary[b]:6.1f} us per 1 ms step (from part 2's exchanges) = "
-                  f"{100 * boundary[b] * 1e-6 / step_s:4.1f} % of its {1e6 * step_s:5.1f} us step")
+                  f"{100 * boundary[b] * 1e-6 / step_s:4.1f} % of its {1e6 * step_s:5.1f} us step (an upper bound: "
+                  "bench_cosim.py times the calls inside the run)")
 
 
 if __name__ == "__main__":
