@@ -469,7 +469,7 @@ static int check_set(Instance *in, const char *call, const fmi2ValueReference vr
 
 static fmi2Status refresh(Instance *in, const char *call) {
     int flags = 0;
-    fmi2Status s = coopfmu_bridge_call(in, call, in->m_refresh, &flags, "(i)", coopfmu_pending(in));
+    fmi2Status s = coopfmu_bridge_refresh(in, call, &flags);
     if (flags & BRIDGE_OUTPUTS_READY) coopfmu_outputs_current(in);
     return s;
 }
@@ -638,8 +638,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                             "fmi2SetupExperiment", h, t, in->stop_time);
     }
     int flags = 0;
-    fmi2Status s = coopfmu_bridge_call(in, call, in->m_step, &flags, "(iddi)", coopfmu_pending(in),
-                                       currentCommunicationPoint, communicationStepSize, in->eager);
+    fmi2Status s = coopfmu_bridge_step(in, call, &flags, currentCommunicationPoint, communicationStepSize);
     if (s > fmi2Discard) return s;
     if (flags & BRIDGE_OUTPUTS_READY) coopfmu_outputs_current(in);
     else coopfmu_outputs_stale(in);

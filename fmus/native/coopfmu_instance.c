@@ -515,8 +515,45 @@ static fmi2Status finish(Instance *in, const char *call, long code, int *flags, 
     return (fmi2Status)status;
 }
 
-static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const char *name, int *flags,
-                        const char *fmt, va_list ap) {
+/* How a bridge entry is called (GIL held): with a tuple built from a Py_BuildValue format, or (the entries of every
+ * step) with its int and double arguments on the stack, no tuple and no format to parse. */
+typedef struct {
+    PyObject *method;   /* a bound method of the bridge, or NULL: look up `name` */
+    const char *name;
+    const char *fmt;    /* non-NULL: Py_BuildValue format of the arguments in `ap` */
+    va_list *ap;
+    int n;              /* else: the pending count (coopfmu_pending), then: */
+    int n_reals;        /* 0 (refresh) or 2 (step: t, h) doubles, */
+    double reals[2];
+    int eager;          /* and for a step the eager flag */
+} Entry;
+
+static PyObject *invoke(Instance *in, const Entry *e) {
+    PyObject *fn = e->method ? e->method : py.Object_GetAttrString(in->bridge, e->name);
+    if (!fn) return NULL;
+    PyObject *res = NULL;
+    if (e->fmt) {
+        PyObject *args = py.VaBuildValue(e->fmt, *e->ap);
+        res = args ? py.Object_CallObject(fn, args) : NULL;
+        if (args) py.DecRef(args);
+    } else {
+        /* argv[0] left free: a bound method puts its self there instead of copying the arguments */
+        PyObject *argv[5] = {NULL, NULL, NULL, NULL, NULL};
+        size_t nargs = 0;
+        argv[1 + nargs++] = py.Long_FromLong(e->n);
+        for (int k = 0; k < e->n_reals; k++) argv[1 + nargs++] = py.Float_FromDouble(e->reals[k]);
+        if (e->n_reals) argv[1 + nargs++] = py.Long_FromLong(e->eager);
+        int made = 1;
+        for (size_t k = 1; k <= nargs; k++) made &= argv[k] != NULL;
+        if (made) res = py.Object_Vectorcall(fn, argv + 1, nargs | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL);
+        for (size_t k = 1; k <= nargs; k++)
+            if (argv[k]) py.DecRef(argv[k]);
+    }
+    if (!e->method) py.DecRef(fn);
+    return res;
+}
+
+static fmi2Status vcall(Instance *in, const char *call, const Entry *entry, int *flags) {
     char why[MSG_LEN]; /* not zero-filled: only why[0] is read unless a message was written */
     why[0] = '\0';
     if (flags) *flags = 0;
@@ -525,9 +562,7 @@ static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const 
     PyGILState_STATE gil = py.GILState_Ensure();
     long code = push_strings(in, why, sizeof why);
     if ((code & 0xFF) < fmi2Error) {
-        PyObject *fn = method ? method : py.Object_GetAttrString(in->bridge, name);
-        PyObject *args = fn ? py.VaBuildValue(fmt, ap) : NULL;
-        PyObject *res = args ? py.Object_CallObject(fn, args) : NULL;
+        PyObject *res = invoke(in, entry);
         code = res ? py.Long_AsLong(res) : -1;
         if (!res || (code == -1 && py.Err_Occurred())) {
             char err[MSG_LEN - 64];
@@ -536,8 +571,6 @@ static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const 
             code = fmi2Error;
         }
         if (res) py.DecRef(res);
-        if (args) py.DecRef(args);
-        if (fn && !method) py.DecRef(fn);
     }
     coopfmu_pending_taken(in);
     size_t log_size = 0;
@@ -550,19 +583,23 @@ static fmi2Status vcall(Instance *in, const char *call, PyObject *method, const 
     return status;
 }
 
-fmi2Status coopfmu_bridge_call(Instance *in, const char *call, PyObject *method, int *flags, const char *fmt, ...) {
-    va_list ap;
-    va_start(ap, fmt);
-    fmi2Status status = vcall(in, call, method, NULL, flags, fmt, ap);
-    va_end(ap);
-    return status;
+fmi2Status coopfmu_bridge_refresh(Instance *in, const char *call, int *flags) {
+    Entry entry = {.method = in->m_refresh, .n = coopfmu_pending(in)};
+    return vcall(in, call, &entry, flags);
+}
+
+fmi2Status coopfmu_bridge_step(Instance *in, const char *call, int *flags, double t, double h) {
+    Entry entry = {.method = in->m_step, .n = coopfmu_pending(in), .n_reals = 2, .reals = {t, h},
+                   .eager = in->eager};
+    return vcall(in, call, &entry, flags);
 }
 
 fmi2Status coopfmu_bridge_named(Instance *in, const char *call, const char *method, int *flags,
                                 const char *fmt, ...) {
     va_list ap;
     va_start(ap, fmt);
-    fmi2Status status = vcall(in, call, NULL, method, flags, fmt, ap);
+    Entry entry = {.name = method, .fmt = fmt, .ap = &ap};
+    fmi2Status status = vcall(in, call, &entry, flags);
     va_end(ap);
     return status;
 }

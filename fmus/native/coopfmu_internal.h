@@ -111,11 +111,15 @@ size_t coopfmu_live_instances(Instance **out, size_t max);
 Instance *coopfmu_instance_new(const char *name, const char *guid, const char *resources_uri,
                                const fmi2CallbackFunctions *cb, int visible, int logging_on);
 void coopfmu_instance_free(Instance *in);
-/* Call a bridge method (after handing over the pending values), forward its messages; the fmi2Status it
- * reports, with `flags` receiving the bridge's other bits (bridge.OUTPUTS_READY, bridge.TERMINATED). */
-fmi2Status coopfmu_bridge_call(Instance *in, const char *call, PyObject *method, int *flags, const char *fmt, ...);
+/* Call the bridge method `method` with the Py_BuildValue arguments `fmt` (after handing over the pending String
+ * values), forward its messages; the fmi2Status it reports, with `flags` receiving the bridge's other bits
+ * (bridge.OUTPUTS_READY, bridge.TERMINATED). */
 fmi2Status coopfmu_bridge_named(Instance *in, const char *call, const char *method, int *flags,
                                 const char *fmt, ...);
+/* The same for the entries of every exchange, bridge.refresh(pending) and bridge.step(pending, t, h, eager):
+ * their cached bound methods called with the arguments on the stack (no tuple, no format). */
+fmi2Status coopfmu_bridge_refresh(Instance *in, const char *call, int *flags);
+fmi2Status coopfmu_bridge_step(Instance *in, const char *call, int *flags, double t, double h);
 /* What a bridge entry is told of the pending values: their count, or -1 when they are exactly the Real inputs. */
 int coopfmu_pending(const Instance *in);
 /* Python has the pending values now. */

@@ -184,10 +184,13 @@ static int resolve_api(void *lib, PyApi *api, char *why, size_t why_len) {
     RESOLVE(Object_GetAttrString, "PyObject_GetAttrString");
     RESOLVE(Object_CallFunction, "PyObject_CallFunction");
     RESOLVE(Object_CallObject, "PyObject_CallObject");
+    RESOLVE(Object_Vectorcall, "PyObject_Vectorcall");
     RESOLVE(VaBuildValue, "Py_VaBuildValue");
     RESOLVE(Object_Str, "PyObject_Str");
     RESOLVE(Long_AsLong, "PyLong_AsLong");
     RESOLVE(Long_FromUnsignedLong, "PyLong_FromUnsignedLong");
+    RESOLVE(Long_FromLong, "PyLong_FromLong");
+    RESOLVE(Float_FromDouble, "PyFloat_FromDouble");
     RESOLVE(Bytes_AsStringAndSize, "PyBytes_AsStringAndSize");
     RESOLVE(Bytes_FromStringAndSize, "PyBytes_FromStringAndSize");
     RESOLVE(MemoryView_FromMemory, "PyMemoryView_FromMemory");

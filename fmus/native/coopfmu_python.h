@@ -41,10 +41,13 @@ typedef struct {
     PyObject *(*Object_GetAttrString)(PyObject *, const char *);
     PyObject *(*Object_CallFunction)(PyObject *, const char *, ...);
     PyObject *(*Object_CallObject)(PyObject *, PyObject *);
+    PyObject *(*Object_Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
     PyObject *(*VaBuildValue)(const char *, va_list);
     PyObject *(*Object_Str)(PyObject *);
     long (*Long_AsLong)(PyObject *);
     PyObject *(*Long_FromUnsignedLong)(unsigned long);
+    PyObject *(*Long_FromLong)(long);
+    PyObject *(*Float_FromDouble)(double);
     int (*Bytes_AsStringAndSize)(PyObject *, char **, Py_ssize_t *);
     PyObject *(*Bytes_FromStringAndSize)(const char *, Py_ssize_t);
     PyObject *(*MemoryView_FromMemory)(char *, Py_ssize_t, int);
