@@ -55,7 +55,7 @@ ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (cty
 #: what fmus/bridge.py calls on a block's pythonfmu slave (the script fmus/build.py writes, forwarding to the
 #: adapter) and, for a coopfmu adapter, on the adapter itself (all Real inputs in, all outputs out)
 SLAVE_ENTRIES = ("do_step", "get_real", "set_real", "get_integer", "get_boolean", "set_integer", "set_boolean")
-ADAPTER_ENTRIES = ("set_real_inputs", "current_outputs")
+ADAPTER_ENTRIES = ("take_real_inputs", "exchange_outputs", "exchange_step", "current_outputs")
 
 
 class Clock:

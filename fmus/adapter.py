@@ -18,6 +18,7 @@ from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call 
 from __future__ import annotations
 
 import copy
+import operator
 import traceback
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
@@ -366,12 +367,35 @@ class Adapter:
         self._inputs_changed = True
         self._outputs = None
 
-    # --- bulk access for coopfmu's binary (fmus/bridge.py): set_real of every Real input, get_real of every output
-    def set_real_inputs(self, names: Sequence[str], values: Sequence[float]) -> None:
-        """Set the Real inputs ``names`` (all of them, in one go): what :meth:`set_real` does for inputs."""
-        self.inputs.update(zip(names, values))
+    # --- the exchange with coopfmu's binary (fmus/bridge.py): Real inputs and outputs as sequences in its order
+    def bind_exchange(self, input_names: Sequence[str], output_names: Sequence[str]) -> None:
+        """The order of the binary's Real inputs and outputs (its slots): :meth:`exchange_outputs` and
+        :meth:`exchange_step` take and give values in it, without a value reference or a name per value."""
+        self._exchange_inputs = tuple(input_names)
+        names = tuple(output_names)
+        self._pick_outputs = (operator.itemgetter(*names) if len(names) > 1 else
+                              (lambda outputs: (outputs[names[0]],)) if names else (lambda outputs: ()))
+
+    def take_real_inputs(self, values: Sequence[float]) -> None:
+        """Every Real input, in :meth:`bind_exchange`'s order: what :meth:`set_real` does for inputs."""
+        self.inputs.update(zip(self._exchange_inputs, values))
         self._inputs_changed = True
         self._outputs = None
+
+    def exchange_outputs(self, inputs: Sequence[float] | None) -> Sequence[float]:
+        """Take ``inputs`` (every Real input; None: none changed), then give every Real output in
+        :meth:`bind_exchange`'s order, computed once from the block's state and the current inputs (as for
+        :meth:`get_real`); an output the block could not compute raises its error (logged)."""
+        if inputs is not None:
+            self.take_real_inputs(inputs)
+        outputs = self._outputs
+        return self._pick_outputs(outputs if outputs is not None else self.current_outputs())
+
+    def exchange_step(self, inputs: Sequence[float] | None, current_time: float, step_size: float) -> bool:
+        """Take ``inputs`` (as :meth:`exchange_outputs`), then :meth:`do_step`."""
+        if inputs is not None:
+            self.take_real_inputs(inputs)
+        return self.do_step(current_time, step_size)
 
     def current_outputs(self) -> Mapping[str, Any]:
         """Every output by name, computed once from the block's state and the current inputs (as for

@@ -19,9 +19,10 @@ raises, a failure is ``fmi2Error`` with its message logged):
 2. :meth:`Bridge.bind` hands over memoryviews on the C arrays: Real, Integer and Boolean values by slot (each
    type's outputs first), the ``changed`` list of value references, the per-variable ``failed`` flags.
 3. Before every entry that runs the model, the C side lists in ``changed[:n]`` the variables the host set since
-   Python last saw them (no repeats; Strings come first through :meth:`Bridge.set_strings`; ``n = -1`` when they
-   are exactly the Real inputs, which then fill one slice of the Real array); the entry passes them to the slave
-   (``set_real`` ...) and then does one thing: set up, enter or exit initialization, compute the
+   Python last saw them (no repeats; Strings come first through :meth:`Bridge.set_strings`; ``n = -k`` when they
+   are ``k`` Real inputs and nothing else: the Real inputs are one slice of the Real array, which a coopfmu
+   adapter takes whole, see :meth:`Bridge._apply`); the entry passes them to the slave (``set_real`` ...) and
+   then does one thing: set up, enter or exit initialization, compute the
    outputs (:meth:`Bridge.refresh`: all outputs into their slots, each that cannot be computed flagged in ``failed``
    with its reason kept for :meth:`Bridge.output_error`), step (:meth:`Bridge.step`), terminate.
 4. FMU state: :meth:`Bridge.get_state` returns the slave's state encoded data-only (:mod:`.state_codec`),
@@ -33,7 +34,6 @@ raises, a failure is ``fmi2Error`` with its message logged):
 from __future__ import annotations
 
 import importlib
-import operator
 import struct
 import traceback
 from typing import Any, Callable
@@ -105,16 +105,20 @@ class Bridge:
         real_inputs = sorted((v for v in self._variables if v.type == 0 and v.causality == 2), key=lambda v: v.slot)
         self._real_inputs = [v.vr for v in real_inputs]  # slots n_real_outputs ... + len - 1 (see _table)
         self._real_input_names = [v.name for v in real_inputs]
-        #: Real input vr -> (name, slot): a subset of the inputs also goes to the adapter in one call (see _apply)
-        self._real_input_of = {v.vr: (v.name, v.slot) for v in real_inputs}
         self._getters = (slave.get_real, slave.get_integer, slave.get_boolean)
-        # a coopfmu adapter takes and gives all Real inputs and outputs in one call each (fmus/adapter.py)
-        adapter = getattr(slave, "_adapter", None)
-        self._bulk = adapter if all(hasattr(adapter, m) for m in ("set_real_inputs", "current_outputs")) else None
-        names = [v.name for v in self._outputs[0]]
-        self._pick_outputs = (operator.itemgetter(*names) if len(names) > 1 else
-                              (lambda outputs: (outputs[names[0]],)) if names else (lambda outputs: ()))
+        self._exchange = self._exchange_of(slave)
         self._output_errors.clear()
+
+    def _exchange_of(self, slave: Any) -> Any:
+        """The coopfmu adapter of a slave our build generated (fmus/build.py: its ``do_step``, ``set_real`` and
+        ``get_real`` forward to the adapter), bound to this table's order: it takes every Real input and gives
+        every output as sequences in slot order, one call each (fmus/adapter.py, ``exchange_*``); None for
+        any other slave, or when the outputs are not all Real."""
+        adapter = getattr(slave, "_adapter", None)
+        if not hasattr(adapter, "bind_exchange") or self._output_types != [0]:
+            return None
+        adapter.bind_exchange(self._real_input_names, [v.name for v in self._outputs[0]])
+        return adapter
 
     # --- the variable table ---------------------------------------------------------------------------------
     def _table(self) -> list[_Variable]:
@@ -169,8 +173,8 @@ class Bridge:
             value = None
         else:
             value = v.var.getter() if v.var.getter is not None else None
-        if v.type == 0:
-            return struct.pack("<d", float(value or 0.0))
+        if v.type == 0:  # -0.0 stays -0.0: a coopfmu adapter takes every Real input from the array (see _apply)
+            return struct.pack("<d", 0.0 if value is None else float(value))
         if v.type == 1:
             return struct.pack("<i", int(value or 0))
         if v.type == 2:
@@ -223,19 +227,23 @@ class Bridge:
 
     def _apply(self, n: int) -> None:
         """Hand the variables the host set (``changed[:n]``) to the slave: one ``set_real`` when all are Real
-        (the exchange), else one call per type. ``n = -1``: every Real input and nothing else (a master's usual
-        exchange), read as one slice of the Real array."""
+        (the exchange), else one call per type. ``n = -k``: ``k`` Real inputs and nothing else (a master's usual
+        exchange); a coopfmu adapter then takes every Real input, one slice of the Real array (those not set
+        hold the values it already has: the array and the adapter start alike and see every set and state
+        restore alike), another slave ``set_real`` of the ``k`` (of all of them, in slot order, when ``k`` is
+        their number)."""
         if n < 0:
-            if self._bulk is not None:
-                self._bulk.set_real_inputs(self._real_input_names, self._real_input_values.tolist())
-            else:
+            if self._exchange is not None:
+                self._exchange.take_real_inputs(self._real_input_values.tolist())
+            elif -n == len(self._real_inputs):
                 self.slave.set_real(self._real_inputs, self._real_input_values.tolist())
+            else:
+                vrs, reals, slot = self._changed[:-n].tolist(), self._values[0], self._real_slot
+                self.slave.set_real(vrs, [reals[slot[vr]] for vr in vrs])
             return
         if not n:
             return
         vrs = self._changed[:n].tolist()
-        if self._bulk is not None and self._some_real_inputs(vrs):
-            return
         slots = [self._real_slot[vr] for vr in vrs]
         if min(slots) >= 0:
             reals = self._values[0]
@@ -252,18 +260,6 @@ class Bridge:
                 values = self._values[t]
                 setters[t]([v.vr for v in group], [bool(values[v.slot]) if t == 2 else values[v.slot]
                                                    for v in group])
-
-    def _some_real_inputs(self, vrs: list[int]) -> bool:
-        """Hand the Real inputs ``vrs`` to a coopfmu adapter in one ``set_real_inputs`` (what ``set_real`` of
-        them does, without its per-reference table); False, nothing done, when one of them is not a Real input."""
-        entry = self._real_input_of
-        try:
-            taken = [entry[vr] for vr in vrs]
-        except KeyError:
-            return False
-        reals = self._values[0]
-        self._bulk.set_real_inputs([name for name, _ in taken], [reals[slot] for _, slot in taken])
-        return True
 
     def set_strings(self, vrs: list[int], values: list[str]) -> int:
         return self._entry("fmi2SetString", lambda: self.slave.set_string(list(vrs), list(values)) or OK)
@@ -287,14 +283,18 @@ class Bridge:
     def terminate(self, n: int) -> int:
         return self._entry("fmi2Terminate", lambda: self._apply(n) or self.slave.terminate() or OK)
 
-    # the two entries of the exchange: written out, without the closures of _entry (they run every step)
+    # the two entries of the exchange: written out, without the closures of _entry (they run every step); with a
+    # coopfmu adapter the Real inputs go in with the adapter's own entry (n < 0: see _apply)
     def refresh(self, n: int) -> int:
         """The host reads an output that is not current: take the changed inputs, compute every output."""
         queued = len(self._queue)
         try:
-            if n:
-                self._apply(n)
-            code = self._write_outputs()
+            if n < 0 and self._exchange is not None:
+                code = self._write_outputs(self._real_input_values.tolist())
+            else:
+                if n:
+                    self._apply(n)
+                code = self._write_outputs()
         except BaseException as exc:  # noqa: BLE001 -- nothing may propagate into C
             code = self._failure("fmi2GetReal", exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
@@ -303,9 +303,14 @@ class Bridge:
         """``fmi2DoStep``: the changed inputs, one step of the slave, then (``eager``) all outputs."""
         queued = len(self._queue)
         try:
-            if n:
-                self._apply(n)
-            if not self.slave.do_step(t, h):
+            exchange = self._exchange
+            if n < 0 and exchange is not None:
+                going = exchange.exchange_step(self._real_input_values.tolist(), t, h)
+            else:
+                if n:
+                    self._apply(n)
+                going = self.slave.do_step(t, h) if exchange is None else exchange.exchange_step(None, t, h)
+            if not going:
                 code = DISCARD | TERMINATED
             else:
                 code = self._write_outputs() if eager else OK
@@ -313,23 +318,36 @@ class Bridge:
             code = self._failure(f"fmi2DoStep at t = {t!r} s", exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
 
-    def _write_outputs(self) -> int:
-        """Every output into its slot; one that cannot be computed is flagged in ``failed``, its reason kept."""
+    def _write_outputs(self, real_inputs: list[float] | None = None) -> int:
+        """Every output into its slot (a coopfmu adapter first takes ``real_inputs``, every Real input, when
+        given); one that cannot be computed is flagged in ``failed``, its reason kept."""
+        if self._exchange is not None:  # Real outputs only (see _exchange_of)
+            queued = len(self._queue)
+            try:
+                values = self._exchange.exchange_outputs(real_inputs)
+                if self._output_errors:
+                    self._clear_failures(self._outputs[0])
+            except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others
+                values = self._each_output(0, queued)
+            self._pack[0](self._raw[0], 0, *values)
+            return OK | OUTPUTS_READY
         for t in self._output_types:
             queued = len(self._queue)
             try:
-                if t == 0 and self._bulk is not None:
-                    values = self._pick_outputs(self._bulk.current_outputs())
-                else:
-                    values = self._getters[t](self._output_vrs[t])
+                values = self._getters[t](self._output_vrs[t])
                 if self._output_errors:
                     self._clear_failures(self._outputs[t])
             except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others
-                values = [self._one_output(self._getters[t], v) for v in self._outputs[t]]
-                # what the attempts logged is told when the host reads a failed output (output_error), once
-                del self._queue[queued:]
+                values = self._each_output(t, queued)
             self._pack[t](self._raw[t], 0, *values)
         return OK | OUTPUTS_READY
+
+    def _each_output(self, t: int, queued: int) -> list[Any]:
+        """The outputs of type ``t`` one by one, after computing them all failed: what the attempts logged since
+        ``queued`` is told when the host reads a failed output (:meth:`output_error`), once."""
+        values = [self._one_output(self._getters[t], v) for v in self._outputs[t]]
+        del self._queue[queued:]
+        return values
 
     def _clear_failures(self, outputs: list[_Variable]) -> None:
         for v in outputs:

@@ -374,6 +374,44 @@ def test_reset_makes_an_instance_that_reruns_like_a_fresh_one_to_the_bit(built_f
         assert not np.array_equal(fresh[0], fresh[-1]), f"{model}: the run should move the outputs"
 
 
+def _a_few_inputs_at_a_time(path: Path, n: int) -> list[dict]:
+    """Inputs moving off their start values, a different few of them set at each step (at some steps none, at some
+    all), as a master sets only the inputs whose sources changed."""
+    md = read_model_description(str(path))
+    inputs = [v for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
+    return [{v.name: float(v.start or 0.0) + 1e-4 * (j + 1) * k for j, v in enumerate(inputs)
+             if k % 7 == 3 or (k % 5 and (j + k) % 3 == 0)} for k in range(n)]
+
+
+def test_inputs_set_a_few_at_a_time_reach_the_model_as_through_pythonfmus_binary(built_fmus, tmp_path):
+    """Our binary hands a coopfmu adapter every Real input whenever only Real inputs were set (fmus/bridge.py,
+    ``_apply``), pythonfmu's hands the slave exactly those set: the outputs at every step agree to the bit, also
+    after an FMU state taken between two sets is restored (the binary's arrays and the adapter's inputs come back
+    together)."""
+    theirs = _pythonfmu_copies(built_fmus, tmp_path / "pythonfmu")
+    rows = {}
+    for binary, folder in (("ours", None), ("pythonfmu", theirs)):
+        calls = []
+        for model, path in built_fmus.items():
+            fmu, id_ = str(path if folder is None else folder / path.name), f"{model}/{binary}"
+            h = float(read_model_description(str(path)).defaultExperiment.stepSize)
+            inputs = _a_few_inputs_at_a_time(path, 30)
+            calls += [{"op": "load", "id": id_, "fmu": fmu}, {"op": "init", "id": id_},
+                      {"op": "run", "id": id_, "h": h, "inputs": inputs[:15]},
+                      {"op": "get_state", "id": id_, "key": "s"},
+                      {"op": "run", "id": id_, "h": h, "k0": 15, "inputs": inputs[15:]},
+                      {"op": "set_state", "id": id_, "key": "s"},
+                      {"op": "run", "id": id_, "h": h, "k0": 15, "inputs": inputs[15:][::-1]}]
+        out = drive(calls)
+        failed = [r for r in out["results"] if not r["ok"]]
+        assert not failed, (binary, failed[0])
+        rows[binary] = {model: [r["rows"] for r in results(out, "run", f"{model}/{binary}")] for model in built_fmus}
+    for model in built_fmus:
+        ours, pythonfmu = rows["ours"][model], rows["pythonfmu"][model]
+        assert ours == pythonfmu, f"{model}: outputs differ from those through pythonfmu's binary"
+        assert ours[1] != ours[2], f"{model}: the restored run should take other inputs"
+
+
 #: EH_Ctrl under force sensing (``sensing_mode`` 2) with a squeeze: with no force at its inputs the force's direction,
 #: hence the angular error, is undefined and the law cannot be evaluated
 FORCE_SENSING = {"sensing_mode": 2, "squeeze_force_N": 10.0}

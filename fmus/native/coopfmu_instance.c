@@ -145,7 +145,6 @@ static int parse_variables(Instance *in, Reader *r, char *why, size_t why_len) {
         in->n_slots[v->type] = v->slot + 1 > in->n_slots[v->type] ? v->slot + 1 : in->n_slots[v->type];
         if (v->vr > max_vr) max_vr = v->vr;
         if (v->causality == C_OUTPUT) in->n_outputs++;
-        if (v->causality == C_INPUT && v->type == T_REAL) in->n_real_inputs++;
     }
     if (!r->ok) {
         snprintf(why, why_len, "the bridge's variable table is truncated");
@@ -464,8 +463,8 @@ static unsigned char *drain(Instance *in, size_t *size) {
 }
 
 int coopfmu_pending(const Instance *in) {
-    int only_real_inputs = in->n_changed == in->n_real_inputs && in->n_pending_real_inputs == in->n_changed;
-    return in->n_changed && only_real_inputs ? -1 : (int)in->n_changed;
+    int only_real_inputs = in->n_pending_real_inputs == in->n_changed;
+    return in->n_changed && only_real_inputs ? -(int)in->n_changed : (int)in->n_changed;
 }
 
 void coopfmu_pending_taken(Instance *in) {

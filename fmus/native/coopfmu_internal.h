@@ -81,7 +81,7 @@ typedef struct {
     unsigned char *start_values; /* the layout's start values, for fmi2Reset */
     size_t start_values_size;
     uint32_t *changed, n_changed; /* pending non-String variables, as value references */
-    uint32_t n_real_inputs, n_pending_real_inputs, n_pending_strings;
+    uint32_t n_pending_real_inputs, n_pending_strings;
     uint8_t *failed;              /* written by Python: output (by variable index) that could not be computed */
     char **string_out;            /* fmi2GetString results of outputs, owned until the next call */
     /* time and outcome */
@@ -120,7 +120,8 @@ fmi2Status coopfmu_bridge_named(Instance *in, const char *call, const char *meth
  * their cached bound methods called with the arguments on the stack (no tuple, no format). */
 fmi2Status coopfmu_bridge_refresh(Instance *in, const char *call, int *flags);
 fmi2Status coopfmu_bridge_step(Instance *in, const char *call, int *flags, double t, double h);
-/* What a bridge entry is told of the pending values: their count, or -1 when they are exactly the Real inputs. */
+/* What a bridge entry is told of the pending values: their count, or -k when they are k Real inputs and nothing
+ * else (bridge.Bridge._apply). */
 int coopfmu_pending(const Instance *in);
 /* Python has the pending values now. */
 void coopfmu_pending_taken(Instance *in);
