@@ -7,7 +7,8 @@ from ``Fmi2Slave``, as pythonfmu's loader requires, and forwards every FMI call 
   parameters: names, SI units, descriptions and ranges from their declarations, start values the block's
   own defaults; a scenario binds its values (SSP). No parameter file is read: the FMU belongs to no scenario;
 * keeps inputs as plain floats and computes outputs lazily from the block's state and the current
-  inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``;
+  inputs, so declared direct feedthrough holds between ``fmi2SetReal`` and ``fmi2GetReal``; the outputs are one
+  list of floats in the order of the FMU's output variables (no name per value: the exchange hands it on whole);
 * saves and restores the **whole** state (parameters, inputs, time, the block's hidden state) for
   ``fmi2GetFMUstate``/``fmi2SetFMUstate`` and serialization, encoded data-only (:mod:`.state_codec`: numbers,
   strings, arrays; never pickle);
@@ -27,7 +28,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from foundation.params import ParameterError
-from foundation.signals import named
+from foundation.signals import row
 from foundation.typed import FieldError, Typed
 
 from . import state_codec
@@ -72,9 +73,10 @@ def ports(table: Any) -> list[PortSpec]:
     return [PortSpec(name, port.unit, text) for port in table for name, text in zip(port.names, port.descriptions)]
 
 
-def output_values(table: Any, values: Mapping[str, Any]) -> dict[str, float]:
-    """``{port: value}`` of a block's output table from the block's values keyed by output key."""
-    return named(table, values)
+def output_values(table: Any, values: Mapping[str, Any]) -> list[float]:
+    """The values of a block's output table, in the order of its FMU's output variables (Python floats), from the
+    block's values keyed by output key: what :meth:`Adapter.compute_outputs` returns."""
+    return row(table, values)
 
 
 _VARIABLE_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
@@ -104,7 +106,9 @@ class Adapter:
         self.step_count = 0
         self._grid_step_s: float | None = None
         self.block: Any = None
-        self._outputs: dict[str, float] | None = None
+        #: the outputs in the order of the output ports (see compute_outputs), None when not current
+        self._outputs: list[float] | None = None
+        self._output_index = {port.name: k for k, port in enumerate(self.output_ports())}
         #: an input was set since the block last took the inputs (see :meth:`take_inputs`)
         self._inputs_changed = True
         self.parameter_specs: list[ScalarSpec] = parameter_scalars(self.parameters)
@@ -168,7 +172,9 @@ class Adapter:
         flag, a projection); none by default."""
         return {}
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
+        """Every output, in the order of :meth:`output_ports` (:func:`output_values` of the block's values); a
+        sequence whose item access raises for an output the block cannot compute now (EH_Ctrl's feedthrough)."""
         raise NotImplementedError
 
     def step_block(self, t: float, h: float) -> None:
@@ -213,12 +219,12 @@ class Adapter:
         self._outputs = None
 
     def _register_output(self, port: PortSpec) -> None:
-        name = port.name
+        index = self._output_index[port.name]
 
         def get() -> float:
-            return self._call("fmi2GetReal", lambda: self.outputs()[name])
+            return self._call("fmi2GetReal", lambda: self.outputs()[index])
 
-        self.slave.register_variable(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+        self.slave.register_variable(Real(port.name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
                                           variability=Fmi2Variability[self.output_variability],
                                           description=port.description, getter=get))
 
@@ -264,7 +270,7 @@ class Adapter:
         changed, self._inputs_changed = self._inputs_changed, False
         return changed
 
-    def outputs(self) -> dict[str, float]:
+    def outputs(self) -> list[float]:
         if self._outputs is None:
             self.ensure_block()
             self._outputs = self.compute_outputs()
@@ -317,14 +323,15 @@ class Adapter:
     # --- Real access by value reference (the exchange hot path) ----------------------------------
     _PARAMETER, _INPUT, _OUTPUT = 0, 1, 2
 
-    def _real_table(self) -> dict[int, tuple[int, str]]:
-        """value reference -> (parameter | input | output, name) for the Real variables."""
-        table: dict[int, tuple[int, str]] = {}
+    def _real_table(self) -> dict[int, tuple[int, str | int]]:
+        """value reference -> (parameter | input | output, name; for an output its index in the outputs) for the
+        Real variables."""
+        table: dict[int, tuple[int, str | int]] = {}
         for vr, var in self.slave.vars.items():
             if isinstance(var, Real):
                 kind = {Fmi2Causality.parameter: self._PARAMETER, Fmi2Causality.input: self._INPUT,
                         Fmi2Causality.output: self._OUTPUT}[var.causality]
-                table[vr] = (kind, var.name)
+                table[vr] = (kind, self._output_index[var.name] if kind == self._OUTPUT else var.name)
         return table
 
     def get_real(self, vrs: list[int]) -> list[float]:
@@ -338,7 +345,7 @@ class Adapter:
         outputs = None
         values = []
         for kind, name in entries:
-            if kind == self._OUTPUT:
+            if kind == self._OUTPUT:  # name: the output's index
                 if outputs is None:
                     outputs = self.current_outputs()
                 values.append(outputs[name])
@@ -372,9 +379,11 @@ class Adapter:
         """The order of the binary's Real inputs and outputs (its slots): :meth:`exchange_outputs` and
         :meth:`exchange_step` take and give values in it, without a value reference or a name per value."""
         self._exchange_inputs = tuple(input_names)
-        names = tuple(output_names)
-        self._pick_outputs = (operator.itemgetter(*names) if len(names) > 1 else
-                              (lambda outputs: (outputs[names[0]],)) if names else (lambda outputs: ()))
+        order = [self._output_index[name] for name in output_names]
+        #: the binary's order is the outputs' own (as our build makes it): the computed list is handed on as it is
+        self._outputs_in_order = order == list(range(len(self._output_index)))
+        self._pick_outputs = (operator.itemgetter(*order) if len(order) > 1 else
+                              (lambda outputs: (outputs[order[0]],)) if order else (lambda outputs: ()))
 
     def take_real_inputs(self, values: Sequence[float]) -> None:
         """Every Real input, in :meth:`bind_exchange`'s order: what :meth:`set_real` does for inputs."""
@@ -389,7 +398,10 @@ class Adapter:
         if inputs is not None:
             self.take_real_inputs(inputs)
         outputs = self._outputs
-        return self._pick_outputs(outputs if outputs is not None else self.current_outputs())
+        if outputs is None:
+            outputs = self.current_outputs()
+        # a list subclass (outputs the block cannot compute) is read item by item, so that those raise
+        return outputs if self._outputs_in_order and type(outputs) is list else self._pick_outputs(outputs)
 
     def exchange_step(self, inputs: Sequence[float] | None, current_time: float, step_size: float) -> bool:
         """Take ``inputs`` (as :meth:`exchange_outputs`), then :meth:`do_step`."""
@@ -397,9 +409,9 @@ class Adapter:
             self.take_real_inputs(inputs)
         return self.do_step(current_time, step_size)
 
-    def current_outputs(self) -> Mapping[str, Any]:
-        """Every output by name, computed once from the block's state and the current inputs (as for
-        :meth:`get_real`); reading an output the block could not compute raises its error."""
+    def current_outputs(self) -> Sequence[float]:
+        """Every output (in the order of :meth:`output_ports`), computed once from the block's state and the current
+        inputs (as for :meth:`get_real`); reading an output the block could not compute raises its error."""
         return self._outputs if self._outputs is not None else self._call("fmi2GetReal", self.outputs)
 
     @staticmethod

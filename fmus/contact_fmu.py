@@ -55,7 +55,7 @@ class ContactAdapter(Adapter):
         v = [[self.inputs[n] for n in _TIP_INPUTS[i][3:]] for i in (1, 2)]
         self.block.set_tips(np.array(x), np.array(v))
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         self._set_tips()
         F_c, lam, delta, slip, x_o, v_o = self.block.outputs()
         values = {"obj": x_o, "obj_v": v_o}

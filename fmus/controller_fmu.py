@@ -52,7 +52,7 @@ class ControllerAdapter(SampledAdapter):
     def _vector(self, name: str) -> np.ndarray:
         return np.array([self.inputs[n] for n in sig.joints(name)], float)
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         out = self.block.outputs(self.time_s, self._vector("q"), float(self.inputs["lambda"]), self._vector("qhat"),
                                  self._vector("qhatdot"), self._vector("qodot"))
         return output_values(sig.CONTROLLER_OUTPUTS, out.signals())

@@ -37,11 +37,12 @@ the sensing inputs. Which ones those are depends on the choice parameter ``sensi
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from pythonfmu.enums import Fmi2Status
 
 from controller.adaptive_length import AdaptiveLengthController, AdaptiveLengthError, AdaptiveLengthParameters
-from foundation.signals import named, uncertain_length as sig
+from foundation.signals import named, names, uncertain_length as sig
 from foundation.signals.uncertain_length import AXES, ROBOTS, reference_velocity as vr, force as f
 from plant.planar_object import squeeze_equilibrium_forces_N
 
@@ -55,20 +56,23 @@ FEEDTHROUGH_OUTPUTS = tuple([vr(i, a) for i in ROBOTS for a in AXES] + ["eh_eps1
 _STATE_OUTPUTS = ("eh_phihat1", "eh_phihat2", "eh_delta_hat", "eh_dhat", "eh_rate_d")
 
 
-class _Outputs(dict):
-    """Outputs of which the feedthrough part could not be computed from the current inputs: reading one of
-    those re-raises the error (our binary answers that read with fmi2Error and the message); they show as NaN
-    when the dict is iterated."""
+_OUTPUT_NAMES = names(sig.CTRL_OUTPUTS)
+
+
+class _Outputs(list):
+    """Outputs (in the order of the FMU's output variables) of which the feedthrough part could not be computed
+    from the current inputs: reading one of those re-raises the error (our binary answers that read with fmi2Error
+    and the message); they show as NaN when the list is iterated."""
 
     def __init__(self, values: dict[str, float], failed: tuple[str, ...], error: Exception):
-        super().__init__(values)
-        self.update({name: math.nan for name in failed})
-        self._failed, self._error = frozenset(failed), error
+        super().__init__(math.nan if name in failed else values[name] for name in _OUTPUT_NAMES)
+        self._failed = frozenset(k for k, name in enumerate(_OUTPUT_NAMES) if name in failed)
+        self._error = error
 
-    def __getitem__(self, name: str) -> float:
-        if name in self._failed:
+    def __getitem__(self, index: Any) -> Any:
+        if type(index) is int and index in self._failed:
             raise self._error
-        return super().__getitem__(name)
+        return super().__getitem__(index)
 
 
 class EhCtrlAdapter(SampledAdapter, Seed002Adapter):
@@ -103,7 +107,7 @@ class EhCtrlAdapter(SampledAdapter, Seed002Adapter):
         inp = self.inputs
         self.block.set_inputs((inp[f(1, "x")], inp[f(1, "y")]), (inp[f(2, "x")], inp[f(2, "y")]), inp["eh_phio"])
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         # The state-only outputs come from the state alone, so a master may read them before it has set the
         # inputs (it reads outputs level by level); the feedthrough outputs need valid inputs (force sensing
         # needs a non-zero force) and raise their error only when one of them is read.

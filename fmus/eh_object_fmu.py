@@ -62,7 +62,7 @@ class EhObjectAdapter(Seed002Adapter):
     def _positions(self) -> list[list[float]]:
         return [[self.inputs[x(i, a)] for a in AXES] for i in ROBOTS]
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         p1, p2 = self._positions()
         self.block.set_effector_positions(p1, p2)  # velocities: those held over the step just ended
         return output_values(sig.OBJECT_OUTPUTS, self.block.outputs().signals())

@@ -44,7 +44,7 @@ class EhPlantAdapter(Seed002Adapter):
         for i in ROBOTS:
             self.block.set_reference_velocity(i - 1, [self.inputs[vr(i, a)] for a in AXES])
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         self._set_references()
         values = {f"x{i}": self.block.position_m(i - 1) for i in ROBOTS}
         values.update({f"v{i}": self.block.velocity_m_s(i - 1) for i in ROBOTS})

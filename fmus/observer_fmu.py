@@ -38,7 +38,7 @@ class ObserverAdapter(SampledAdapter):
     def _q(self) -> np.ndarray:
         return np.array([self.inputs[n] for n in sig.joints("q")], float)
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         qhat, qhatdot, qodot = self.block.outputs(self._q())
         return output_values(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
 

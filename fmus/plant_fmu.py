@@ -32,7 +32,7 @@ class PlantAdapter(Adapter):
     def make_block(self, params: ArmPlantParams) -> ArmPlant:
         return ArmPlant(params)
 
-    def compute_outputs(self) -> dict[str, float]:
+    def compute_outputs(self) -> list[float]:
         return output_values(sig.PLANT_OUTPUTS, self.block.outputs())
 
     def step_block(self, t: float, h: float) -> None:

@@ -20,8 +20,7 @@ the times and update lengths it handed it before the blocks had their own clock.
 """
 from __future__ import annotations
 
-import copy
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from .adapter import Adapter
 
@@ -95,7 +94,7 @@ class SampledAdapter(Adapter):
     def __init__(self, slave: Any):
         self._clock: SampleClock | None = None
         #: outputs of the last instant while between instants; None at an instant (outputs follow the inputs)
-        self._held: Mapping[str, float] | None = None
+        self._held: Sequence[float] | None = None
         super().__init__(slave)
 
     def sample_period_s(self) -> float:
@@ -112,7 +111,7 @@ class SampledAdapter(Adapter):
             self._clock = SampleClock(self.start_time_s, self.sample_period_s())
         return self._clock
 
-    def outputs(self) -> dict[str, float]:
+    def outputs(self) -> Sequence[float]:
         if self._held is not None:
             self._outputs = self._held
             return self._outputs
@@ -135,7 +134,7 @@ class SampledAdapter(Adapter):
         self._advance_time(current_time, step_size)
         self._held = None if lands else held
 
-    def _outputs_at(self, t_n: float, at_start: bool) -> Mapping[str, float]:
+    def _outputs_at(self, t_n: float, at_start: bool) -> Sequence[float]:
         """The outputs at instant ``t_n`` from the state there and the inputs held over the step (at the step's
         start those already computed for exactly that, when the master read them and set no input since)."""
         if at_start and self._held is None and self._outputs is not None:
@@ -147,7 +146,8 @@ class SampledAdapter(Adapter):
     def get_state(self) -> dict[str, Any]:
         state = super().get_state()
         state["sample_clock"] = None if self._clock is None else self._clock.get_state()
-        state["held_outputs"] = copy.deepcopy(self._held)
+        # by name, as a state has always held them (the list's order is this build's)
+        state["held_outputs"] = None if self._held is None else dict(zip(self._output_index, self._held))
         return state
 
     def set_state(self, state: Mapping[str, Any]) -> None:
@@ -155,4 +155,4 @@ class SampledAdapter(Adapter):
         clock = state.get("sample_clock")
         self._clock = None if clock is None else SampleClock.from_state(clock)
         held = state.get("held_outputs")
-        self._held = None if held is None else copy.deepcopy(held)
+        self._held = None if held is None else [held[name] for name in self._output_index]
