@@ -8,7 +8,7 @@ the object state does not depend on any input.
 """
 from __future__ import annotations
 
-import numpy as np
+from operator import itemgetter
 
 from foundation.signals import circle as sig, named, names
 from plant.contact import ContactModel, ObjectContact, ObjectContactParams
@@ -16,6 +16,9 @@ from plant.contact import ContactModel, ObjectContact, ObjectContactParams
 from .adapter import Adapter, DefaultExperiment, output_values, ports
 
 _TIP_INPUTS = {i: names(sig.tool_tip_inputs(i)) for i in (1, 2)}   # positions, then velocities
+#: both tool tips' positions, then both velocities, among the inputs (set_tips takes them as 6 values each)
+_TIPS_X = itemgetter(*_TIP_INPUTS[1][:3], *_TIP_INPUTS[2][:3])
+_TIPS_V = itemgetter(*_TIP_INPUTS[1][3:], *_TIP_INPUTS[2][3:])
 #: per contact i = 1, 2: the output keys of its force, normal force, penetration and slip flag
 _CONTACT_KEYS = tuple((f"Fc{i}", sig.contact_port(i, "lambda"), sig.contact_port(i, "pen"), sig.contact_port(i, "slip"))
                       for i in (1, 2))
@@ -51,9 +54,7 @@ class ContactAdapter(Adapter):
         # Only new inputs move the tips: after a step the block holds the tips where it extrapolated them to.
         if not self.take_inputs():
             return
-        x = [[self.inputs[n] for n in _TIP_INPUTS[i][:3]] for i in (1, 2)]
-        v = [[self.inputs[n] for n in _TIP_INPUTS[i][3:]] for i in (1, 2)]
-        self.block.set_tips(np.array(x), np.array(v))
+        self.block.set_tips(_TIPS_X(self.inputs), _TIPS_V(self.inputs))
 
     def compute_outputs(self) -> list[float]:
         self._set_tips()

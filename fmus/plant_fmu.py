@@ -7,6 +7,7 @@ parameter, which some SSP engines refuse). All outputs depend on the state only 
 """
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -16,7 +17,8 @@ from plant.arm import ArmPlant, ArmPlantParams
 
 from .adapter import Adapter, DefaultExperiment, output_values
 
-_U, _FC = sig.joints("u"), sig.axes("Fc")
+#: the command voltages and the contact force among the inputs, as tuples (the plant takes any sequence of 3)
+_U, _FC = itemgetter(*sig.joints("u")), itemgetter(*sig.axes("Fc"))
 
 
 class PlantAdapter(Adapter):
@@ -37,8 +39,7 @@ class PlantAdapter(Adapter):
 
     def step_block(self, t: float, h: float) -> None:
         plant, inputs = self.block, self.inputs
-        plant.command_V = np.array([inputs[n] for n in _U], float)
-        plant.contact_force_N = np.array([inputs[n] for n in _FC], float)
+        plant.command_V, plant.contact_force_N = _U(inputs), _FC(inputs)
         plant.step(h)
 
     def block_state(self) -> Any:

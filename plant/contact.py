@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -258,7 +259,8 @@ class ObjectContact:
         self.tips_v = np.zeros((2, 3))
         self.force_sensors = force_sensors
 
-    def set_tips(self, tips_x: np.ndarray, tips_v: np.ndarray) -> None:
+    def set_tips(self, tips_x: np.ndarray | Sequence[float], tips_v: np.ndarray | Sequence[float]) -> None:
+        """Both tool tips' positions [m] and velocities [m/s], each as 2 x 3 or 6 values, tip 1 first."""
         self.tips_x = np.array(tips_x, float).reshape(2, 3)
         self.tips_v = np.array(tips_v, float).reshape(2, 3)
 
