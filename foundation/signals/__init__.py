@@ -77,6 +77,8 @@ def _floats(layout: tuple[tuple[str, bool], ...], values: Mapping[str, Any]) -> 
         v = values[key]
         if type(v) is np.ndarray and v.dtype is _FLOAT64 and v.ndim == 1:  # else the general path, as exact
             out.extend(v.tolist())  # the same Python floats as float() of each element, in one call
+        elif single and (type(v) is float or type(v) is np.float64):  # a block's scalars: no checks to make
+            out.append(float(v))
         elif single and not isinstance(v, (list, tuple)) and getattr(v, "ndim", 0) == 0:
             out.append(float(v))
         else:
