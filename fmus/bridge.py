@@ -3,8 +3,9 @@
 The binary implements the FMI 2.0 API in C: the state machine, every argument check, and the values of all
 variables, in C arrays. It enters Python only to run the model: one :class:`Bridge` per FMU instance drives the
 block's pythonfmu ``Fmi2Slave`` through its public methods (``set_real``, ``get_real``, ``do_step``, ...), so any
-slave works, ours or another pythonfmu script. This module depends on the standard library and
-:mod:`.state_codec` only.
+slave works, ours or another pythonfmu script; the slaves our build generates, which forward those to a coopfmu
+adapter, exchange Real values with the adapter itself, as sequences in slot order (:meth:`Bridge._exchange_of`).
+This module depends on the standard library and :mod:`.state_codec` only.
 
 Contract (the C side holds the GIL for every call; every method but :func:`open_instance` and :meth:`Bridge.layout`
 answers with an ``int`` code: bits 0-7 the ``fmi2Status``, :data:`HAS_LOG` when messages wait in
