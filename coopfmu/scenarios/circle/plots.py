@@ -21,7 +21,7 @@ from controller import performance as perf
 from controller.trajectory import CircleTask
 from foundation.signals import circle as sig
 
-from ...plotting import DPI, plt, save_figure as _save
+from ...plotting import DPI, place_panels, plt, save_figure as _save
 from ...results import decimation_stride, read_csv_decimated
 from .parameters import CircleParameters
 
@@ -35,6 +35,13 @@ CIRCLE_FIGURES = ("paths_yz.png", "normal_force.png", "position_error.png", "joi
 #: draw about 40 lines, whose drawing takes memory in proportion to their points; 2048 holds a 13 s run of
 #: 9 ms samples (1446 rows) whole
 CIRCLE_PLOT_MAX_ROWS = 2048
+#: margins and gaps of each figure [in] (:func:`coopfmu.plotting.place_panels`): the widest tight_layout chose for
+#: the runs of both controllers and for synthetic runs with the longest tick labels (an error drawn flat at +-0.01
+#: is labelled "-0.010"), plus ~0.05 in
+_PATHS_PANELS = dict(left_in=0.78, right_in=0.15, top_in=0.88, bottom_in=0.62, wgap_in=1.12)
+_FORCE_PANELS = dict(left_in=0.94, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=0.94, hgap_in=0.42)
+_POSITION_PANELS = dict(left_in=0.94, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=0.22)
+_VELOCITY_PANELS = dict(left_in=1.00, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=1.00, hgap_in=0.22)
 
 
 class PlotError(ValueError):
@@ -94,10 +101,12 @@ def _error_axes(ax, params: CircleParameters, t: np.ndarray, min_half_span: floa
     ax.grid(True, alpha=0.3)
 
 
-def _save_time_figure(fig, out_path: Path, run_title: str | None, what: str, params: CircleParameters) -> Path:
-    """Title a figure drawn against time (with the motion band's note), lay it out and save it."""
+def _save_time_figure(fig, out_path: Path, run_title: str | None, what: str, params: CircleParameters,
+                      panels: Mapping[str, float]) -> Path:
+    """Title a figure drawn against time (with the motion band's note), place its panels at the margins and gaps
+    ``panels`` [in] and save it."""
     fig.suptitle(_title(run_title, what) + "\n" + _motion_note(params), fontsize=11)
-    fig.tight_layout()
+    place_panels(fig, **panels)
     return _save(fig, out_path)
 
 
@@ -152,7 +161,7 @@ def plot_paths_yz(series: Mapping[str, np.ndarray], params: CircleParameters, ou
                    + _motion_note(params), fontsize=10)
     ax_r.legend(fontsize=8)
     fig.suptitle(_title(run_title, "Circle task: object and tool-tip paths"))
-    fig.tight_layout()
+    place_panels(fig, **_PATHS_PANELS)
     return _save(fig, out_path)
 
 
@@ -193,7 +202,8 @@ def plot_normal_force(series: Mapping[str, np.ndarray], params: CircleParameters
                          fontsize=9)
         _shade_motion(top, params, t)
         top.grid(True, alpha=0.3)
-    return _save_time_figure(fig, out_path, run_title, "Normal force at the grasp faces", params)
+    return _save_time_figure(fig, out_path, run_title, "Normal force at the grasp faces", params,
+                             _FORCE_PANELS)
 
 
 def plot_position_error(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
@@ -213,7 +223,8 @@ def plot_position_error(series: Mapping[str, np.ndarray], params: CircleParamete
             ax.set_ylabel("tool-tip position error [mm]")
         ax.set_title(rf"{r}: RMS $\|x - x_d\|$ = {perf.l2_index(e_mm):.3f} mm", fontsize=10)
         ax.legend(fontsize=8)
-    return _save_time_figure(fig, out_path, run_title, r"Tool-tip position error $x - x_d$ (world frame)", params)
+    return _save_time_figure(fig, out_path, run_title, r"Tool-tip position error $x - x_d$ (world frame)", params,
+                             _POSITION_PANELS)
 
 
 def plot_joint_velocity(series: Mapping[str, np.ndarray], params: CircleParameters, out_path: Path,
@@ -243,7 +254,8 @@ def plot_joint_velocity(series: Mapping[str, np.ndarray], params: CircleParamete
         for j in range(4):
             _shade_motion(axes[j, k], params, t)
             axes[j, k].grid(True, alpha=0.3)
-    return _save_time_figure(fig, out_path, run_title, "Joint velocity: true vs observer estimate", params)
+    return _save_time_figure(fig, out_path, run_title, "Joint velocity: true vs observer estimate", params,
+                             _VELOCITY_PANELS)
 
 
 def _clip_initial_transient(ax, t: np.ndarray, values: np.ndarray, unit: str, settle_s: float = 0.5) -> None:
