@@ -222,14 +222,13 @@ def paired(args: argparse.Namespace, cosim: Callable[[bool], Any], reference: Ca
     return best
 
 
-#: the measured process: the CLI's ``main`` after its imports, timed from the interpreter's start
+#: the measured process: the command's process (``process_main``, as ``python -m coopfmu``) after the CLI's imports,
+#: timed from the interpreter's start
 _PROCESS = """import sys, time
 t0 = time.perf_counter()
 from coopfmu import cli
-t1 = time.perf_counter()
-code = cli.main(sys.argv[1:])
-print("imports_s", t1 - t0, file=sys.stderr)
-sys.exit(code)
+print("imports_s", time.perf_counter() - t0, file=sys.stderr)
+cli.process_main()
 """
 
 

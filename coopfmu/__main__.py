@@ -1,6 +1,4 @@
 """``python -m coopfmu ...`` is the ``coopfmu`` command (works without the console script on PATH)."""
-import sys
+from .cli import process_main
 
-from .cli import main
-
-sys.exit(main())
+process_main()

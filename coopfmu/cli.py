@@ -5,11 +5,12 @@ Shape after libcosim's CLI: ``coopfmu <verb> <target> [options]``.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from foundation import params as P
 
@@ -404,5 +405,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def process_main() -> NoReturn:
+    """The ``coopfmu`` command as a whole process (the console script, ``python -m coopfmu``): :func:`main`, then
+    exit with its status.
+
+    By then every file the command writes is written and closed. The interpreter's exit would run the cycle
+    collector over every object the process still holds (matplotlib's, the models', the FMUs' modules): 0.12 s of
+    the 0.15 s a circle run took to exit. Frozen (``gc.freeze``), they are left to the operating system like the rest
+    of the process's memory; atexit handlers and the modules' teardown still run. Not in :func:`main`, which a
+    longer-lived process may call many times: there frozen garbage would never be collected.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    process_main()

@@ -234,6 +234,23 @@ def test_non_positive_times_are_rejected(fmus, tmp_path, argv, message):
     assert not (tmp_path / "results.csv").exists()
 
 
+
+def test_the_command_process_exits_with_the_commands_status_its_objects_frozen(monkeypatch):
+    """``process_main`` (the console script, ``python -m coopfmu``) exits with what the command returned, and leaves
+    the objects the command made frozen, so that the interpreter's exit does not run the cycle collector over them
+    once more."""
+    import gc
+
+    from coopfmu import cli
+    monkeypatch.setattr(cli, "main", lambda: 3)
+    try:
+        gc.unfreeze()
+        with pytest.raises(SystemExit) as stop:
+            cli.process_main()
+        assert stop.value.code == 3 and gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()  # this test process goes on: its objects are collected again
+
 # ---- signals -------------------------------------------------------------------------------------------------
 
 def _blocking_run(fmus, tmp_path, fmu="faulty"):
