@@ -8,8 +8,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.image as mpimg  # noqa: E402
-import matplotlib.text  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
@@ -17,6 +15,7 @@ from foundation.signals import circle as sig  # noqa: E402
 from coopfmu.scenarios.circle import plots  # noqa: E402
 from coopfmu.compare import ComparisonError, compare_runs, relative_change_pct  # noqa: E402
 from coopfmu.results import CsvRecorder, read_csv  # noqa: E402
+from figure_layout import assert_laid_out  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # (width, height) in pixels of each figure: figure size [in] x DPI
@@ -283,11 +282,6 @@ def test_compare_runs_warns_on_partial_run(tmp_path):
     assert math.isclose(cmp_["relative_change_pct"]["A465"]["force_index_n"]["proposed"], -50.0)
 
 
-def _overlaps(a, b, tolerance_px: float = 1.0) -> bool:
-    """Whether boxes ``a`` and ``b`` [px] share more than a ``tolerance_px`` wide strip."""
-    return (min(a.x1, b.x1) - max(a.x0, b.x0) > tolerance_px) and (min(a.y1, b.y1) - max(a.y0, b.y0) > tolerance_px)
-
-
 @pytest.mark.parametrize("offset_m, force_offset_n", [((0.0, 0.0, 0.0), 0.0), ((0.0, 0.0123, -0.0457), -2.5)],
                          ids=["perfect", "large-offset"])
 def test_every_text_of_a_figure_is_inside_it_and_clear_of_the_other_panels(tmp_path, params, monkeypatch,
@@ -299,20 +293,4 @@ def test_every_text_of_a_figure_is_inside_it_and_clear_of_the_other_panels(tmp_p
     drawn = _drawn_figures(monkeypatch, params, synthetic_series(params, offset_m, force_offset_n), tmp_path)
     assert set(drawn) == set(plots.CIRCLE_FIGURES) and all(fig.get_suptitle() for fig in drawn.values())
     for name, fig in drawn.items():
-        fig.set_dpi(plots.DPI)
-        canvas = FigureCanvasAgg(fig)  # the saved figure is closed: drawn again on a canvas of its own
-        canvas.draw()
-        renderer = canvas.get_renderer()
-        page = fig.bbox
-        # an axes' tight box: its drawn tick labels, axis labels, title, legend and texts
-        boxes = [ax.get_tightbbox(renderer) for ax in fig.axes]
-        suptitle = fig._suptitle.get_window_extent(renderer)
-        for what, box in [*((f"panel {k} ({ax.get_title()!r})", b) for k, (ax, b) in enumerate(zip(fig.axes, boxes))),
-                          ("the figure's title", suptitle)]:
-            assert box.x0 >= page.x0 - 1 and box.x1 <= page.x1 + 1 and box.y0 >= page.y0 - 1 \
-                and box.y1 <= page.y1 + 1, f"{name}: {what} at {box} leaves the figure {page}"
-        for k, (ax, decorated) in enumerate(zip(fig.axes, boxes)):
-            for n, other in enumerate(fig.axes):
-                assert n == k or not _overlaps(decorated, other.bbox), \
-                    f"{name}: the labels of panel {k} ({decorated}) run into panel {n} ({other.bbox.extents})"
-            assert not _overlaps(decorated, suptitle), f"{name}: panel {k} runs into the figure's title"
+        assert_laid_out(fig, name)

@@ -22,12 +22,14 @@ from coopfmu.cli import main as cli_main
 from coopfmu.cosim import run_cosim
 from coopfmu.scenarios import get_scenario
 from coopfmu.scenarios.uncertain_length import reference
+from coopfmu.scenarios.uncertain_length import plots as ul_plots
 from coopfmu.scenarios.uncertain_length.plots import FIGURES, plot_length_overlay
 from coopfmu.scenarios.uncertain_length.system import export_uncertain_length_ssp
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, PLANT
 from master.errors import MasterError
 from master.run import run_system
+from figure_layout import assert_laid_out
 
 TOL_M = 0.002            # spec §9.2: within +-2 mm after 60 s
 RUN_60_S = 60.003        # 6667 steps of 9 ms: the first grid point at or after 60 s
@@ -300,6 +302,20 @@ def test_run_files_summary_and_plots(runs, tmp_path):
     assert overlay.stat().st_size > 10_000
     with pytest.raises(ValueError, match="summary.json"):
         plot_length_overlay([tmp_path], tmp_path / "none.png")
+
+
+def test_the_figures_of_every_run_fit_their_fixed_margins(runs, tmp_path, monkeypatch):
+    """The run figures are placed at fixed margins (plotting.place_panels), not measured by tight_layout: for both
+    sensing modes from both initial lengths no text leaves a figure nor runs into its title."""
+    drawn = []
+    save = ul_plots._save
+    monkeypatch.setattr(ul_plots, "_save", lambda fig, path: (drawn.append(fig), save(fig, path))[1])
+    for (mode, d0), (run, _, params) in runs.items():
+        drawn.clear()
+        ul_plots.plot_uncertain_length_run(tmp_path / f"{mode}_{d0}", params, run.columns)
+        assert len(drawn) == len(FIGURES)
+        for name, fig in zip(FIGURES, drawn):
+            assert_laid_out(fig, f"{mode}, d_hat(0) = {d0}: {name}")
 
 
 # ---------------------------------------------------------------------------------------------

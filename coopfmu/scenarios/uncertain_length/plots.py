@@ -10,13 +10,17 @@ import numpy as np
 from foundation.signals import column
 from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 
-from ...plotting import plt, save_figure as _save
+from ...plotting import place_panels, plt, save_figure as _save
 from ...results import read_csv
 from ..base import PLOT_MAX_ROWS
 from .metrics import NAME, compressed_grasp_length_m
 
 #: PNG files written by :func:`plot_uncertain_length_run`, in order
 FIGURES = ("length_estimate.png", "angle_errors.png", "internal_force.png")
+#: margins of each of them [in] (:func:`coopfmu.plotting.place_panels`): the widest tight_layout chose for the runs of
+#: both sensing modes from both initial lengths (0.88 in on the left, for the internal force's tick labels), plus
+#: ~0.05 in
+_RUN_PANELS = dict(left_in=0.92, right_in=0.15, top_in=0.40, bottom_in=0.62)
 
 
 def _label(params_or_summary: Mapping[str, Any]) -> str:
@@ -27,13 +31,13 @@ def _label(params_or_summary: Mapping[str, Any]) -> str:
 
 
 def _finish(fig, ax, ylabel: str, title: str, path: Path) -> Path:
-    """Label a time plot, draw its grid and legend, and save it."""
+    """Label a time plot of one run, draw its grid and legend, place it at the run figures' margins and save it."""
     ax.set_xlabel("time [s]")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    place_panels(fig, **_RUN_PANELS)
     return _save(fig, path)
 
 
