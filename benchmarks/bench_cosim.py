@@ -237,7 +237,8 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
     """The whole ``coopfmu run circle`` process [s] (start to exit, FMUs built) and its parts: the imports, the
     start-up before the first step (building check, SSP, instantiation, initialization: the summary's
     ``fmu_build_wall_time_s``, ``ssp_write_wall_time_s``, ``init_wall_time_s``), the step loop, the plots (timed
-    apart, in this process, from the same run's results.csv), and the rest (interpreter start, ending, summary)."""
+    apart, in this process, from the same run's results.csv), and the rest (interpreter start, the scenario's imports,
+    ending, summary, exit)."""
     out = tmp / "process"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _PROCESS, "run", "circle", "--controller", args.controller,
@@ -257,7 +258,7 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
     return {"whole process": whole, "  imports of the CLI": imports,
             "  start-up before the first step (FMUs built; after the imports)": startup,
             "  step loop (and the master's ending)": loop, "  plots (timed apart)": plots,
-            "  the rest (interpreter start, scenario summary, exit)": whole - imports - startup - loop - plots}
+            "  the rest (interpreter start, scenario imports and summary, exit)": whole - imports - startup - loop - plots}
 
 
 def _process_s(tree: Path, fmu_dir: Path, out: Path, args: argparse.Namespace) -> float:
