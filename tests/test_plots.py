@@ -15,6 +15,7 @@ from foundation.signals import circle as sig  # noqa: E402
 from coopfmu.scenarios.circle import plots  # noqa: E402
 from coopfmu.compare import ComparisonError, compare_runs, relative_change_pct  # noqa: E402
 from coopfmu.results import CsvRecorder, read_csv  # noqa: E402
+from figure_layout import assert_laid_out  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # (width, height) in pixels of each figure: figure size [in] x DPI
@@ -279,3 +280,17 @@ def test_compare_runs_warns_on_partial_run(tmp_path):
     assert any("failed" in w for w in cmp_["warnings"])
     assert any("different simulated times" in w for w in cmp_["warnings"])
     assert math.isclose(cmp_["relative_change_pct"]["A465"]["force_index_n"]["proposed"], -50.0)
+
+
+@pytest.mark.parametrize("offset_m, force_offset_n", [((0.0, 0.0, 0.0), 0.0), ((0.0, 0.0123, -0.0457), -2.5)],
+                         ids=["perfect", "large-offset"])
+def test_every_text_of_a_figure_is_inside_it_and_clear_of_the_other_panels(tmp_path, params, monkeypatch,
+                                                                           offset_m, force_offset_n):
+    """The figures are placed at fixed margins (plotting.place_panels), not measured by tight_layout: no title,
+    label, tick label or legend leaves its figure, no panel's labels run into another panel's plotting area and
+    none into the figure's title -- also with the six-character tick labels of an error drawn flat at +-0.01
+    ("perfect") and the labels of large offsets."""
+    drawn = _drawn_figures(monkeypatch, params, synthetic_series(params, offset_m, force_offset_n), tmp_path)
+    assert set(drawn) == set(plots.CIRCLE_FIGURES) and all(fig.get_suptitle() for fig in drawn.values())
+    for name, fig in drawn.items():
+        assert_laid_out(fig, name)
