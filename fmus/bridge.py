@@ -25,7 +25,10 @@ raises, a failure is ``fmi2Error`` with its message logged):
    adapter takes whole, see :meth:`Bridge._apply`); the entry passes them to the slave (``set_real`` ...) and
    then does one thing: set up, enter or exit initialization, compute the
    outputs (:meth:`Bridge.refresh`: all outputs into their slots, each that cannot be computed flagged in ``failed``
-   with its reason kept for :meth:`Bridge.output_error`), step (:meth:`Bridge.step`), terminate.
+   with its reason kept for :meth:`Bridge.output_error`), step (:meth:`Bridge.step`), terminate. For a coopfmu
+   adapter the binary runs step and refresh itself (``fmus/native/coopfmu_exchange.c``: the adapter's methods of
+   :meth:`Bridge.exchange_entries`, called from C) and hands back to :meth:`Bridge.exchange_failed` and
+   :meth:`Bridge.exchange_outputs_taken` whatever is not plain floats.
 4. FMU state: :meth:`Bridge.get_state` returns the slave's state encoded data-only (:mod:`.state_codec`),
    :meth:`Bridge.set_state` checks such bytes against the instance's own state before using them;
    :meth:`Bridge.reset` replaces the slave with a fresh one, as ``fmi2Instantiate`` made it.
@@ -64,6 +67,11 @@ def open_instance(script: str, class_name: str, instance_name: str, resources: s
     if not isinstance(slave_class, type):
         raise LookupError(f"the FMU script {module.__file__} defines no class {class_name!r}")
     return Bridge(slave_class, dict(instance_name=instance_name, resources=resources, visible=bool(visible)))
+
+
+def _entry_name(t: float | None) -> str:
+    """How a failure names the step at ``t`` s, or (None) the refresh of the outputs."""
+    return "fmi2GetReal" if t is None else f"fmi2DoStep at t = {t!r} s"
 
 
 class _Variable:
@@ -222,8 +230,8 @@ class Bridge:
         Nothing may unwind into C: a KeyboardInterrupt is flagged, and the binary raises it again in the host's
         main thread once the call has returned (PyErr_SetInterrupt), so Ctrl-C still stops a Python host."""
         if not any(int(m.status) >= ERROR for m in self._queue[queued:]):
-            self._log.append((ERROR, "logStatusError", f"{what}: {type(exc).__name__}: {exc}\n"
-                                                       f"{traceback.format_exc(limit=6)}"))
+            trace = "".join(traceback.format_exception(exc, limit=6))  # from exc itself: the binary calls this too
+            self._log.append((ERROR, "logStatusError", f"{what}: {type(exc).__name__}: {exc}\n{trace}"))
         return ERROR | (INTERRUPTED if isinstance(exc, KeyboardInterrupt) else 0)
 
     def _apply(self, n: int) -> None:
@@ -297,7 +305,7 @@ class Bridge:
                     self._apply(n)
                 code = self._write_outputs()
         except BaseException as exc:  # noqa: BLE001 -- nothing may propagate into C
-            code = self._failure("fmi2GetReal", exc, queued)
+            code = self._failure(_entry_name(None), exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
 
     def step(self, n: int, t: float, h: float, eager: int) -> int:
@@ -316,7 +324,7 @@ class Bridge:
             else:
                 code = self._write_outputs() if eager else OK
         except BaseException as exc:  # noqa: BLE001 -- nothing may propagate into C
-            code = self._failure(f"fmi2DoStep at t = {t!r} s", exc, queued)
+            code = self._failure(_entry_name(t), exc, queued)
         return code | HAS_LOG if self._log or self._queue else code
 
     def _write_outputs(self, real_inputs: list[float] | None = None) -> int:
@@ -326,12 +334,9 @@ class Bridge:
             queued = len(self._queue)
             try:
                 values = self._exchange.exchange_outputs(real_inputs)
-                if self._output_errors:
-                    self._clear_failures(self._outputs[0])
-            except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others
-                values = self._each_output(0, queued)
-            self._pack[0](self._raw[0], 0, *values)
-            return OK | OUTPUTS_READY
+            except Exception as exc:  # noqa: BLE001 -- find which outputs fail, keep the others
+                return self._exchanged(None, exc, queued)
+            return self._exchanged(values, None, queued)
         for t in self._output_types:
             queued = len(self._queue)
             try:
@@ -341,6 +346,17 @@ class Bridge:
             except Exception:  # noqa: BLE001 -- find which outputs fail, keep the others
                 values = self._each_output(t, queued)
             self._pack[t](self._raw[t], 0, *values)
+        return OK | OUTPUTS_READY
+
+    def _exchanged(self, values: Any, exc: Exception | None, queued: int) -> int:
+        """The Real outputs into their slots, as the adapter's ``exchange_outputs`` gave them, or (it raised
+        ``exc``) one by one, keeping what they log since ``queued``."""
+        if exc is None:
+            if self._output_errors:
+                self._clear_failures(self._outputs[0])
+        else:
+            values = self._each_output(0, queued)
+        self._pack[0](self._raw[0], 0, *values)
         return OK | OUTPUTS_READY
 
     def _each_output(self, t: int, queued: int) -> list[Any]:
@@ -365,6 +381,38 @@ class Bridge:
             self._failed[v.vr] = 1
             self._output_errors[v.vr] = f"{type(exc).__name__}: {exc}"
             return float("nan") if v.type == 0 else 0
+
+    # --- the exchange the binary runs itself (fmus/native/coopfmu_exchange.c) ---------------------------------
+    # With a coopfmu adapter, the binary's step and refresh call the adapter's exchange_step and exchange_outputs
+    # directly and write plain float outputs into the Real array; whatever else comes back, and every exception,
+    # is handed to the two methods below, which end the entry as step and refresh do. ``t``: the step's time, None
+    # for a refresh (fmi2GetReal).
+    def exchange_entries(self) -> tuple[Any, ...] | None:
+        """What the binary calls and reads itself: the adapter's bound ``exchange_step`` and ``exchange_outputs``,
+        the slave's log queue, this bridge's log, the reasons of failed outputs (the lists and the dict change
+        only at :meth:`_take_slave`: the binary asks again after :meth:`reset`); None without a coopfmu adapter."""
+        if self._exchange is None or type(self._queue) is not list:
+            return None
+        return (self._exchange.exchange_step, self._exchange.exchange_outputs, self._queue, self._log,
+                self._output_errors)
+
+    def exchange_failed(self, t: float | None, exc: BaseException, queued: int) -> int:
+        """The entry's end after ``exc`` (from ``exchange_step``, or a KeyboardInterrupt from ``exchange_outputs``),
+        ``queued`` messages in the slave's queue when it began."""
+        code = self._failure(_entry_name(t), exc, queued)
+        return code | HAS_LOG if self._log or self._queue else code
+
+    def exchange_outputs_taken(self, t: float | None, values: Any, exc: BaseException | None, entry_queued: int,
+                               outputs_queued: int) -> int:
+        """The entry's end after ``exchange_outputs`` gave ``values`` the binary did not write, or raised ``exc``;
+        the slave's queue held ``entry_queued`` messages when the entry began, ``outputs_queued`` before the call."""
+        if exc is not None and not isinstance(exc, Exception):
+            return self.exchange_failed(t, exc, entry_queued)
+        try:
+            code = self._exchanged(values, exc, outputs_queued)
+        except BaseException as error:  # noqa: BLE001 -- nothing may propagate into C
+            return self.exchange_failed(t, error, entry_queued)
+        return code | HAS_LOG if self._log or self._queue else code
 
     def output_error(self, vr: int) -> str:
         """Why the output ``vr`` could not be computed from the current state and inputs."""

@@ -362,6 +362,8 @@ fmi2Status fmi2Reset(fmi2Component c) {
     for (uint32_t i = 0; i < in->n_vars; i++) in->vars[i].pending = 0; /* Strings too */
     in->n_pending_strings = 0;
     fmi2Status s = coopfmu_bridge_named(in, "fmi2Reset", "reset", NULL, "()");
+    /* the bridge may hold a new slave even when reset failed half-way: its exchange is asked for again either way */
+    if (coopfmu_python_usable() && !coopfmu_exchange_rebind(in, "fmi2Reset")) return fmi2Error;
     if (s > fmi2Warning) return s;
     coopfmu_restore_start_values(in);
     coopfmu_outputs_stale(in);

@@ -320,7 +320,7 @@ static int connect_bridge(Instance *in, char *why, size_t why_len) {
     in->m_refresh = py.Object_GetAttrString(in->bridge, "refresh");
     in->m_step = py.Object_GetAttrString(in->bridge, "step");
     in->m_drain = py.Object_GetAttrString(in->bridge, "drain_log");
-    ok = bound && in->m_refresh && in->m_step && in->m_drain;
+    ok = bound && in->m_refresh && in->m_step && in->m_drain && coopfmu_exchange_bind(in);
     if (!ok) {
         char err[1024];
         coopfmu_python_error(err, sizeof err);
@@ -366,6 +366,7 @@ static void close_bridge(Instance *in) {
     if (!done) py.Err_Clear();
     if (done) py.DecRef(done);
     if (close) py.DecRef(close);
+    coopfmu_exchange_release(in);
     for (int k = 0; k < 4; k++)
         if (objects[k]) py.DecRef(objects[k]);
     py.GILState_Release(gil);
@@ -525,6 +526,7 @@ typedef struct {
     int n_reals;        /* 0 (refresh) or 2 (step: t, h) doubles, */
     double reals[2];
     int eager;          /* and for a step the eager flag */
+    int exchange;       /* Bridge.step or Bridge.refresh: run from C for a coopfmu adapter (coopfmu_exchange.c) */
 } Entry;
 
 static PyObject *invoke(Instance *in, const Entry *e) {
@@ -552,6 +554,24 @@ static PyObject *invoke(Instance *in, const Entry *e) {
     return res;
 }
 
+/* The entry's code; *failed when it raised (a Python error pending). A step or refresh of a coopfmu adapter with
+ * nothing pending but Real inputs (n <= 0) calls the adapter from C, else the bridge runs the entry. */
+static long run_entry(Instance *in, const Entry *e, int *failed) {
+    long code;
+    if (e->exchange && in->exchange.step && e->n <= 0) {
+        code = e->n_reals ? coopfmu_exchange_step(in, e->n, e->reals[0], e->reals[1], e->eager)
+                          : coopfmu_exchange_refresh(in, e->n);
+        *failed = 0;
+    } else {
+        PyObject *res = invoke(in, e);
+        code = res ? py.Long_AsLong(res) : -1;
+        *failed = !res;
+        if (res) py.DecRef(res);
+    }
+    *failed |= code == -1 && py.Err_Occurred() != NULL;
+    return code;
+}
+
 static fmi2Status vcall(Instance *in, const char *call, const Entry *entry, int *flags) {
     char why[MSG_LEN]; /* not zero-filled: only why[0] is read unless a message was written */
     why[0] = '\0';
@@ -561,15 +581,14 @@ static fmi2Status vcall(Instance *in, const char *call, const Entry *entry, int 
     PyGILState_STATE gil = py.GILState_Ensure();
     long code = push_strings(in, why, sizeof why);
     if ((code & 0xFF) < fmi2Error) {
-        PyObject *res = invoke(in, entry);
-        code = res ? py.Long_AsLong(res) : -1;
-        if (!res || (code == -1 && py.Err_Occurred())) {
+        int failed;
+        code = run_entry(in, entry, &failed);
+        if (failed) {
             char err[MSG_LEN - 64];
             coopfmu_python_error(err, sizeof err);
             snprintf(why, sizeof why, "the bridge failed: %s", err);
             code = fmi2Error;
         }
-        if (res) py.DecRef(res);
     }
     coopfmu_pending_taken(in);
     size_t log_size = 0;
@@ -583,13 +602,13 @@ static fmi2Status vcall(Instance *in, const char *call, const Entry *entry, int 
 }
 
 fmi2Status coopfmu_bridge_refresh(Instance *in, const char *call, int *flags) {
-    Entry entry = {.method = in->m_refresh, .n = coopfmu_pending(in)};
+    Entry entry = {.method = in->m_refresh, .n = coopfmu_pending(in), .exchange = 1};
     return vcall(in, call, &entry, flags);
 }
 
 fmi2Status coopfmu_bridge_step(Instance *in, const char *call, int *flags, double t, double h) {
     Entry entry = {.method = in->m_step, .n = coopfmu_pending(in), .n_reals = 2, .reals = {t, h},
-                   .eager = in->eager};
+                   .eager = in->eager, .exchange = 1};
     return vcall(in, call, &entry, flags);
 }
 

@@ -4,6 +4,7 @@
  *   coopfmu_fmi2.c      the FMI 2.0 co-simulation API: state machine, argument checks, values
  *   coopfmu_instance.c  instantiation, the variable table, the calls into the Python bridge (fmus/bridge.py)
  *   coopfmu_state.c     FMU states: get/set/free/serialize/deserialize, the data-only byte format
+ *   coopfmu_exchange.c  a coopfmu adapter's exchange_step / exchange_outputs, called without the bridge's Python
  *   coopfmu_python.c    starting or borrowing the interpreter
  */
 #ifndef COOPFMU_INTERNAL_H
@@ -58,6 +59,15 @@ extern const char *const COOPFMU_CATEGORY[N_CATEGORIES];
 
 typedef struct FmuState FmuState;
 
+/* A coopfmu adapter's exchange (fmus/bridge.py, Bridge.exchange_entries): all NULL for any other slave. */
+typedef struct {
+    PyObject *step, *outputs;              /* the adapter's bound exchange_step and exchange_outputs */
+    PyObject *queue, *log, *output_errors; /* the slave's log queue, the bridge's log, reasons of failed outputs */
+    uint32_t n_outputs;                    /* the Real outputs: slots 0 ... n_outputs - 1 */
+    uint32_t first_input, n_inputs;        /* the Real inputs: one slice from first_input */
+    double *values;                        /* n_outputs converted outputs, written only once all converted */
+} Exchange;
+
 typedef struct {
     char *name;                   /* instanceName */
     fmi2CallbackFunctions cb;     /* a copy: the host's struct need not outlive fmi2Instantiate */
@@ -90,6 +100,7 @@ typedef struct {
     /* Python */
     PyObject *bridge;
     PyObject *m_refresh, *m_step, *m_drain;
+    Exchange exchange;
     FmuState *states; /* the FMU states of this instance, freed with it */
 } Instance;
 
@@ -135,6 +146,19 @@ unsigned char *coopfmu_bridge_bytes(Instance *in, const char *call, const char *
                                     const char *fmt, ...);
 uint64_t coopfmu_fnv1a(const unsigned char *data, size_t n, uint64_t h);
 #define COOPFMU_FNV_OFFSET 1469598103934665603ULL
+
+/* --- a coopfmu adapter's exchange, called from C (coopfmu_exchange.c); GIL held but for rebind ------------------ */
+/* Ask the bridge for its adapter's exchange again (after bind and fmi2Reset: the slave and its log queue change;
+ * without an adapter the entries go through the bridge's Python); 0 when the bridge did not answer (a Python error
+ * pending, or none when the answer was neither None nor the five objects). */
+int coopfmu_exchange_bind(Instance *in);
+/* The same from an FMI call (takes the GIL): 0 when it failed, logged as an error of `call`, state error. */
+int coopfmu_exchange_rebind(Instance *in, const char *call);
+void coopfmu_exchange_release(Instance *in);
+/* Bridge.step and Bridge.refresh for pending = n <= 0 (no pending values but Real inputs) when in->exchange.step
+ * is set: their code, or -1 with a Python error set when even the bridge's own ending failed. */
+long coopfmu_exchange_step(Instance *in, int n, double t, double h, int eager);
+long coopfmu_exchange_refresh(Instance *in, int n);
 
 /* --- FMU states (coopfmu_state.c) --------------------------------------------------------------------------- */
 void coopfmu_states_free(Instance *in);

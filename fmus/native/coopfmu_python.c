@@ -191,6 +191,8 @@ static int resolve_api(void *lib, PyApi *api, char *why, size_t why_len) {
     RESOLVE(Long_FromUnsignedLong, "PyLong_FromUnsignedLong");
     RESOLVE(Long_FromLong, "PyLong_FromLong");
     RESOLVE(Float_FromDouble, "PyFloat_FromDouble");
+    RESOLVE(Float_AsDouble, "PyFloat_AsDouble");
+    RESOLVE(Object_IsTrue, "PyObject_IsTrue");
     RESOLVE(Bytes_AsStringAndSize, "PyBytes_AsStringAndSize");
     RESOLVE(Bytes_FromStringAndSize, "PyBytes_FromStringAndSize");
     RESOLVE(MemoryView_FromMemory, "PyMemoryView_FromMemory");
@@ -202,6 +204,9 @@ static int resolve_api(void *lib, PyApi *api, char *why, size_t why_len) {
     RESOLVE(List_GetItem, "PyList_GetItem");
     RESOLVE(List_Size, "PyList_Size");
     RESOLVE(List_Insert, "PyList_Insert");
+    RESOLVE(Tuple_Size, "PyTuple_Size");
+    RESOLVE(Tuple_GetItem, "PyTuple_GetItem");
+    RESOLVE(Dict_Size, "PyDict_Size");
     RESOLVE(Sequence_Contains, "PySequence_Contains");
     RESOLVE(Sys_GetObject, "PySys_GetObject");
     RESOLVE(Run_SimpleString, "PyRun_SimpleString");
@@ -210,6 +215,10 @@ static int resolve_api(void *lib, PyApi *api, char *why, size_t why_len) {
     RESOLVE(Err_NormalizeException, "PyErr_NormalizeException");
     RESOLVE(Err_Clear, "PyErr_Clear");
     RESOLVE(Err_SetInterrupt, "PyErr_SetInterrupt");
+    RESOLVE(Exception_SetTraceback, "PyException_SetTraceback");
+    RESOLVE(None, "_Py_NoneStruct");
+    RESOLVE(List_Type, "PyList_Type");
+    RESOLVE(Tuple_Type, "PyTuple_Type");
 #undef RESOLVE
     /* renamed in 3.13; a Python without either cannot tell, and the binary then only checks Py_IsInitialized */
     *(void **)(&api->IsFinalizing) = dlsym(lib, "Py_IsFinalizing");

@@ -48,6 +48,8 @@ typedef struct {
     PyObject *(*Long_FromUnsignedLong)(unsigned long);
     PyObject *(*Long_FromLong)(long);
     PyObject *(*Float_FromDouble)(double);
+    double (*Float_AsDouble)(PyObject *);
+    int (*Object_IsTrue)(PyObject *);
     int (*Bytes_AsStringAndSize)(PyObject *, char **, Py_ssize_t *);
     PyObject *(*Bytes_FromStringAndSize)(const char *, Py_ssize_t);
     PyObject *(*MemoryView_FromMemory)(char *, Py_ssize_t, int);
@@ -59,6 +61,9 @@ typedef struct {
     PyObject *(*List_GetItem)(PyObject *, Py_ssize_t);
     Py_ssize_t (*List_Size)(PyObject *);
     int (*List_Insert)(PyObject *, Py_ssize_t, PyObject *);
+    Py_ssize_t (*Tuple_Size)(PyObject *);
+    PyObject *(*Tuple_GetItem)(PyObject *, Py_ssize_t);
+    Py_ssize_t (*Dict_Size)(PyObject *);
     int (*Sequence_Contains)(PyObject *, PyObject *);
     PyObject *(*Sys_GetObject)(const char *);
     int (*Run_SimpleString)(const char *);
@@ -68,6 +73,10 @@ typedef struct {
     void (*Err_NormalizeException)(PyObject **, PyObject **, PyObject **);
     void (*Err_Clear)(void);
     void (*Err_SetInterrupt)(void);
+    int (*Exception_SetTraceback)(PyObject *, PyObject *);
+    /* objects and types of the interpreter (what Py_None, PyList_CheckExact ... would reference) */
+    PyObject *None;
+    PyTypeObject *List_Type, *Tuple_Type;
 } PyApi;
 
 /* Resolved by coopfmu_python_ready(); valid for the life of the process once it returned 1. */
