@@ -44,9 +44,9 @@ def _from_call(n: int, make: Callable[..., Any]) -> Callable[[Callable[..., Any]
     return wrap
 
 
-def _raise(exc: BaseException) -> Callable[[Callable[[], Any]], Any]:
+def _raise(exc_type: type[BaseException], *args: Any) -> Callable[[Callable[[], Any]], Any]:
     def make(_call: Callable[[], Any]) -> Any:
-        raise exc
+        raise exc_type(*args)  # a new exception each time: a raised one keeps its traceback, and it would grow
     return make
 
 
@@ -61,12 +61,12 @@ FAULTS: dict[str, tuple[str, Callable[[Callable[..., Any]], Callable[..., Any]]]
     "outputs-list-subclass": ("exchange_outputs", _from_call(FAULT_AT, lambda call: _Floats(call()))),
     "outputs-numpy": ("exchange_outputs", _from_call(1, lambda call: [np.float64(v) for v in call()])),
     "outputs-not-a-number": ("exchange_outputs", _from_call(FAULT_AT, lambda call: ["x", *call()[1:]])),
-    "outputs-raise": ("exchange_outputs", _from_call(FAULT_AT, _raise(ValueError("coopfmu test: outputs failed")))),
-    "outputs-interrupt": ("exchange_outputs", _from_call(FAULT_AT, _raise(KeyboardInterrupt()))),
-    "step-raise": ("exchange_step", _from_call(FAULT_AT, _raise(RuntimeError("coopfmu test: step failed")))),
+    "outputs-raise": ("exchange_outputs", _from_call(FAULT_AT, _raise(ValueError, "coopfmu test: outputs failed"))),
+    "outputs-interrupt": ("exchange_outputs", _from_call(FAULT_AT, _raise(KeyboardInterrupt))),
+    "step-raise": ("exchange_step", _from_call(FAULT_AT, _raise(RuntimeError, "coopfmu test: step failed"))),
     "step-false": ("exchange_step", _from_call(FAULT_AT, lambda call: call() and False)),
     "step-no-truth": ("exchange_step", _from_call(FAULT_AT, lambda call: call() and _NoTruth())),
-    "step-interrupt": ("exchange_step", _from_call(FAULT_AT, _raise(KeyboardInterrupt()))),
+    "step-interrupt": ("exchange_step", _from_call(FAULT_AT, _raise(KeyboardInterrupt))),
 }
 
 
