@@ -5,8 +5,8 @@ Prints, for the chosen controller and stop time (FMUs built once, everything in 
 * the fused reference and the co-simulation's step loop (compiled exchange in C, in Python, and the generic exchange for
   comparison), alternated ``--repeats`` times, the fastest of each: µs per tick, real-time factors, ratios;
 * one instrumented co-simulation run split into the rows of issue 19's table: master exchange and bookkeeping,
-  recording, FMI boundary (ctypes, our C binary, fmus/bridge.py's own Python), adapters' Python (the slave and the
-  adapter methods bridge.py calls, less the models), pure models; the boundary's share of the step loop (issue 15);
+  recording, FMI boundary (inside the FMI calls: our C binary and fmus/bridge.py's own Python), adapters' Python
+  (the slave and the adapter methods the binary or bridge.py calls, less the models), pure models; the boundary's share of the step loop (issue 15);
   the timers cost something themselves (the instrumented loop against the plain one says how much);
 * the whole ``coopfmu run circle`` process (a subprocess: start to exit), its start-up, step loop and plots
   (plots timed apart, in this process, on the same columns);
@@ -54,7 +54,7 @@ from revision_trees import ROOT, describe_revision, export_revision  # noqa: E40
 EXCHANGES = {"compiled exchange in C": (True, True), "compiled exchange in Python": (True, False),
              "generic exchange": (False, False)}
 #: the table's rows, in its order
-ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (ctypes, coopfmu binary, bridge)",
+ROWS = ("master exchange and bookkeeping", "recording (CSV)", "FMI boundary (coopfmu binary, bridge)",
         "adapters' Python", "pure models")
 #: what fmus/bridge.py calls on a block's pythonfmu slave (the script fmus/build.py writes, forwarding to the
 #: adapter) and, for a coopfmu adapter, on the adapter itself (all Real inputs in, all outputs out)
