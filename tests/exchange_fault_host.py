@@ -13,6 +13,7 @@ after it ran.
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from typing import Any, Callable
 
@@ -22,6 +23,11 @@ from fmpy import fmi2 as _fmi2
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+# A Python host's Ctrl-C: Python installs its handler only when SIGINT is not ignored at start, and a job started
+# in the background of a non-interactive shell (a CI runner's, say) inherits SIGINT ignored; the binary's
+# PyErr_SetInterrupt then rightly does nothing. This host is the interactive case the tests are about.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 N_STEPS = 3
 FAULT_AT = 2  # the fault hits the second call of the patched method

@@ -297,7 +297,9 @@ def test_instances_live_on_when_the_host_closes_and_reopens_the_library(probe, s
 
 
 _INTERRUPTED_HOST = """
-import sys
+import signal, sys
+# Python's Ctrl-C handler, also when this host inherits SIGINT ignored (a job in the background of a CI shell)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
