@@ -12,7 +12,9 @@ The same grid (both controllers x ``--stiffnesses`` contact stiffnesses, ``--sto
 Printed: the throughput ratio (runs/s with 2 workers over runs/s with 1; goal >= 1.7 on 2 cores) and the
 per-run overhead of the 1-worker campaign over the bare runs (goal <= 10 %); and, because a shared machine's
 load drifts between those phases, the same overhead measured run by run, alternated: bare, bare with the FMU
-cache a worker keeps (``master.fmu_cache``: every FMU unpacked once), and in a warmed-up worker.
+cache a worker keeps (``master.fmu_cache``: every FMU unpacked once), and in a warmed-up worker; and, free of
+that drift too, the 1-worker campaign's time per run split into the time inside the run (the worker's own
+``wall_time_s`` in runs.csv) and the time around it.
 
     python benchmarks/bench_campaign.py [--stop-time 2.007] [--stiffnesses 1e4 2e4 4e4 8e4]
 """
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
 import os
 import sys
 import tempfile
@@ -48,15 +51,18 @@ def _warm_up(client, plan, fmu_dir: Path, folder: Path) -> None:
         assert out["status"] == "ok", out
 
 
-def _campaign(plan, fmu_dir: Path, workers: int, folder: Path) -> tuple[float, float, int]:
-    """(cluster start-up and warm-up s, campaign wall s, ok runs)."""
+def _campaign(plan, fmu_dir: Path, workers: int, folder: Path) -> tuple[float, float, int, float]:
+    """(cluster start-up and warm-up s, campaign wall s, ok runs, s spent inside the runs: the workers' own
+    ``wall_time_s`` of each, summed)."""
     t0 = time.perf_counter()
     with dask_client(workers=workers) as client:
         _warm_up(client, plan, fmu_dir, folder.with_name(folder.name + "_warmup"))
         startup = time.perf_counter() - t0
         table = open_campaign(folder, plan, resume=False)
         report = execute(plan, table, client, folder, fmu_dir, progress=False)
-    return startup, report.wall_time_s, report.ok
+    with open(table.path, encoding="utf-8", newline="") as f:
+        inside = sum(float(row["wall_time_s"]) for row in csv.DictReader(f))
+    return startup, report.wall_time_s, report.ok, inside
 
 
 def _paired(sc, plan, fmu_dir: Path, folder: Path) -> dict[str, float]:
@@ -110,8 +116,8 @@ def main() -> None:
                       stop_time_s=plan.stop_time_s, progress=False, plots=False)
         bare = time.perf_counter() - t0
         paired = _paired(sc, plan, fmu_dir, tmp / "paired")
-        start1, wall1, ok1 = _campaign(plan, fmu_dir, 1, tmp / "c1")
-        start2, wall2, ok2 = _campaign(plan, fmu_dir, 2, tmp / "c2")
+        start1, wall1, ok1, inside1 = _campaign(plan, fmu_dir, 1, tmp / "c1")
+        start2, wall2, ok2, _ = _campaign(plan, fmu_dir, 2, tmp / "c2")
     assert ok1 == ok2 == n, (ok1, ok2, n)
     print(f"grid: {n} circle runs of {args.stop_time} s (both controllers x k_n {args.stiffnesses}); "
           f"{os.cpu_count()} cores")
@@ -120,6 +126,9 @@ def main() -> None:
     print(f"campaign, 2 workers:        {wall2:7.2f} s  ({wall2 / n:.3f} s per run; cluster start-up and warm-up {start2:.2f} s)")
     print(f"throughput 2 vs 1 workers:  {wall1 / wall2:.2f} x   (goal >= 1.7)")
     print(f"per-run overhead, 1 worker: {100 * (wall1 / bare - 1):+.1f} %  (goal <= 10 %)")
+    print(f"  of the 1-worker campaign's {wall1 / n:.3f} s per run, {inside1 / n:.3f} s inside the run (the worker's own "
+          f"timing) and {1e3 * (wall1 - inside1) / n:.1f} ms around it (result back, row written, next run submitted): "
+          f"{100 * (wall1 / inside1 - 1):+.1f} % over the run itself, measured in the same campaign")
     print(f"paired, run by run (alternated; 1 warmed-up worker): bare {paired['bare'] / n:.3f} s, bare with the "
           f"worker's FMU cache {paired['cached'] / n:.3f} s, in the worker {paired['worker'] / n:.3f} s per run: "
           f"overhead {100 * (paired['worker'] / paired['bare'] - 1):+.1f} % over bare, "
