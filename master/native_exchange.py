@@ -57,8 +57,11 @@ def _compile(compiler: str, target: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=target.stem + ".", suffix=".tmp", dir=target.parent)
     os.close(fd)
     try:
-        done = subprocess.run([compiler, *CFLAGS, "-o", tmp, str(SOURCE)], capture_output=True, text=True,
-                              encoding="utf-8", errors="replace", timeout=120)
+        try:
+            done = subprocess.run([compiler, *CFLAGS, "-o", tmp, str(SOURCE)], capture_output=True, text=True,
+                                  encoding="utf-8", errors="replace", timeout=120)
+        except (OSError, subprocess.TimeoutExpired) as exc:  # the compiler did not run, or hung
+            raise NativeExchangeUnavailable(f"{compiler} could not compile {SOURCE}: {exc}") from exc
         if done.returncode != 0:
             raise NativeExchangeUnavailable(f"{compiler} failed to compile {SOURCE} (exit {done.returncode}): "
                                             f"{done.stderr.strip()[-2000:]}")
@@ -79,8 +82,11 @@ def _compiled(compiler: str, target: Path) -> Path:
     try:
         _compile(compiler, target)
     except OSError:  # the cache cannot be written: this process's own copy
-        target = Path(tempfile.mkdtemp(prefix="coopfmu-exchange-")) / target.name
-        _compile(compiler, target)
+        try:
+            target = Path(tempfile.mkdtemp(prefix="coopfmu-exchange-")) / target.name
+            _compile(compiler, target)
+        except OSError as exc:
+            raise NativeExchangeUnavailable(f"no folder to compile {SOURCE.name} into: {exc}") from exc
     return target
 
 

@@ -81,11 +81,11 @@ class NativeSchedule(CompiledSchedule):
         self.fmu_index = {name: k for k, name in enumerate(names)}
         self.c_fmus = (_Fmu * len(names))(*[self._fmu(self.fmis[name]) for name in names])
         self.unique = list({id(op): op for program in self.programs for op in program}.values())
-        position = {id(op): k for k, op in enumerate(self.unique)}
+        self._position = {id(op): k for k, op in enumerate(self.unique)}  # an operation's place in c_ops
         self.c_ops = (_Op * len(self.unique))(*[self._op_struct(op) for op in self.unique])
         starts, index = [0], []
         for program in self.programs:
-            index += [position[id(op)] for op in program]
+            index += [self._position[id(op)] for op in program]
             starts.append(len(index))
         self.plan = _Plan(self.c_fmus, self.c_ops, _array(_I32, starts), _array(_I32, index), alg.D,
                           alg.system.start_time, alg.system.base_step, self.c_values, self.c_known, self.c_stale)
@@ -121,8 +121,8 @@ class NativeSchedule(CompiledSchedule):
         elif isinstance(op, _GetOutputs):
             arrays.update(slots=_array(_I32, op.slots))
         self._keep += list(arrays.values())
-        return _Op(kind=_KIND[type(op)], type=_TYPES[getattr(op, "type", "Real")][0], fmu=fmu, n=n, always=int(getattr(op, "always", False)),
-                   step_s=getattr(op, "step_s", 0.0), **arrays)
+        return _Op(kind=_KIND[type(op)], type=_TYPES[getattr(op, "type", "Real")][0], fmu=fmu, n=n,
+                   always=int(getattr(op, "always", False)), step_s=getattr(op, "step_s", 0.0), **arrays)
 
     # -- values ------------------------------------------------------------------------------------------------
     def load(self) -> None:
@@ -179,7 +179,7 @@ class NativeSchedule(CompiledSchedule):
             raise op.fmi.failed("fmi2DoStep" if isinstance(op, _DoStep) else op.call, status)
         if result == _NONFINITE:
             picked = [k for k, s in enumerate(op.slots) if op.always or self.c_stale[s]]
-            buf = self.c_ops[self._position(op)].buf
+            buf = self.c_ops[self._position[id(op)]].buf
             op._check([buf[j] for j in range(len(picked))], picked, m + op.ahead)
             raise RuntimeError(f"the C exchange found a non-finite value in {op.call} that the check did not")
         if result != _DISCARD:
@@ -193,9 +193,6 @@ class NativeSchedule(CompiledSchedule):
         fmu.time = inst.time
         for name, k in self.fmu_index.items():
             self.c_fmus[k].ended = int(self.alg.rts[name].ended)
-
-    def _position(self, op: Any) -> int:
-        return next(k for k, o in enumerate(self.unique) if o is op)
 
     def _sync(self) -> None:
         """Copy the C loop's call counts (as increments) and step times back to the instances."""

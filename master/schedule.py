@@ -355,8 +355,7 @@ class CompiledSchedule:
     def run(self, m_begin: int, m_end: int) -> None:
         """Ticks ``m_begin`` .. ``m_end - 1`` (a macro step's)."""
         for m in range(m_begin, m_end):
-            for op in self.programs[m % self.alg.D]:
-                op(m)
+            self.tick(m)
 
     def reader(self, nodes: Sequence[Any]) -> Callable[[], list[Any]]:
         """A function returning the current values of ``nodes``, in that order (one C-level gather)."""

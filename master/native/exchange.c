@@ -101,22 +101,12 @@ static int get_values(cf_fmu *f, const cf_op *op, const unsigned int *vr, int32_
     return status;
 }
 
-static int set_call(cf_fmu *f, const cf_op *op, const unsigned int *vr, int32_t n) {
-    f->n_set++;
-    if (!f->timed) return set_values(f, op, vr, n);
-    int64_t t = now_ns();
-    int status = set_values(f, op, vr, n);
-    f->call_ns += now_ns() - t;
-    return status;
-}
+/* An FMI call of ``f`` begins: its clock reading when its calls are timed (else 0, no clock read). */
+static int64_t call_begins(const cf_fmu *f) { return f->timed ? now_ns() : 0; }
 
-static int get_call(cf_fmu *f, const cf_op *op, const unsigned int *vr, int32_t n) {
-    f->n_get++;
-    if (!f->timed) return get_values(f, op, vr, n);
-    int64_t t = now_ns();
-    int status = get_values(f, op, vr, n);
-    f->call_ns += now_ns() - t;
-    return status;
+/* ... and ends: its wall time added to ``call_ns`` when its calls are timed. */
+static void call_ends(cf_fmu *f, int64_t begun) {
+    if (f->timed) f->call_ns += now_ns() - begun;
 }
 
 static double source_value(const cf_plan *p, const cf_op *op, int32_t k) {
@@ -148,7 +138,11 @@ static int run_set(cf_plan *p, cf_op *op) {
         p->known[op->slots[k]] = 1;
         for (int32_t d = op->dep_start[k]; d < op->dep_start[k + 1]; d++) p->stale[op->deps[d]] = 1;
     }
-    return set_call(f, op, changed == op->n ? op->vrs : op->sub_vr, changed);
+    f->n_set++;
+    int64_t begun = call_begins(f);
+    int status = set_values(f, op, changed == op->n ? op->vrs : op->sub_vr, changed);
+    call_ends(f, begun);
+    return status;
 }
 
 /* Read the stale outputs (all with ``always``); a non-finite Real stops the run before any value is stored. */
@@ -162,7 +156,10 @@ static int run_get(cf_plan *p, cf_op *op, int32_t *nonfinite) {
         }
     }
     if (n == 0) return 0;
-    int status = get_call(f, op, n == op->n ? op->vrs : op->sub_vr, n);
+    f->n_get++;
+    int64_t begun = call_begins(f);
+    int status = get_values(f, op, n == op->n ? op->vrs : op->sub_vr, n);
+    call_ends(f, begun);
     if (status > 1) return status;
     for (int32_t j = 0; j < n && op->type == T_REAL; j++) {
         if (!isfinite(op->buf[j])) {
@@ -184,14 +181,9 @@ static int run_step(cf_plan *p, cf_op *op, int64_t m) {
     double t = p->t0 + (double)m * p->h;
     f->time = t;
     f->n_do_step++;
-    int status;
-    if (f->timed) {
-        int64_t t_ns = now_ns();
-        status = f->do_step(f->component, t, op->step_s, 1);
-        f->call_ns += now_ns() - t_ns;
-    } else {
-        status = f->do_step(f->component, t, op->step_s, 1);
-    }
+    int64_t begun = call_begins(f);
+    int status = f->do_step(f->component, t, op->step_s, 1);
+    call_ends(f, begun);
     if (status <= 1) {
         f->time = t + op->step_s;
         for (int32_t k = 0; k < op->n; k++) p->stale[op->slots[k]] = 1;
