@@ -13,15 +13,12 @@ from operator import itemgetter
 from foundation.signals import circle as sig, named, names
 from plant.contact import ContactModel, ObjectContact, ObjectContactParams
 
-from .adapter import Adapter, DefaultExperiment, output_values, ports
+from .adapter import Adapter, DefaultExperiment, ports
 
 _TIP_INPUTS = {i: names(sig.tool_tip_inputs(i)) for i in (1, 2)}   # positions, then velocities
 #: both tool tips' positions, then both velocities, among the inputs (set_tips takes them as 6 values each)
 _TIPS_X = itemgetter(*_TIP_INPUTS[1][:3], *_TIP_INPUTS[2][:3])
 _TIPS_V = itemgetter(*_TIP_INPUTS[1][3:], *_TIP_INPUTS[2][3:])
-#: per contact i = 1, 2: the output keys of its force, normal force, penetration and slip flag
-_CONTACT_KEYS = tuple((f"Fc{i}", sig.contact_port(i, "lambda"), sig.contact_port(i, "pen"), sig.contact_port(i, "slip"))
-                      for i in (1, 2))
 
 
 class ContactAdapter(Adapter):
@@ -58,11 +55,7 @@ class ContactAdapter(Adapter):
 
     def compute_outputs(self) -> list[float]:
         self._set_tips()
-        F_c, lam, delta, slip, x_o, v_o = self.block.outputs()
-        values = {"obj": x_o, "obj_v": v_o}
-        for k, (force, normal, pen, slipping) in enumerate(_CONTACT_KEYS):
-            values[force], values[normal], values[pen], values[slipping] = F_c[k], lam[k], delta[k], slip[k]
-        return output_values(sig.CONTACT_OUTPUTS, values)
+        return self.block.output_row()  # the order of sig.CONTACT_OUTPUTS (tests/test_fmus.py)
 
     def step_block(self, t: float, h: float) -> None:
         self._set_tips()

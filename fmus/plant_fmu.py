@@ -15,7 +15,7 @@ import numpy as np
 from foundation.signals import circle as sig
 from plant.arm import ArmPlant, ArmPlantParams
 
-from .adapter import Adapter, DefaultExperiment, output_values
+from .adapter import Adapter, DefaultExperiment
 
 #: the command voltages and the contact force among the inputs, as tuples (the plant takes any sequence of 3)
 _U, _FC = itemgetter(*sig.joints("u")), itemgetter(*sig.axes("Fc"))
@@ -35,7 +35,7 @@ class PlantAdapter(Adapter):
         return ArmPlant(params)
 
     def compute_outputs(self) -> list[float]:
-        return output_values(sig.PLANT_OUTPUTS, self.block.outputs())
+        return self.block.output_row()
 
     def step_block(self, t: float, h: float) -> None:
         plant, inputs = self.block, self.inputs

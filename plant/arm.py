@@ -19,6 +19,8 @@ from .robot import LWA, MID_RANGE_POSE_RAD, RigidBodyParams, RobotModel, RobotPa
 from .sensors import Encoder, EncoderParams
 
 STATE_SIZE = 9
+#: what :meth:`ArmPlant.output_row` gives, three values each, in its order
+OUTPUT_KEYS = ("q", "qdot_true", "ee", "ee_v", "current", "tau")
 
 
 class ArmWorkspace:
@@ -116,7 +118,7 @@ class ArmDynamics:
         return [x, y, z, j00 * v0 + j01 * v1 + j02 * v2, j10 * v0 + j11 * v1 + j12 * v2,
                 j20 * v0 + j21 * v1 + j22 * v2], J
 
-    def derivative_floats(self, s, held, J: tuple, F) -> list:
+    def derivative_floats(self, s, held, J: tuple | None, F) -> list:
         """d/dt of the arm state on Python floats, the innermost loop of every simulation.
 
         Eq. (1.1) solved for qddot by Pinocchio's ABA (H + r^2 J_m, C, g in the model) with the joint torque
@@ -126,7 +128,8 @@ class ArmDynamics:
         Args:
             s: the state, 9 floats (q, qdot, i).
             held: amplifier input for the step (i_ref or v_a), 3 floats.
-            J: the tool-tip Jacobian at q (:meth:`jacobian_floats`, 9 floats).
+            J: the tool-tip Jacobian at q (:meth:`jacobian_floats`, 9 floats), or None to compute it here (a
+                caller that needs no tool-tip state, as the plant's own steps with F_c held: one call per stage).
             F: the contact force F_c on the tool tip [N], world frame, 3 floats.
 
         Returns:
@@ -135,11 +138,13 @@ class ArmDynamics:
         kt, inv_vs, ws = self._kt_joint, self._inv_vs, self._ws
         b0, b1, b2 = self._viscous_f
         c0, c1, c2 = self._coulomb_f
-        j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
-        F0, F1, F2 = F
         q0, q1, q2, v0, v1, v2, i0, i1, i2 = s
         q, v, tau = ws.q_buf, ws.v_buf, ws.tau_buf
         q[0], q[1], q[2] = q0, q1, q2
+        if J is None:
+            J = translational_rows(pin.computeFrameJacobian(self._model, self._data, ws.q, self._frame, LWA))
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
+        F0, F1, F2 = F
         v[0], v[1], v[2] = v0, v1, v2
         tau[0] = (kt * i0 + (F0 * j00 + F1 * j10 + F2 * j20)) - (b0 * v0 + c0 * math.tanh(v0 * inv_vs))
         tau[1] = (kt * i1 + (F0 * j01 + F1 * j11 + F2 * j21)) - (b1 * v1 + c1 * math.tanh(v1 * inv_vs))
@@ -180,10 +185,10 @@ class ArmPlant:
         dyn = self.dynamics
         held = dyn.motors.held_input_floats(np.asarray(self.command_V, float).tolist())
         F = np.asarray(self.contact_force_N, float).reshape(3).tolist()
-        jacobian, derivative = dyn.jacobian_floats, dyn.derivative_floats
+        derivative = dyn.derivative_floats
 
         def f(_t: float, x: list) -> list:
-            return derivative(x, held, jacobian(x[0:3]), F)
+            return derivative(x, held, None, F)
 
         x = self.state.tolist()
         for k in range(n):
@@ -192,9 +197,18 @@ class ArmPlant:
             raise FloatingPointError(f"plant {self.name}: state became non-finite")
         self.state = np.array(x)
 
-    def outputs(self) -> dict[str, np.ndarray]:
-        """Encoder angles, true joint velocity (logging only), tool-tip state, currents, joint torques."""
+    def output_row(self) -> list[float]:
+        """The outputs as 18 floats, three per key of :data:`OUTPUT_KEYS` in its order: encoder angles [rad], true
+        joint velocity [rad/s] (logging only), tool-tip position [m] and velocity [m/s] (world frame), motor
+        currents [A], joint torques [N m]. Python floats throughout: an FMU reads them at every exchange."""
         x = self.state
+        xl = x.tolist()
         tip_x, tip_v, _ = self.dynamics.tip(x)
-        return {"q": self.encoder.read(x[0:3]), "qdot_true": x[3:6].copy(), "ee": tip_x, "ee_v": tip_v,
-                "current": x[6:9].copy(), "tau": self.dynamics.motors.joint_torque(x[6:9])}
+        current = xl[6:9]
+        return [*self.encoder.read_floats(xl[0:3]), *xl[3:6], *tip_x.tolist(), *tip_v.tolist(), *current,
+                *self.dynamics.motors.joint_torque_floats(current)]
+
+    def outputs(self) -> dict[str, np.ndarray]:
+        """:meth:`output_row` as a (3,) array per key of :data:`OUTPUT_KEYS`."""
+        row = self.output_row()
+        return {key: np.array(row[3 * k:3 * k + 3]) for k, key in enumerate(OUTPUT_KEYS)}

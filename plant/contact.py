@@ -264,16 +264,28 @@ class ObjectContact:
         self.tips_x = np.array(tips_x, float).reshape(2, 3)
         self.tips_v = np.array(tips_v, float).reshape(2, 3)
 
-    def outputs(self):
-        """(F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,), x_o, v_o)."""
-        model, state = self.model, self.state
-        _, F_c, lam, delta, stick = model.evaluate_floats(state.tolist(), self.tips_x.reshape(6).tolist(),
+    def output_row(self) -> list[float]:
+        """The outputs as 18 Python floats (an FMU reads them at every exchange): for contact 1, then contact 2, the
+        force F_c,i on tool tip i [N] (3, world frame), the normal force lambda_i as its sensor reads it [N], the
+        penetration delta_i [m] and the slip flag; then the object centre x_o [m] and velocity v_o [m/s] (3 each)."""
+        model, state = self.model, self.state.tolist()
+        _, F_c, lam, delta, stick = model.evaluate_floats(state, self.tips_x.reshape(6).tolist(),
                                                           self.tips_v.reshape(6).tolist())
-        slip = [model.slip_flag(lam_i, stick_i) for lam_i, stick_i in zip(lam, stick)]
-        if self.force_sensors is not None:
-            lam = [s.read(v) for s, v in zip(self.force_sensors, lam)]
-        return (np.array(F_c).reshape(2, 3), np.array(lam), np.array(delta), np.array(slip), state[0:3].copy(),
-                state[3:6].copy())
+        sensors = self.force_sensors
+        row: list[float] = []
+        for i in (0, 1):
+            sensed = lam[i] if sensors is None else sensors[i].read(lam[i])
+            row += F_c[3 * i:3 * i + 3]
+            row += (sensed, delta[i], model.slip_flag(lam[i], stick[i]))
+        return row + state[0:6]
+
+    def outputs(self):
+        """:meth:`output_row` as (F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,),
+        x_o (3,) [m], v_o (3,) [m/s])."""
+        row = self.output_row()
+        contacts = np.array(row[0:12]).reshape(2, 6)
+        return (contacts[:, 0:3].copy(), contacts[:, 3].copy(), contacts[:, 4].copy(), contacts[:, 5].copy(),
+                np.array(row[12:15]), np.array(row[15:18]))
 
     def step(self, dt: float) -> None:
         """Advance the object state by ``dt`` [s] with the current tool-tip inputs."""

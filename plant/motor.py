@@ -94,6 +94,11 @@ class Motors:
         """tau = eta r K_t i [N m]."""
         return self._kt_joint * current_A
 
+    def joint_torque_floats(self, current_A: list) -> list:
+        """:meth:`joint_torque` on 3 floats."""
+        kt = self._kt_joint
+        return [kt * i for i in current_A]
+
     def current_derivative(self, current_A: np.ndarray, held: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         """di/dt [A/s]; ``held`` is i_ref (mode C) or v_a (mode V) for the step."""
         p = self.p

@@ -44,6 +44,10 @@ class Encoder:
             return np.array(q, float)
         return np.round(np.asarray(q) / self.resolution_rad) * self.resolution_rad
 
+    def read_floats(self, q: list) -> list:
+        """:meth:`read` on Python floats (a new list)."""
+        return list(q) if not self.quantize else self.read(np.array(q, float)).tolist()
+
 
 class ForceSensor:
     """Normal-force reading lambda_meas = n^T F_c + optional Gaussian noise, one draw per sample.

@@ -724,8 +724,8 @@ ENCODER_OFFSET_RAD = 0.5
 def test_fmus_built_from_different_sources_do_not_share_code(built_fmus, params, h, tmp_path):
     copy = copy_sources(tmp_path / "src")
     sensors = copy / "plant" / "sensors.py"   # a visible change: the encoders of the copy read 0.5 rad more
-    sensors.write_text(sensors.read_text(encoding="utf-8") + "\n\n_read = Encoder.read\nEncoder.read = lambda self, q: "
-                       f"_read(self, q) + {ENCODER_OFFSET_RAD}\n", encoding="utf-8")
+    sensors.write_text(sensors.read_text(encoding="utf-8") + "\n\n_read = Encoder.read_floats\nEncoder.read_floats = "
+                       f"lambda self, q: [v + {ENCODER_OFFSET_RAD} for v in _read(self, q)]\n", encoding="utf-8")
     out_dir = tmp_path / "patched"
     proc = run_in_copy(copy, ["-c", _BUILD_PLANT, str(copy), str(out_dir)])
     assert proc.returncode == 0, proc.stderr
