@@ -13,7 +13,7 @@ import pinocchio as pin
 
 from foundation.typed import POSITIVE, Typed, group, param
 
-from .integrate import rk4_step_floats, substep_count
+from .integrate import float_list, rk4_step_floats, substep_count
 from .motor import MotorParams, Motors, amp_mode_param
 from .robot import LWA, MID_RANGE_POSE_RAD, RigidBodyParams, RobotModel, RobotParams, gravity_param, translational_rows
 from .sensors import Encoder, EncoderParams
@@ -172,6 +172,7 @@ class ArmPlant:
 
     def __init__(self, params: ArmPlantParams):
         self.name = params.robot.label
+        self._what = f"plant {self.name}"   # in messages
         self.dynamics = ArmDynamics.of(params)
         self.encoder = Encoder.of(params.encoder, params.motor.gear_ratio)
         self.internal_step_s = params.internal_step_s
@@ -180,11 +181,11 @@ class ArmPlant:
         self.contact_force_N = np.zeros(3)
 
     def step(self, dt: float) -> None:
-        n = substep_count(dt, self.internal_step_s, f"plant {self.name}")
+        n = substep_count(dt, self.internal_step_s, self._what)
         h = dt / n
         dyn = self.dynamics
-        held = dyn.motors.held_input_floats(np.asarray(self.command_V, float).tolist())
-        F = np.asarray(self.contact_force_N, float).reshape(3).tolist()
+        held = dyn.motors.held_input_floats(float_list(self.command_V, 3))
+        F = float_list(self.contact_force_N, 3)
         derivative = dyn.derivative_floats
 
         def f(_t: float, x: list) -> list:
@@ -194,7 +195,7 @@ class ArmPlant:
         for k in range(n):
             x = rk4_step_floats(f, k * h, x, h)
         if not all(map(math.isfinite, x)):
-            raise FloatingPointError(f"plant {self.name}: state became non-finite")
+            raise FloatingPointError(f"{self._what}: state became non-finite")
         self.state = np.array(x)
 
     def output_row(self) -> list[float]:

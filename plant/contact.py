@@ -29,7 +29,7 @@ import numpy as np
 
 from foundation.typed import NON_NEGATIVE, POSITIVE, Range, Typed, group, param
 
-from .integrate import rk4_step_floats, substep_count
+from .integrate import float_list, rk4_step_floats, substep_count
 from .robot import gravity_param
 from .sensors import ForceSensor, ForceSensorParams
 
@@ -255,22 +255,30 @@ class ObjectContact:
         self.internal_step_s = internal_step_s
         self.extrapolate = extrapolate
         self.state, tips = self.model.initial_state()
-        self.tips_x = tips
-        self.tips_v = np.zeros((2, 3))
+        # both tool tips' positions [m] and velocities [m/s] as 6 floats each, tip 1 first: read at every stage
+        self._tips_x, self._tips_v = tips.reshape(6).tolist(), [0.0] * 6
         self.force_sensors = force_sensors
+
+    @property
+    def tips_x(self) -> np.ndarray:
+        """Both tool tips' positions [m] (2, 3), world frame, as the block holds them (a copy)."""
+        return np.array(self._tips_x).reshape(2, 3)
+
+    @property
+    def tips_v(self) -> np.ndarray:
+        """Both tool tips' velocities [m/s] (2, 3), world frame (a copy)."""
+        return np.array(self._tips_v).reshape(2, 3)
 
     def set_tips(self, tips_x: np.ndarray | Sequence[float], tips_v: np.ndarray | Sequence[float]) -> None:
         """Both tool tips' positions [m] and velocities [m/s], each as 2 x 3 or 6 values, tip 1 first."""
-        self.tips_x = np.array(tips_x, float).reshape(2, 3)
-        self.tips_v = np.array(tips_v, float).reshape(2, 3)
+        self._tips_x, self._tips_v = float_list(tips_x, 6), float_list(tips_v, 6)
 
     def output_row(self) -> list[float]:
         """The outputs as 18 Python floats (an FMU reads them at every exchange): for contact 1, then contact 2, the
         force F_c,i on tool tip i [N] (3, world frame), the normal force lambda_i as its sensor reads it [N], the
         penetration delta_i [m] and the slip flag; then the object centre x_o [m] and velocity v_o [m/s] (3 each)."""
         model, state = self.model, self.state.tolist()
-        _, F_c, lam, delta, stick = model.evaluate_floats(state, self.tips_x.reshape(6).tolist(),
-                                                          self.tips_v.reshape(6).tolist())
+        _, F_c, lam, delta, stick = model.evaluate_floats(state, self._tips_x, self._tips_v)
         sensors = self.force_sensors
         row: list[float] = []
         for i in (0, 1):
@@ -291,17 +299,19 @@ class ObjectContact:
         """Advance the object state by ``dt`` [s] with the current tool-tip inputs."""
         n = substep_count(dt, self.internal_step_s, "object/contact")
         h = dt / n
-        x0, v0 = self.tips_x, self.tips_v
         extrapolate = self.extrapolate
-        ((x1, y1, z1), (x2, y2, z2)), ((u1, v1, w1), (u2, v2, w2)) = x0.tolist(), v0.tolist()
+        x1, y1, z1, x2, y2, z2 = self._tips_x
+        u1, v1, w1, u2, v2, w2 = self._tips_v
         derivative = self.model.derivative_floats
         held1, held2 = [x1, y1, z1, u1, v1, w1], [x2, y2, z2, u2, v2, w2]
 
-        def f(s: float, state: list) -> list:
-            if extrapolate:   # x_i(t_k) + v_i(t_k) s
+        if extrapolate:
+            def f(s: float, state: list) -> list:   # x_i(t_k) + v_i(t_k) s
                 return derivative(state, [x1 + u1 * s, y1 + v1 * s, z1 + w1 * s, u1, v1, w1],
                                   [x2 + u2 * s, y2 + v2 * s, z2 + w2 * s, u2, v2, w2])[0]
-            return derivative(state, held1, held2)[0]
+        else:
+            def f(s: float, state: list) -> list:
+                return derivative(state, held1, held2)[0]
 
         state = self.state.tolist()
         for k in range(n):
@@ -313,18 +323,17 @@ class ObjectContact:
             raise FloatingPointError("object/contact state became non-finite")
         self.state = np.array(state)
         if extrapolate:
-            self.tips_x = x0 + v0 * dt
+            self._tips_x = [x1 + u1 * dt, y1 + v1 * dt, z1 + w1 * dt, x2 + u2 * dt, y2 + v2 * dt, z2 + w2 * dt]
 
     def get_state(self) -> dict:
         """Everything the block's future depends on: object and anchor state, held tool-tip inputs and
         the force sensors' noise generators."""
-        return {"state": self.state.copy(), "tips_x": self.tips_x.copy(), "tips_v": self.tips_v.copy(),
+        return {"state": self.state.copy(), "tips_x": self.tips_x, "tips_v": self.tips_v,
                 "sensors": None if self.force_sensors is None else [s.get_state() for s in self.force_sensors]}
 
     def set_state(self, state: dict) -> None:
         self.state = np.array(state["state"], float)
-        self.tips_x = np.array(state["tips_x"], float).reshape(2, 3)
-        self.tips_v = np.array(state["tips_v"], float).reshape(2, 3)
+        self.set_tips(np.array(state["tips_x"], float).reshape(2, 3), np.array(state["tips_v"], float).reshape(2, 3))
         if self.force_sensors is not None:
             for sensor, s in zip(self.force_sensors, state["sensors"]):
                 sensor.set_state(s)

@@ -1,4 +1,5 @@
-"""Fixed-step integration shared by every model (plant, object/contact, reference)."""
+"""Fixed-step integration shared by every model (plant, object/contact, reference), and the conversion of a held
+input to the Python floats its steps work on."""
 from __future__ import annotations
 
 import math
@@ -40,3 +41,11 @@ def substep_count(step_s: float, max_internal_step_s: float, what: str = "step")
         raise ValueError(f"{what}: step {step_s!r} s and internal step {max_internal_step_s!r} s must be "
                          f"finite and > 0")
     return max(1, math.ceil(step_s / max_internal_step_s * (1.0 - 1e-9)))
+
+
+def float_list(values, size: int) -> list:
+    """``size`` values as a list: a tuple of that length as it is (an FMU adapter's inputs, floats already), anything
+    else through numpy (an array of ``size`` entries in any shape, a list)."""
+    if type(values) is tuple and len(values) == size:
+        return list(values)
+    return np.asarray(values, float).reshape(size).tolist()
