@@ -7,6 +7,8 @@ observer outputs) and held until the next instant; the update at t_k commits the
 """
 from __future__ import annotations
 
+from operator import itemgetter
+
 import numpy as np
 
 from controller.hybrid import HybridController, HybridControllerParams
@@ -17,6 +19,8 @@ from .adapter import DefaultExperiment, output_values
 from .sampled import SampledAdapter
 
 _STATE_INPUTS = names(sig.CONTROLLER_INPUTS)   # every output of the law depends on all of them
+#: the three joints' values of each joint input, from the inputs by name
+_JOINT_INPUTS = {name: itemgetter(*sig.joints(name)) for name in ("q", "qhat", "qhatdot", "qodot")}
 
 
 class ControllerAdapter(SampledAdapter):
@@ -50,7 +54,7 @@ class ControllerAdapter(SampledAdapter):
         return HybridController(params)
 
     def _vector(self, name: str) -> np.ndarray:
-        return np.array([self.inputs[n] for n in sig.joints(name)], float)
+        return np.array(_JOINT_INPUTS[name](self.inputs), float)
 
     def compute_outputs(self) -> list[float]:
         out = self.block.outputs(self.time_s, self._vector("q"), float(self.inputs["lambda"]), self._vector("qhat"),

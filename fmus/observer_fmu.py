@@ -7,6 +7,8 @@ acceleration input (exact zero-order hold for the sample period it is discretize
 """
 from __future__ import annotations
 
+from operator import itemgetter
+
 import numpy as np
 
 from foundation.signals import circle as sig, named
@@ -14,6 +16,9 @@ from observer.velocity import ObserverParams, VelocityObserver
 
 from .adapter import DefaultExperiment, output_values
 from .sampled import SampledAdapter
+
+#: the encoder reading and the nominal acceleration among the inputs, by name
+_Q, _QRDD = itemgetter(*sig.joints("q")), itemgetter(*sig.joints("qrdd"))
 
 
 class ObserverAdapter(SampledAdapter):
@@ -36,7 +41,7 @@ class ObserverAdapter(SampledAdapter):
         return VelocityObserver(params)
 
     def _q(self) -> np.ndarray:
-        return np.array([self.inputs[n] for n in sig.joints("q")], float)
+        return np.array(_Q(self.inputs), float)
 
     def compute_outputs(self) -> list[float]:
         qhat, qhatdot, qodot = self.block.outputs(self._q())
@@ -44,4 +49,4 @@ class ObserverAdapter(SampledAdapter):
 
     def step_block(self, t: float, h: float) -> None:
         # one sample: the ZOH matrices are those of sample_time_s, the period the sample clock counts
-        self.block.update(self._q(), np.array([self.inputs[n] for n in sig.joints("qrdd")], float))
+        self.block.update(self._q(), np.array(_QRDD(self.inputs), float))
