@@ -126,7 +126,8 @@ static int run_set(cf_plan *p, cf_op *op) {
         if (p->known[s] && v == p->values[s]) continue;
         op->picked[changed] = k;
         op->sub_vr[changed] = op->vrs[k];
-        /* as Python's int() and truthiness convert them for the Python schedule's ctypes arrays */
+        /* as Python's int() and truthiness convert them for the Python schedule's ctypes arrays; exact, and never out of
+         * int's range: an Integer input is fed by an Integer output only, untransformed (master/system.py) */
         if (op->type == T_INTEGER) op->ibuf[changed] = (int)v;
         if (op->type == T_BOOLEAN) op->ibuf[changed] = v != 0.0;
         op->buf[changed++] = v;
