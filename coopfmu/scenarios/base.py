@@ -20,6 +20,10 @@ RATES = ("multi", "uniform")
 PLOT_MAX_ROWS = 16384
 
 
+class PlotError(ValueError):
+    """The data of a run cannot be plotted (missing file or column, empty results)."""
+
+
 def rate_param() -> str:
     """The one declaration of a run's ``rate`` (:data:`RATES`); the sampled blocks keep their own clock either
     way (fmus/sampled.py)."""
@@ -162,11 +166,43 @@ class Scenario:
         ``keep_series`` False not kept: the run's memory does not grow with its length)."""
         raise NotImplementedError(f"scenario {self.name!r} has no monolithic reference (coopfmu run it)")
 
-    def plot_run(self, run_dir: Path, params: Mapping[str, Any],
-                 columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
-        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or a bounded read of its ``results.csv``,
-        :data:`PLOT_MAX_ROWS` rows at most); none by default."""
+    #: relative drawing cost of each PNG :meth:`plot_run` writes (file name -> cost, measured; a missing name
+    #: counts 1): how figures are dealt to plot workers (:mod:`coopfmu.plot_workers`)
+    plot_costs: Mapping[str, float] = {}
+
+    def plot_names(self, params: Mapping[str, Any]) -> list[str]:
+        """The file names of the PNGs :meth:`plot_run` writes for a run with ``params``, in its order; none by
+        default."""
         return []
+
+    def load_plotting(self) -> None:
+        """Import what :meth:`plot_run` needs (matplotlib, the scenario's plot module) ahead of drawing: a plot
+        worker does it while the run steps; nothing by default."""
+
+    def plot_run(self, run_dir: Path, params: Mapping[str, Any],
+                 columns: Mapping[str, np.ndarray] | None = None, *,
+                 only: Iterable[str] | None = None) -> list[Path]:
+        """Write the run's PNG figures into ``run_dir`` (from ``columns`` or a bounded read of its ``results.csv``,
+        :data:`PLOT_MAX_ROWS` rows at most): all of them, or those of :meth:`plot_names` named in ``only``, in
+        that order; none by default."""
+        self.plot_selection(params, only)
+        return []
+
+    def plot_selection(self, params: Mapping[str, Any], only: Iterable[str] | None) -> list[str]:
+        """The names of :meth:`plot_names` to draw: all, or those in ``only`` (in plot_names' order).
+
+        Raises:
+            ValueError: ``only`` names a figure the scenario does not draw.
+        """
+        names = self.plot_names(params)
+        if only is None:
+            return names
+        wanted = set(only)
+        unknown = sorted(wanted - set(names))
+        if unknown:
+            raise ValueError(f"scenario {self.name!r} draws no figure {', '.join(unknown)} (it draws "
+                             f"{', '.join(names) or 'none'})")
+        return [n for n in names if n in wanted]
 
     def describe(self, summary: Mapping[str, Any]) -> list[str]:
         """Lines the CLI prints after a run: the headline figures."""

@@ -24,7 +24,7 @@ from foundation import params as P
 
 from ...compare import COMPARISON_PNG, Index, ScenarioComparison
 from ..base import Scenario, numeric_items
-from .metrics import NAME, scenario_keys
+from .metrics import NAME, RUN_PLOT_COSTS, RUN_PLOTS, scenario_keys
 from .parameters import CircleParameters, CircleRun, build_circle_parameters
 
 
@@ -57,6 +57,7 @@ class CircleScenario(Scenario):
     fmu_models = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver", "CoopfmuHybridController")
     ssp_file = "circle.ssp"
     comparison = COMPARISON
+    plot_costs = RUN_PLOT_COSTS
 
     def build_parameters(self, values: dict[str, Any], source: str) -> CircleParameters:
         return build_circle_parameters(values, source)
@@ -116,10 +117,18 @@ class CircleScenario(Scenario):
         from .reference import run_reference
         return run_reference(params, out_dir, stop_time_s, progress, keep_series)
 
+    def plot_names(self, params: Mapping[str, Any]) -> list[str]:
+        return list(RUN_PLOTS)
+
+    def load_plotting(self) -> None:
+        from . import plots  # noqa: F401
+
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
-                 columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
+                 columns: Mapping[str, np.ndarray] | None = None, *,
+                 only: Iterable[str] | None = None) -> list[Path]:
         from .plots import plot_circle_run
-        return plot_circle_run(run_dir, params, columns)
+        names = self.plot_selection(params, only)
+        return plot_circle_run(run_dir, params, columns, None if only is None else names)
 
     def describe(self, summary: Mapping[str, Any]) -> list[str]:
         return [f"  {name}: position index {r['position_index_m'] * 1e3:.3f} mm, force index "

@@ -20,6 +20,12 @@ if TYPE_CHECKING:
 
 #: the scenario's one spelling (CLI word, ``summary["scenario"]``)
 NAME = "circle"
+#: the PNG files of one run (:func:`.plots.plot_circle_run`), in the order they are written
+RUN_PLOTS = ("paths_yz.png", "normal_force.png", "position_error.png", "joint_velocity.png")
+#: their drawing time relative to each other (seconds measured for a 13 s run, one core): how plot workers
+#: share them (:mod:`coopfmu.plot_workers`)
+RUN_PLOT_COSTS = {"paths_yz.png": 0.16, "normal_force.png": 0.20, "position_error.png": 0.14,
+                  "joint_velocity.png": 0.32}
 
 
 def scenario_keys(params: Mapping[str, Any], kind: str) -> dict[str, Any]:

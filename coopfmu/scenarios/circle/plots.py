@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -23,6 +23,8 @@ from foundation.signals import circle as sig
 
 from ...plotting import DPI, place_panels, plt, save_figure as _save
 from ...results import decimation_stride, read_csv_decimated
+from ..base import PlotError
+from .metrics import RUN_PLOTS
 from .parameters import CircleParameters
 
 ROBOT_COLOURS = {"A465": "tab:blue", "A255": "tab:orange"}
@@ -30,7 +32,7 @@ AXIS_COLOURS = {"x": "tab:red", "y": "tab:green", "z": "tab:blue"}
 _MOTION_SHADE = dict(color="0.92", zorder=0)
 
 # file names written by plot_circle_run, in order
-CIRCLE_FIGURES = ("paths_yz.png", "normal_force.png", "position_error.png", "joint_velocity.png")
+CIRCLE_FIGURES = RUN_PLOTS
 #: the most rows of ``results.csv`` the figures of a run read (every k-th row of a longer run): the four figures
 #: draw about 40 lines, whose drawing takes memory in proportion to their points; 2048 holds a 13 s run of
 #: 9 ms samples (1446 rows) whole
@@ -42,10 +44,6 @@ _PATHS_PANELS = dict(left_in=0.78, right_in=0.15, top_in=0.88, bottom_in=0.62, w
 _FORCE_PANELS = dict(left_in=0.94, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=0.94, hgap_in=0.42)
 _POSITION_PANELS = dict(left_in=0.94, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=0.22)
 _VELOCITY_PANELS = dict(left_in=1.00, right_in=0.15, top_in=0.90, bottom_in=0.62, wgap_in=1.00, hgap_in=0.22)
-
-
-class PlotError(ValueError):
-    """The data of a run cannot be plotted (missing file or column, empty results)."""
 
 
 # --- helpers ---------------------------------------------------------------------------------------
@@ -273,17 +271,20 @@ def _clip_initial_transient(ax, t: np.ndarray, values: np.ndarray, unit: str, se
 
 
 def plot_circle_series(series: Mapping[str, np.ndarray], params: CircleParameters, out_dir: Path,
-                       run_title: str | None = None) -> list[Path]:
-    """All figures of a circle run from its columns, written into ``out_dir``."""
+                       run_title: str | None = None, only: Collection[str] | None = None) -> list[Path]:
+    """The figures of a circle run (all, or those of :data:`CIRCLE_FIGURES` named in ``only``) from its columns,
+    written into ``out_dir``."""
     out_dir = Path(out_dir)
     figures = (plot_paths_yz, plot_normal_force, plot_position_error, plot_joint_velocity)
-    return [f(series, params, out_dir / name, run_title) for f, name in zip(figures, CIRCLE_FIGURES)]
+    return [f(series, params, out_dir / name, run_title) for f, name in zip(figures, CIRCLE_FIGURES)
+            if only is None or name in only]
 
 
 def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
-                    columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
-    """Write ``paths_yz.png``, ``normal_force.png``, ``position_error.png`` and ``joint_velocity.png``
-    into ``run_dir`` from ``columns`` or its ``results.csv``.
+                    columns: Mapping[str, np.ndarray] | None = None,
+                    only: Collection[str] | None = None) -> list[Path]:
+    """Write ``paths_yz.png``, ``normal_force.png``, ``position_error.png`` and ``joint_velocity.png`` (or those
+    named in ``only``) into ``run_dir`` from ``columns`` or its ``results.csv``.
 
     Args:
         run_dir: a run folder holding ``results.csv`` (and optionally ``summary.json``, whose
@@ -310,7 +311,7 @@ def plot_circle_run(run_dir: Path, params: CircleParameters | None = None,
     series = member_columns(series)
     title = _run_title(run_dir) + (f"; one sample in {stride} drawn" if stride > 1 else "")
     try:
-        return plot_circle_series(series, params, run_dir, title)
+        return plot_circle_series(series, params, run_dir, title, only)
     except PlotError as exc:
         raise PlotError(str(exc).replace("results:", f"{csv_path}:", 1)) from None
 

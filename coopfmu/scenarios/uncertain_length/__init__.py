@@ -15,7 +15,7 @@ from foundation import params as P
 
 from ...compare import Index, ScenarioComparison
 from ..base import Scenario, numeric_items
-from .metrics import FIGURE_KEYS, NAME
+from .metrics import FIGURE_KEYS, NAME, RUN_PLOTS
 from .parameters import UncertainLengthParameters, UncertainLengthRun, build_uncertain_length_parameters
 
 
@@ -98,10 +98,18 @@ class UncertainLengthScenario(Scenario):
                                    "the delayed one with coopfmu run uncertain-length --feedthrough delay)")
         return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress, keep_series=keep_series)
 
+    def plot_names(self, params: Mapping[str, Any]) -> list[str]:
+        return list(RUN_PLOTS)
+
+    def load_plotting(self) -> None:
+        from . import plots  # noqa: F401
+
     def plot_run(self, run_dir: Path, params: Mapping[str, Any],
-                 columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
+                 columns: Mapping[str, np.ndarray] | None = None, *,
+                 only: Iterable[str] | None = None) -> list[Path]:
         from .plots import plot_uncertain_length_run
-        return plot_uncertain_length_run(run_dir, params, columns)
+        names = self.plot_selection(params, only)
+        return plot_uncertain_length_run(run_dir, params, columns, None if only is None else names)
 
 
 SCENARIO = UncertainLengthScenario()

@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 
 #: the scenario's one spelling (CLI word, ``summary["scenario"]``)
 NAME = "uncertain-length"
+#: the PNG files of one run (:func:`.plots.plot_uncertain_length_run`), in the order they are written
+RUN_PLOTS = ("length_estimate.png", "angle_errors.png", "internal_force.png")
 #: Times (s) at which the summary reports d_hat (nearest grid sample).
 SUMMARY_TIMES_S = (10.0, 20.0, 40.0, 60.0)
 #: the scalar figures of :func:`scenario_summary` (``length_estimate_at_s`` is reported per time)

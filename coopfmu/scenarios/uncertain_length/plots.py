@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -13,10 +13,10 @@ from foundation.signals.uncertain_length import CTRL, OBJECT, ROBOTS
 from ...plotting import place_panels, plt, save_figure as _save
 from ...results import read_csv
 from ..base import PLOT_MAX_ROWS
-from .metrics import NAME, compressed_grasp_length_m
+from .metrics import NAME, RUN_PLOTS, compressed_grasp_length_m
 
 #: PNG files written by :func:`plot_uncertain_length_run`, in order
-FIGURES = ("length_estimate.png", "angle_errors.png", "internal_force.png")
+FIGURES = RUN_PLOTS
 #: margins of each of them [in] (:func:`coopfmu.plotting.place_panels`): the widest tight_layout chose for the runs of
 #: both sensing modes from both initial lengths (0.88 in on the left, for the internal force's tick labels), plus
 #: ~0.05 in
@@ -42,8 +42,10 @@ def _finish(fig, ax, ylabel: str, title: str, path: Path) -> Path:
 
 
 def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
-                              columns: Mapping[str, np.ndarray] | None = None) -> list[Path]:
-    """``length_estimate.png``, ``angle_errors.png`` and ``internal_force.png`` of one run in ``out_dir``.
+                              columns: Mapping[str, np.ndarray] | None = None,
+                              only: Collection[str] | None = None) -> list[Path]:
+    """``length_estimate.png``, ``angle_errors.png`` and ``internal_force.png`` of one run (or those named in
+    ``only``) in ``out_dir``.
 
     ``columns``: the recorded columns; read from ``out_dir/results.csv`` when None (at most
     :data:`~coopfmu.scenarios.base.PLOT_MAX_ROWS` evenly spaced rows: memory bounded for a run of any length).
@@ -53,30 +55,38 @@ def plot_uncertain_length_run(out_dir: Path, params: Mapping[str, Any],
         columns = read_csv(out_dir / "results.csv", max_rows=PLOT_MAX_ROWS)
     t = np.asarray(columns["time"], float)
     title = _label(params)
-    d_true = params.object.length_m
-    paths = []
+    figures: tuple[Callable[..., Path], ...] = (_plot_length_estimate, _plot_angle_errors, _plot_internal_force)
+    return [f(t, columns, params, title, out_dir / name) for f, name in zip(figures, FIGURES)
+            if only is None or name in only]
 
+
+def _plot_length_estimate(t: np.ndarray, columns: Mapping[str, np.ndarray], params: Mapping[str, Any],
+                          title: str, path: Path) -> Path:
+    d_true = params.object.length_m
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(t, columns[column(CTRL, "eh_dhat")], color="tab:blue", label="estimate d_hat")
     ax.axhline(d_true, color="k", ls="--", lw=1, label=f"true length d = {d_true:g} m")
     if params.squeeze_force_N > 0.0:
         dc = compressed_grasp_length_m(params)
         ax.axhline(dc, color="tab:red", ls=":", lw=1.2, label=f"compressed grasp length d - 2F_sq/k_g = {dc:.4g} m")
-    paths.append(_finish(fig, ax, "length [m]", f"Object length estimate — {title}", out_dir / FIGURES[0]))
+    return _finish(fig, ax, "length [m]", f"Object length estimate — {title}", path)
 
+
+def _plot_angle_errors(t: np.ndarray, columns: Mapping[str, np.ndarray], params: Mapping[str, Any],
+                       title: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     for i, colour in zip(ROBOTS, ("tab:blue", "tab:orange")):
         ax.plot(t, np.degrees(columns[column(CTRL, f"eh_eps{i}")]), color=colour, label=f"eps_{i} (robot {i})")
-    paths.append(_finish(fig, ax, "angular error [deg]", f"Angular errors eps_i = phi_hat_i - phi_o — {title}",
-                         out_dir / FIGURES[1]))
+    return _finish(fig, ax, "angular error [deg]", f"Angular errors eps_i = phi_hat_i - phi_o — {title}", path)
 
+
+def _plot_internal_force(t: np.ndarray, columns: Mapping[str, np.ndarray], params: Mapping[str, Any],
+                         title: str, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(t, columns[column(OBJECT, "eh_fint")], color="tab:green", label="object (grasp springs)")
     ax.plot(t, columns[column(CTRL, "eh_fint_model")], color="tab:purple", ls="--", lw=1,
             label="rigid-model closed form (spec 7.3)")
-    paths.append(_finish(fig, ax, "internal force [N] (> 0 compressed)", f"Internal force — {title}",
-                         out_dir / FIGURES[2]))
-    return paths
+    return _finish(fig, ax, "internal force [N] (> 0 compressed)", f"Internal force — {title}", path)
 
 
 def plot_length_overlay(run_dirs: Sequence[Path], out_path: Path) -> Path:
