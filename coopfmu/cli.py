@@ -20,6 +20,7 @@ from master.options import folder_path, positive_seconds
 
 from .campaign.plan import CampaignError
 from .cosim import DEFAULT_FMU_DIR, ensure_fmus, run_cosim
+from .plot_workers import PlotPool, PlotWorkersSettingError
 from .scenarios import Scenario, get_scenario, scenario_names
 
 
@@ -41,7 +42,12 @@ def _progress_bar(total_label: str):
 
 
 def _scenario_params(sc: Scenario, args: argparse.Namespace) -> dict[str, Any]:
-    """The scenario's parameters with its options (``--controller``, ``--sensing``, ...) and ``--set`` applied.
+    """The scenario's parameters with its options (``--controller``, ``--sensing``, ...) and ``--set`` applied."""
+    return sc.load_params(_scenario_overrides(sc, args))
+
+
+def _scenario_overrides(sc: Scenario, args: argparse.Namespace) -> list[str]:
+    """The ``key=value`` overrides of the scenario's options (``--controller``, ...) and ``--set``.
 
     An option of another scenario is an error, not silently ignored.
     """
@@ -54,7 +60,7 @@ def _scenario_params(sc: Scenario, args: argparse.Namespace) -> dict[str, Any]:
             owners = [n for n in scenario_names() if option in get_scenario(n).options]
             raise P.ParameterError(f"--{option} applies to {', '.join(owners)}, not to {sc.name}")
         overrides.append(f"{option}={value}")
-    return sc.load_params(overrides)
+    return overrides
 
 
 def _all_options() -> dict[str, str]:
@@ -132,9 +138,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise P.ParameterError(f"--step-size applies to SSP systems and FMUs; the steps of scenario {sc.name} "
                                    f"are parameters of {sc.parameter_path()}: set them with "
                                    "--set KEY=VALUE")
-        params = _scenario_params(sc, args)
-        result = run_cosim(sc, params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
-                           progress=progress, real_time=real_time, overwrite=args.overwrite)
+        overrides = _scenario_overrides(sc, args)
+        params = sc.load_params(overrides)
+        with PlotPool.start(sc, params) as pool:  # the workers import matplotlib while the run steps
+            result = run_cosim(sc, params, Path(args.out), Path(args.fmu_dir), args.stop_time, args.algorithm,
+                               progress=progress, real_time=real_time, overwrite=args.overwrite,
+                               plotter=pool.plotter(overrides))
         _print_summary(sc, params, result.summary)
         return 0
     if args.set or any(getattr(args, _dest(o), None) is not None for o in _all_options() if o not in MASTER_OPTIONS):
@@ -209,14 +218,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .compare import compare_runs
     sc = get_scenario(DEMO_SCENARIO)
     progress = None if sys.stderr.isatty() else False
-    all_params = [sc.load_params([*args.set, f"{DEMO_OPTION}={value}"]) for value in DEMO_VALUES]
+    all_overrides = [[*args.set, f"{DEMO_OPTION}={value}"] for value in DEMO_VALUES]
+    all_params = [sc.load_params(overrides) for overrides in all_overrides]
     for params in all_params:
         sc.check_run(params, args.stop_time)  # before the previous demo's files are replaced
-    with RunFolder.claim(args.out, overwrite=args.overwrite, kind="demo", renew=True) as folder:
+    with RunFolder.claim(args.out, overwrite=args.overwrite, kind="demo", renew=True) as folder, \
+            PlotPool.start(sc, all_params[0]) as pool:
         dirs = []
-        for value, params in zip(DEMO_VALUES, all_params):
+        for value, params, overrides in zip(DEMO_VALUES, all_params, all_overrides):
             with folder.subfolder(value) as run_folder:
-                result = run_cosim(sc, params, run_folder, Path(args.fmu_dir), args.stop_time, progress=progress)
+                result = run_cosim(sc, params, run_folder, Path(args.fmu_dir), args.stop_time, progress=progress,
+                                   plotter=pool.plotter(overrides))
             _print_summary(sc, params, result.summary)
             dirs.append(run_folder.path)
         compare_runs(dirs, folder.path)
@@ -380,7 +392,8 @@ def _usage_errors() -> dict[type, str]:
     """What the user asked for cannot be done (exit code 2), by error type: how the message starts."""
     return {P.ParameterError: "coopfmu: parameter error: ", OutputFolderError: "coopfmu: output folder: ",
             OutputFileError: "coopfmu: output file: ",
-            SystemCheckError: "coopfmu: ", UnknownTargetError: "coopfmu run: ", CampaignError: "coopfmu: campaign error: "}
+            SystemCheckError: "coopfmu: ", UnknownTargetError: "coopfmu run: ", CampaignError: "coopfmu: campaign error: ",
+            PlotWorkersSettingError: "coopfmu: "}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -18,13 +18,23 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, Protocol
 
 from master import RunFolder, RunResult, run_system, write_ssp
 
 from .scenarios import Scenario
 
 DEFAULT_FMU_DIR = Path("build/fmus")
+
+
+class RunPlotter(Protocol):
+    """What draws a run's figures instead of ``Scenario.plot_run`` in this process (the CLI's plot workers,
+    :class:`coopfmu.plot_workers.Plotter`): the same files."""
+
+    #: for the summary's ``plots_drawn_by``, e.g. ``"2 worker processes"``
+    drawn_by: str
+
+    def draw(self, run_dir: Path, params: Mapping[str, Any]) -> list[Path]: ...
 
 
 def ensure_fmus(fmu_dir: Path = DEFAULT_FMU_DIR,
@@ -39,7 +49,8 @@ def ensure_fmus(fmu_dir: Path = DEFAULT_FMU_DIR,
 def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder, fmu_dir: Path = DEFAULT_FMU_DIR,
               stop_time_s: float | None = None, algorithm: str | None = None,
               progress: bool | Callable | None = None, real_time: bool | float = False,
-              plots: bool = True, overwrite: bool = False, keep_columns: bool = False) -> RunResult:
+              plots: bool = True, overwrite: bool = False, keep_columns: bool = False,
+              plotter: RunPlotter | None = None) -> RunResult:
     """Co-simulate scenario ``sc`` with ``params``; write ``<sc.ssp_file>``, ``results.csv``,
     ``summary.json`` (master figures, the scenario's keys and figures) and the plots into ``out_dir``
     (a folder path, claimed here -- ``overwrite`` replaces a previous run's files -- or a claimed
@@ -49,6 +60,8 @@ def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder
     The scenario's figures and plots are computed from ``results.csv`` read back in chunks (plots: a bounded,
     evenly spaced read), so the memory a run takes does not grow with its stop time; ``keep_columns`` also
     keeps every column in memory for :attr:`RunResult.columns` (they grow with the stop time).
+    ``plotter`` draws the plots instead of ``sc.plot_run`` in this process (the same files; the summary then says
+    ``plots_drawn_by`` and ``plots_wall_time_s``, the wait for them after the summary was written).
     Parameters and the stop time are checked before anything is built or run.
 
     Raises:
@@ -73,7 +86,12 @@ def run_cosim(sc: Scenario, params: Mapping[str, Any], out_dir: Path | RunFolder
         result.summary["figures"] = sc.figures(result.summary)
         result.write_summary()
         if plots:
-            result.summary["plots"] = [p.name for p in sc.plot_run(folder.path, params)]
+            t_plots = time.perf_counter()
+            paths = sc.plot_run(folder.path, params) if plotter is None else plotter.draw(folder.path, params)
+            result.summary["plots"] = [p.name for p in paths]
+            if plotter is not None:
+                result.summary.update(plots_drawn_by=plotter.drawn_by,
+                                      plots_wall_time_s=time.perf_counter() - t_plots)
             folder.record_new_files()
             result.write_summary()
         return result
