@@ -15,9 +15,10 @@ as the parent did (``Scenario.load_params``: no pickled objects, no data runs as
 values checks that both processes draw the same parameters.
 
 Protocol (JSON lines): the parent starts ``python -m coopfmu.plot_workers SCENARIO PARENT_PID LOCK_FILE``; the
-worker imports what the scenario's plots need (``Scenario.load_plotting``: ~0.7 s of CPU for the circle), one worker
-at a time (an exclusive ``flock`` of LOCK_FILE: two workers importing at once beside the run would take three cores
-of two and slow the run's steps), then answers each job line
+worker imports the scenarios and what their plots need (``Scenario.load_plotting``: ~0.7 s of CPU for the circle),
+one worker at a time (an exclusive ``flock`` of LOCK_FILE; this module imports only the standard library before:
+two workers importing at once beside the run would take three cores of two and slow the run's steps), then answers
+each job line
 ``{"run_dir", "overrides", "params_digest", "only"}`` with ``{"paths": [...]}`` or ``{"error": {"module",
 "class", "args", "message", "figure", "traceback"}}``. It ignores SIGINT (the parent handles Ctrl-C), exits at EOF
 on its stdin and, on Linux, when its parent dies (``PR_SET_PDEATHSIG``): it never outlives the command.
@@ -32,9 +33,10 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
-from .scenarios import Scenario, get_scenario
+if TYPE_CHECKING:  # a worker imports the scenarios (numpy, ...) only once it holds the import lock
+    from .scenarios import Scenario
 
 #: environment variable: how many plot workers a command starts (0: draw in the command's own process)
 ENV = "COOPFMU_PLOT_WORKERS"
@@ -301,16 +303,20 @@ def _answer(sc: Scenario, job: Mapping[str, Any], loaded: dict[tuple[str, ...], 
                           "traceback": "".join(traceback.format_exc()[-STDERR_TAIL_CHARS:])}}
 
 
-def _load_plotting(sc: Scenario, lock_file: str) -> None:
-    """``sc.load_plotting()`` while holding the pool's import lock (one worker imports at a time)."""
+def _load_plotting(scenario: str, lock_file: str) -> Scenario:
+    """The scenario named ``scenario``, its plots' modules imported, while holding the pool's import lock (one worker
+    imports at a time)."""
     try:
         import fcntl
     except ImportError:  # not POSIX: the workers import side by side
-        sc.load_plotting()
-        return
+        fcntl = None
     with open(lock_file, "rb") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        if fcntl is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        from .scenarios import get_scenario
+        sc = get_scenario(scenario)
         sc.load_plotting()
+    return sc
 
 
 def worker_main(argv: Sequence[str]) -> None:
@@ -319,8 +325,7 @@ def worker_main(argv: Sequence[str]) -> None:
     _die_with_parent(int(argv[1]))
     answers = os.fdopen(os.dup(1), "w", encoding="utf-8")
     os.dup2(2, 1)  # whatever the plots print goes to stderr, never into the answers
-    sc = get_scenario(argv[0])
-    _load_plotting(sc, argv[2])
+    sc = _load_plotting(argv[0], argv[2])
     loaded: dict[tuple[str, ...], Any] = {}
     sys.stdin.reconfigure(encoding="utf-8")
     for line in sys.stdin:
