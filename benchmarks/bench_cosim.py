@@ -8,8 +8,10 @@ Prints, for the chosen controller and stop time (FMUs built once, everything in 
   recording, FMI boundary (inside the FMI calls: our C binary and fmus/bridge.py's own Python), adapters' Python
   (the slave and the adapter methods the binary or bridge.py calls, less the models), pure models; the boundary's share of the step loop (issue 15);
   the timers cost something themselves (the instrumented loop against the plain one says how much);
-* the whole ``coopfmu run circle`` process (a subprocess: start to exit), its start-up, step loop and plots
-  (plots timed apart, in this process, on the same columns);
+* the whole ``coopfmu run circle`` process (a subprocess: start to exit), its start-up, step loop and plots: as the
+  process drew them (its plot workers, ``COOPFMU_PLOT_WORKERS``: the wait from the summary to the last figure, the
+  summary's ``plots_wall_time_s``) and, for their cost on one core, timed apart in this process on the same
+  ``results.csv``;
 * the coupling error against the reference (RMS differences of normal force and tool-tip position), for each
   plant/contact exchange step and algorithm asked for.
 
@@ -270,9 +272,10 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
                     ) -> dict[str, float]:
     """The whole ``coopfmu run circle`` process [s] (start to exit, FMUs built) and its parts: the imports, the
     start-up before the first step (building check, SSP, instantiation, initialization: the summary's
-    ``fmu_build_wall_time_s``, ``ssp_write_wall_time_s``, ``init_wall_time_s``), the step loop, the plots (timed
-    apart, in this process, from the same run's results.csv), and the rest (interpreter start, the scenario's imports,
-    ending, summary, exit)."""
+    ``fmu_build_wall_time_s``, ``ssp_write_wall_time_s``, ``init_wall_time_s``), the step loop, the plots as the
+    process drew them (``plots_wall_time_s``: with plot workers the wait for them after the summary) and timed apart
+    (in this process, from the same run's results.csv: their cost on one core), and the rest (interpreter start, the
+    scenario's imports, ending, summary, exit)."""
     out = tmp / "process"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _PROCESS, "run", "circle", "--controller", args.controller,
@@ -289,10 +292,13 @@ def process_figures(args: argparse.Namespace, fmu_dir: Path, tmp: Path, plot: Ca
     plots = time.perf_counter() - t0
     startup = summary["fmu_build_wall_time_s"] + summary["ssp_write_wall_time_s"] + summary["init_wall_time_s"]
     loop = summary["wall_time_s"] - summary["init_wall_time_s"]
+    drawn = summary["plots_wall_time_s"]
     return {"whole process": whole, "  imports of the CLI": imports,
             "  start-up before the first step (FMUs built; after the imports)": startup,
-            "  step loop (and the master's ending)": loop, "  plots (timed apart)": plots,
-            "  the rest (interpreter start, scenario imports and summary, exit)": whole - imports - startup - loop - plots}
+            "  step loop (and the master's ending)": loop,
+            f"  plots: the wait for them ({summary['plots_drawn_by']})": drawn,
+            "  the rest (interpreter start, scenario imports and summary, exit)": whole - imports - startup - loop - drawn,
+            "plots timed apart (in this process, one core)": plots}
 
 
 def _process_s(tree: Path, fmu_dir: Path, out: Path, args: argparse.Namespace) -> float:
