@@ -93,6 +93,7 @@ class _Worker:
     def __init__(self, index: int, scenario: str, lock_file: str) -> None:
         self.name = f"plot worker {index + 1}"
         self.stderr = tempfile.TemporaryFile()
+        self.stderr_relayed = 0  # how much of it this process has written to its own stderr
         self.job = "starting"
         try:
             self.proc = subprocess.Popen([sys.executable, "-m", __name__, scenario, str(os.getpid()), lock_file],
@@ -133,10 +134,23 @@ class _Worker:
             status = self.proc.wait()
         how = (f"was killed by {signal.Signals(-status).name} (exit status {status})" if status < 0
                else f"exited with status {status}")
-        self.stderr.seek(0)
-        tail = self.stderr.read().decode("utf-8", "replace")[-STDERR_TAIL_CHARS:].strip()
+        tail = self.stderr_bytes().decode("utf-8", "replace")[-STDERR_TAIL_CHARS:].strip()
         return PlotWorkerError(f"{self.name} {how} while {self.job}; its stderr "
                                + (f"ends:\n{tail}" if tail else "is empty"))
+
+    def stderr_bytes(self, start: int = 0) -> bytes:
+        """What the worker wrote to its stderr from byte ``start`` on (read without moving the file's offset, which
+        the worker writes at)."""
+        fd = self.stderr.fileno()
+        return os.pread(fd, max(os.fstat(fd).st_size - start, 0), start)
+
+    def relay_stderr(self) -> None:
+        """Write what the worker wrote to stderr since the last relay (a plot's warnings) to this process's stderr,
+        as drawing here would have."""
+        new = self.stderr_bytes(self.stderr_relayed)
+        if new:
+            self.stderr_relayed += len(new)
+            sys.stderr.write(new.decode("utf-8", "replace"))
 
     def close(self, kill: bool) -> None:
         """Tell it to stop (EOF on its stdin; ``kill``: SIGKILL, it may be drawing) and wait for it."""
@@ -228,6 +242,7 @@ class PlotPool:
             answer = worker.receive()
         except PlotWorkerError as exc:
             return exc
+        worker.relay_stderr()
         return _answered_error(answer["error"], worker.name) if "error" in answer else answer
 
     def close(self, kill: bool = False) -> None:

@@ -292,3 +292,13 @@ def test_figures_are_dealt_to_balance_the_workers():
     assert max(sum(costs[n] for n in g) for g in groups) == pytest.approx(best)
     assert sorted(pw.deal(names, costs, 9)) == sorted([n] for n in names)
     assert pw.deal(["a.png", "b.png", "c.png"], {}, 2) == [["a.png", "c.png"], ["b.png"]]  # missing costs count 1
+
+
+def test_what_a_worker_writes_to_stderr_reaches_this_process_stderr_once(capfd):
+    """A plot's warnings, written by a worker, are relayed after its answer, as drawing here would print them."""
+    with _pool(CIRCLE, 1) as pool:
+        worker = pool.workers[0]
+        os.write(worker.stderr.fileno(), "UserWarning: a plot's warning – ü\n".encode("utf-8"))
+        worker.relay_stderr()
+        worker.relay_stderr()
+    assert capfd.readouterr().err == "UserWarning: a plot's warning – ü\n"
