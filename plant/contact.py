@@ -17,7 +17,7 @@ anchor rate is at most ``max_bristle_rate_per_s`` (the bristles cannot relax fas
 tangential force never exceeds the Coulomb limit mu lambda. Neither bound acts while the contact sticks
 or slides at a normal force far from zero (the circle task: rate < 100 1/s, |F_t| ~ 2 N < mu lambda = 5 N).
 
-State vector (15,): x_o (3) [m], v_o (3) [m/s], a_1 (3), a_2 (3) [m] (anchors; the x entries stay 0).
+State vector (12,): x_o (3) [m], v_o (3) [m/s], a_1 (3), a_2 (3) [m] (anchors; the x entries stay 0).
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ from .sensors import ForceSensor, ForceSensorParams
 
 SIGMA = np.array([-1.0, 1.0])          # contact side: A465 (robot index 1) then A255 (index 2)
 E_X = np.array([1.0, 0.0, 0.0])
-STATE_SIZE = 15
+STATE_SIZE = 12
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ class ContactModel:
         """Forces and state derivative for tool tips at ``tips_x`` (2, 3) [m] moving at ``tips_v`` [m/s].
 
         Returns:
-            (dstate (15,), F_c (2, 3) force on each tool tip [N], lambda (2,) [N], delta (2,) [m],
+            (dstate (12,), F_c (2, 3) force on each tool tip [N], lambda (2,) [N], delta (2,) [m],
             stick force magnitude |k_t zeta| (2,) [N])
         """
         dstate, F, lam, delta, stick = self.evaluate_floats(
@@ -171,11 +171,11 @@ class ContactModel:
         """:meth:`evaluate` on Python floats (the arrays are tiny, so numpy's per-call overhead would dominate).
 
         Args:
-            state: the 15 state values (list of floats).
+            state: the 12 state values (list of floats).
             tips_x, tips_v: tool-tip positions and velocities, 6 floats each (tip 1 x, y, z, tip 2 x, y, z).
 
         Returns:
-            (dstate: list of 15, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
+            (dstate: list of 12, F_c: list of 6 (tip 1 then tip 2), lambda: (2,), delta: (2,), |k_t zeta|: (2,))
             as Python floats.
         """
         dstate, (F1, l1, d1, _, _, zy1, zz1), (F2, l2, d2, _, _, zy2, zz2) = self.derivative_floats(
@@ -189,14 +189,14 @@ class ContactModel:
         simulation with the object.
 
         Args:
-            state: the 15 state values (list of floats).
+            state: the 12 state values (list of floats).
             tip1, tip2: tool tip i's position [m] and velocity [m/s], 6 floats each (x, y, z, vx, vy, vz).
 
         Returns:
-            (dstate: list of 15, contact 1, contact 2), contact i as the law gives it: (F_c,i [N] on tool tip i
+            (dstate: list of 12, contact 1, contact 2), contact i as the law gives it: (F_c,i [N] on tool tip i
             as a list of 3, lambda_i [N], delta_i [m], adot_i y, z [m/s], zeta_i y, z [m]).
         """
-        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2, _, _, _ = state
+        xo, yo, zo, vxo, vyo, vzo, _, ay1, az1, _, ay2, az2 = state
         contact = self._contact_floats
         c1 = (fx1, fy1, fz1), _, _, ady1, adz1, _, _ = contact(-1.0, xo, yo, zo, vxo, vyo, vzo, tip1, ay1, az1)
         c2 = (fx2, fy2, fz2), _, _, ady2, adz2, _, _ = contact(1.0, xo, yo, zo, vxo, vyo, vzo, tip2, ay2, az2)
@@ -204,7 +204,7 @@ class ContactModel:
         inv_m = self._inv_m
         dstate = [vxo, vyo, vzo,
                   -(fx1 + fx2) * inv_m, -(fy1 + fy2) * inv_m, -self._g0 - (fz1 + fz2) * inv_m,
-                  0.0, ady1, adz1, 0.0, ady2, adz2, 0.0, 0.0, 0.0]
+                  0.0, ady1, adz1, 0.0, ady2, adz2]
         return dstate, c1, c2
 
     def slip_flags(self, lam: np.ndarray, stick_force: np.ndarray) -> np.ndarray:
@@ -219,7 +219,7 @@ class ContactModel:
         """Grasp equilibrium of spec §3.6: object at rest at x_o0, preload lambda_d, weight shared equally.
 
         Returns:
-            (object state (15,), tool-tip positions (2, 3) [m]) so that lambda_i = lambda_d and the
+            (object state (12,), tool-tip positions (2, 3) [m]) so that lambda_i = lambda_d and the
             tangential springs carry m_o g0 / 2 each.
         """
         p = self.p

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import load_circle
-from plant.contact import ContactModel, ContactParams, ObjectContact
+from plant.contact import STATE_SIZE, ContactModel, ContactParams, ObjectContact
 from plant.integrate import rk4_step
 from plant.sensors import ForceSensor
 
@@ -69,13 +69,13 @@ def spec_contact(cp: ContactParams, state, tips_x, tips_v):
         F[i] = li * n + F_t
         lam[i], delta[i], stick[i] = li, d, cp.tangential_stiffness_N_per_m * np.linalg.norm(zeta)
     acc = g - (F[0] + F[1]) / cp.mass_kg
-    dstate = np.concatenate([v_o, acc, adot.ravel(), np.zeros(3)])
+    dstate = np.concatenate([v_o, acc, adot.ravel()])
     return dstate, F, lam, delta, stick
 
 
 def held_object_state(cp: ContactParams) -> np.ndarray:
     """Object at x_o0 at rest, anchors at zero (no tangential preload)."""
-    state = np.zeros(15)
+    state = np.zeros(STATE_SIZE)
     state[0:3] = cp.centre_initial_m
     return state
 
@@ -235,7 +235,7 @@ def test_grasp_equilibrium_is_an_equilibrium(cp, model):
 def random_states(cp: ContactParams, model: ContactModel, n: int, seed: int):
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        state = np.zeros(15)
+        state = np.zeros(STATE_SIZE)
         state[0:3] = cp.centre_initial_m + 1e-3 * rng.normal(size=3)
         state[3:6] = 0.05 * rng.normal(size=3)
         anchors = 2e-4 * rng.normal(size=(2, 3))
@@ -298,7 +298,7 @@ def test_position_form_matches_the_literal_velocity_form_while_sticking(cp, mode
 
     def position_form(t, a):
         x_o, v_o, x1, v1 = motion(t)
-        s = np.zeros(15)
+        s = np.zeros(STATE_SIZE)
         s[0:3], s[3:6], s[6:9] = x_o, v_o, a
         tips, tips_v = tip0.copy(), np.zeros((2, 3))
         tips[1] = model.contact_points(x_o)[1] - 5e-4 * cp.normals[1]
@@ -405,8 +405,7 @@ def test_tangential_force_never_exceeds_the_coulomb_limit(cp, model):
     rng = np.random.default_rng(7)
     state0, tips0 = model.initial_state()
     for _ in range(200):
-        state = state0 + np.concatenate([rng.normal(0, 2e-4, 3), rng.normal(0, 0.2, 3), rng.normal(0, 2e-4, 6),
-                                         np.zeros(3)])
+        state = state0 + np.concatenate([rng.normal(0, 2e-4, 3), rng.normal(0, 0.2, 3), rng.normal(0, 2e-4, 6)])
         tips = tips0 + rng.normal(0, 2e-4, (2, 3))
         _, F, lam, _, _ = model.evaluate(state, tips, rng.normal(0, 0.2, (2, 3)))
         tangential = np.linalg.norm(F[:, 1:], axis=1)
