@@ -23,6 +23,13 @@ STATE_SIZE = 9
 OUTPUT_KEYS = ("q", "qdot_true", "ee", "ee_v", "current", "tau")
 
 
+def output_row(q_rad: list, qdot_rad_s: list, tip_m: list, tip_m_s: list, current_A: list, tau_N_m: list) -> list:
+    """An arm's outputs as one list in the order of :data:`OUTPUT_KEYS` (3 floats each: encoder angles, true joint
+    velocities, tool-tip position and velocity in the world frame, motor currents, joint torques): the plant block's
+    and the reference's."""
+    return [*q_rad, *qdot_rad_s, *tip_m, *tip_m_s, *current_A, *tau_N_m]
+
+
 class ArmWorkspace:
     """Preallocated Pinocchio inputs and outputs of one arm's right-hand side, written and read in place at every
     evaluation: q, v and tau are (3,) arrays, written item by item through the memoryviews ``q_buf``, ``v_buf``
@@ -206,8 +213,8 @@ class ArmPlant:
         xl = x.tolist()
         tip_x, tip_v, _ = self.dynamics.tip(x)
         current = xl[6:9]
-        return [*self.encoder.read_floats(xl[0:3]), *xl[3:6], *tip_x.tolist(), *tip_v.tolist(), *current,
-                *self.dynamics.motors.joint_torque_floats(current)]
+        return output_row(self.encoder.read_floats(xl[0:3]), xl[3:6], tip_x.tolist(), tip_v.tolist(), current,
+                          self.dynamics.motors.joint_torque_floats(current))
 
     def outputs(self) -> dict[str, np.ndarray]:
         """:meth:`output_row` as a (3,) array per key of :data:`OUTPUT_KEYS`."""

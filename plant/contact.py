@@ -235,6 +235,14 @@ class ContactModel:
         return state, tips
 
 
+def output_row(F_c: list, sensed_N: Sequence[float], delta_m: Sequence[float], slip: Sequence[float],
+               object_state: list) -> list:
+    """The object/contact outputs as one list (the contact block's and the reference's): for contact 1, then 2, the
+    force on its tool tip (3 of ``F_c``'s 6, world frame), the sensed normal force, the penetration and the slip flag;
+    then the object centre and velocity (``object_state``'s 6 floats)."""
+    return [*F_c[0:3], sensed_N[0], delta_m[0], slip[0], *F_c[3:6], sensed_N[1], delta_m[1], slip[1], *object_state]
+
+
 class ObjectContact:
     """The object/contact block with its own state, stepped with the tool-tip motion as input.
 
@@ -280,12 +288,8 @@ class ObjectContact:
         model, state = self.model, self.state.tolist()
         _, F_c, lam, delta, stick = model.evaluate_floats(state, self._tips_x, self._tips_v)
         sensors = self.force_sensors
-        row: list[float] = []
-        for i in (0, 1):
-            sensed = lam[i] if sensors is None else sensors[i].read(lam[i])
-            row += F_c[3 * i:3 * i + 3]
-            row += (sensed, delta[i], model.slip_flag(lam[i], stick[i]))
-        return row + state[0:6]
+        sensed = lam if sensors is None else [s.read(v) for s, v in zip(sensors, lam)]
+        return output_row(F_c, sensed, delta, [model.slip_flag(v, f) for v, f in zip(lam, stick)], state[0:6])
 
     def outputs(self):
         """:meth:`output_row` as (F_c (2,3) [N] on each tool tip, sensed lambda (2,) [N], delta (2,) [m], slip (2,),

@@ -428,3 +428,17 @@ def test_sliding_contact_that_opens_stays_finite(cp):
     F, lam, *_ = block.outputs()
     assert np.all(np.isfinite(block.get_state()["state"]))
     assert lam[0] == 0.0 and np.allclose(F[0], 0.0)
+
+
+def test_output_row_is_laid_out_as_the_contact_table():
+    """plant.contact.output_row (the contact FMU's outputs and the reference's columns) against the signal table,
+    keyed: every value lands in its own column."""
+    from foundation.signals import circle as sig, row
+    from plant.contact import output_row
+    F, sensed, delta, slip, obj = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [7.0, 8.0], [9.0, 10.0], [11.0, 12.0], \
+        [13.0, 14.0, 15.0, 16.0, 17.0, 18.0]
+    keyed = {"obj": obj[0:3], "obj_v": obj[3:6]}
+    for i in (1, 2):
+        keyed.update({f"Fc{i}": F[3 * i - 3:3 * i], sig.contact_port(i, "lambda"): sensed[i - 1],
+                      sig.contact_port(i, "pen"): delta[i - 1], sig.contact_port(i, "slip"): slip[i - 1]})
+    assert output_row(F, sensed, delta, slip, obj) == row(sig.CONTACT_OUTPUTS, keyed)

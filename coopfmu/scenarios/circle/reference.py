@@ -36,8 +36,8 @@ from foundation.signals import circle as sig
 from foundation.signals import names, row as signal_row
 from master.system import check_step_count
 from observer.velocity import VelocityObserver
-from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics
-from plant.contact import ContactModel, STATE_SIZE as OBJECT_STATE
+from plant.arm import STATE_SIZE as ARM_STATE, ArmDynamics, output_row as arm_output_row
+from plant.contact import ContactModel, STATE_SIZE as OBJECT_STATE, output_row as contact_output_row
 from plant.integrate import rk4_step_floats, substep_count
 from plant.sensors import Encoder, ForceSensor
 
@@ -157,8 +157,7 @@ class CircleReference:
         commands: list[np.ndarray] = []
         lam_meas_all: list[float] = []
         self._pending_updates = []
-        contact_values: dict[str, Any] = {"obj": obj[0:3], "obj_v": obj[3:6]}
-        for k, r in enumerate(self.robots):
+        for k in range(len(self.robots)):
             sl = self._arm_slices[k]
             xs, xsl = x[sl], xl[sl]
             q_meas = self.encoders[k].read(xs[0:3])
@@ -167,16 +166,11 @@ class CircleReference:
             commands.append((out.u_V, later.u_V if later is not None else out.u_V))
             lam_meas_all.append(lam_meas)
             self._pending_updates.append((q_meas, out.qrdd_rad_s2, lam_meas))
-            row += signal_row(sig.PLANT_OUTPUTS, {"q": q_meas, "qdot_true": xsl[3:6], "ee": tips[k][0:3],
-                                                  "ee_v": tips[k][3:6],
-                                                  "current": xsl[6:9],
-                                                  "tau": self.arms[k].motors.joint_torque(xs[6:9])})
+            row += arm_output_row(q_meas.tolist(), xsl[3:6], tips[k][0:3], tips[k][3:6], xsl[6:9],
+                                  self.arms[k].motors.joint_torque_floats(xsl[6:9]))
             row += signal_row(sig.OBSERVER_OUTPUTS, {"qhat": qhat, "qhatdot": qhatdot, "qodot": qodot})
             row += signal_row(sig.CONTROLLER_OUTPUTS, out.signals())
-        for i in (1, 2):
-            contact_values.update({f"Fc{i}": F_c[3 * i - 3:3 * i], sig.contact_port(i, "lambda"): lam_meas_all[i - 1],
-                                   sig.contact_port(i, "pen"): delta[i - 1], sig.contact_port(i, "slip"): slip[i - 1]})
-        row += signal_row(sig.CONTACT_OUTPUTS, contact_values)
+        row += contact_output_row(F_c, lam_meas_all, delta, slip, obj[0:6])
         return row, commands, lam_meas_all
 
     def _observe_and_command(self, k: int, t: float, q_meas: np.ndarray, lam_meas: float):
