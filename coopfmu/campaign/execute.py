@@ -278,6 +278,7 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
         submit_while_a_thread_is_free()
         for future in completed:
             run = futures.pop(future)
+            submit_while_a_thread_is_free()  # the next run starts while this one's result is fetched and written
             out = _outcome_of(future, table)
             row = _row(plan, run, folder, out)
             table.append(row)
@@ -288,7 +289,6 @@ def execute(plan: CampaignPlan, table: RunsTable, client: Any, folder: Path, fmu
                 report.failed += 1
             bar.set_postfix_str(f"ok {report.ok}, failed {report.failed}", refresh=False)
             bar.update(1)
-            submit_while_a_thread_is_free()
     finally:
         bar.close()
         for future in futures:
