@@ -139,8 +139,11 @@ class CircleReference:
             tip1_state, J1 = tip1(x1)
             tip2_state, J2 = tip2(x2)
             d_obj, c1, c2 = derivative(x[so], tip1_state, tip2_state)
-            # c_i[0]: the contact force F_c,i on tool tip i
-            return deriv1(x1, held1, J1, c1[0]) + deriv2(x2, held2, J2, c2[0]) + d_obj
+            # c_i[0]: the contact force F_c,i on tool tip i; one list extended (no intermediate copies)
+            d = deriv1(x1, held1, J1, c1[0])
+            d += deriv2(x2, held2, J2, c2[0])
+            d += d_obj
+            return d
 
         return f
 
