@@ -14,10 +14,12 @@ figures. A worker gets the scenario's name and, with each job, the run's paramet
 as the parent did (``Scenario.load_params``: no pickled objects, no data runs as code); a digest of the loaded
 values checks that both processes draw the same parameters.
 
-Protocol (JSON lines): the parent starts ``python -m coopfmu.plot_workers SCENARIO PARENT_PID LOCK_FILE``; the
+Protocol (JSON lines): the parent starts ``python -m coopfmu.plot_workers SCENARIO PARENT_PID WAIT_FD DONE_FD``; the
 worker imports the scenarios and what their plots need (``Scenario.load_plotting``: ~0.7 s of CPU for the circle),
-one worker at a time (an exclusive ``flock`` of LOCK_FILE; this module imports only the standard library before:
-two workers importing at once beside the run would take three cores of two and slow the run's steps), then answers
+one worker at a time, in turn: worker k waits for EOF on WAIT_FD, a pipe whose write end is worker k-1's DONE_FD,
+which that worker closes when it has imported (or dies); -1: none (this module imports only the standard library
+before: two workers importing at once beside the run would take three cores of two and slow the run's steps; pipes,
+not a lock file, so that nothing is left behind when the command is killed), then answers
 each job line
 ``{"run_dir", "overrides", "params_digest", "only"}`` with ``{"paths": [...]}`` or ``{"error": {"module",
 "class", "args", "message", "figure", "traceback"}}``. It ignores SIGINT (the parent handles Ctrl-C), exits at EOF
@@ -35,7 +37,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
-if TYPE_CHECKING:  # a worker imports the scenarios (numpy, ...) only once it holds the import lock
+if TYPE_CHECKING:  # a worker imports the scenarios (numpy, ...) only when its turn to import comes
     from .scenarios import Scenario
 
 #: environment variable: how many plot workers a command starts (0: draw in the command's own process)
@@ -90,13 +92,14 @@ def deal(names: Sequence[str], costs: Mapping[str, float], count: int) -> list[l
 class _Worker:
     """One worker process, its pipes and its stderr (a temporary file: a pipe nobody reads could fill up)."""
 
-    def __init__(self, index: int, scenario: str, lock_file: str) -> None:
+    def __init__(self, index: int, scenario: str, wait_fd: int, done_fd: int) -> None:
         self.name = f"plot worker {index + 1}"
         self.stderr = tempfile.TemporaryFile()
         self.stderr_relayed = 0  # how much of it this process has written to its own stderr
         self.job = "starting"
         try:
-            self.proc = subprocess.Popen([sys.executable, "-m", __name__, scenario, str(os.getpid()), lock_file],
+            self.proc = subprocess.Popen([sys.executable, "-m", __name__, scenario, str(os.getpid()), str(wait_fd),
+                                          str(done_fd)], pass_fds=[fd for fd in (wait_fd, done_fd) if fd >= 0],
                                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
                                          text=True, encoding="utf-8")
         except OSError as exc:
@@ -194,15 +197,31 @@ class PlotPool:
     def __init__(self, scenario: Scenario, count: int, why: str) -> None:
         self.scenario = scenario
         self.workers: list[_Worker] = []
-        self._import_lock = tempfile.NamedTemporaryFile(prefix="coopfmu-plot-imports-", delete=False)
         try:
-            for k in range(count):
-                self.workers.append(_Worker(k, scenario.name, self._import_lock.name))
+            self._start_workers(count)
         except BaseException:
             self.close(kill=True)
             raise
         self.drawn_by = (f"{count} worker process{'es' if count != 1 else ''}" if count
                          else f"this process: {why}")
+
+    def _start_workers(self, count: int) -> None:
+        """Start ``count`` workers chained by pipes: each imports after the one before it has (module docstring)."""
+        wait_fd = -1
+        try:
+            for k in range(count):
+                read_fd, done_fd = os.pipe() if k < count - 1 else (-1, -1)
+                try:
+                    self.workers.append(_Worker(k, self.scenario.name, wait_fd, done_fd))
+                finally:  # the worker holds its own copies now; the next one waits on this pipe
+                    for fd in (wait_fd, done_fd):
+                        if fd >= 0:
+                            os.close(fd)
+                    wait_fd = read_fd
+        except BaseException:
+            if wait_fd >= 0:
+                os.close(wait_fd)
+            raise
 
     @classmethod
     def start(cls, scenario: Scenario, params: Mapping[str, Any],
@@ -250,8 +269,6 @@ class PlotPool:
         workers, self.workers = self.workers, []
         for worker in workers:
             worker.close(kill)
-        self._import_lock.close()
-        Path(self._import_lock.name).unlink(missing_ok=True)
 
     def __enter__(self) -> PlotPool:
         return self
@@ -318,29 +335,30 @@ def _answer(sc: Scenario, job: Mapping[str, Any], loaded: dict[tuple[str, ...], 
                           "traceback": "".join(traceback.format_exc()[-STDERR_TAIL_CHARS:])}}
 
 
-def _load_plotting(scenario: str, lock_file: str) -> Scenario:
-    """The scenario named ``scenario``, its plots' modules imported, while holding the pool's import lock (one worker
-    imports at a time)."""
+def _load_plotting(scenario: str, wait_fd: int, done_fd: int) -> Scenario:
+    """The scenario named ``scenario``, its plots' modules imported in turn: after EOF on ``wait_fd`` (the worker before
+    has imported, or is gone), then ``done_fd`` closed for the next (-1: none)."""
+    if wait_fd >= 0:
+        while os.read(wait_fd, 64):  # nothing is written: EOF when the worker before closes its end
+            pass
+        os.close(wait_fd)
     try:
-        import fcntl
-    except ImportError:  # not POSIX: the workers import side by side
-        fcntl = None
-    with open(lock_file, "rb") as lock:
-        if fcntl is not None:
-            fcntl.flock(lock, fcntl.LOCK_EX)
         from .scenarios import get_scenario
         sc = get_scenario(scenario)
         sc.load_plotting()
+    finally:
+        if done_fd >= 0:
+            os.close(done_fd)
     return sc
 
 
 def worker_main(argv: Sequence[str]) -> None:
-    """``python -m coopfmu.plot_workers SCENARIO PARENT_PID LOCK_FILE``: answer jobs on stdin until EOF."""
+    """``python -m coopfmu.plot_workers SCENARIO PARENT_PID WAIT_FD DONE_FD``: answer jobs on stdin until EOF."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent handles it
     _die_with_parent(int(argv[1]))
     answers = os.fdopen(os.dup(1), "w", encoding="utf-8")
     os.dup2(2, 1)  # whatever the plots print goes to stderr, never into the answers
-    sc = _load_plotting(argv[0], argv[2])
+    sc = _load_plotting(argv[0], int(argv[2]), int(argv[3]))
     loaded: dict[tuple[str, ...], Any] = {}
     sys.stdin.reconfigure(encoding="utf-8")
     for line in sys.stdin:

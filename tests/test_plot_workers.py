@@ -302,3 +302,26 @@ def test_what_a_worker_writes_to_stderr_reaches_this_process_stderr_once(capfd):
         worker.relay_stderr()
         worker.relay_stderr()
     assert capfd.readouterr().err == "UserWarning: a plot's warning – ü\n"
+
+
+def _has_loaded(pid: int, library: str) -> bool:
+    """Whether process ``pid`` has mapped a shared library whose path contains ``library``."""
+    return library in Path(f"/proc/{pid}/maps").read_text(encoding="utf-8", errors="replace")
+
+
+def test_workers_import_one_after_the_other():
+    """The second worker imports nothing beyond the standard library until the first has imported (or is gone):
+    both importing beside a run would take three cores of two. Held here by stopping the first at its start."""
+    pool = _pool(CIRCLE, 2)
+    try:
+        first, second = (w.proc.pid for w in pool.workers)
+        os.kill(first, signal.SIGSTOP)
+        time.sleep(2.0)  # far longer than the second needs to import numpy when nothing holds it
+        assert not _has_loaded(second, "_multiarray_umath"), "the second worker imported before the first had"
+        os.kill(first, signal.SIGKILL)  # gone before it imported: the second goes on
+        deadline = time.monotonic() + WAIT_S
+        while not _has_loaded(second, "ft2font") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _has_loaded(second, "ft2font"), "the second worker never imported matplotlib after the first died"
+    finally:
+        pool.close(kill=True)
