@@ -10,7 +10,9 @@ Each run is a child process; its peak resident set size is the kernel's ``ru_max
   no rows in memory (``keep_columns=False``);
 * ``scenario``: ``python -m coopfmu run circle`` -- the scenario's pre-run check (reachability at the samples
   where the path moves), the master, then the summary's figures accumulated over chunks of ``results.csv``
-  and the plots drawn from a bounded, evenly spaced read of it;
+  and the plots drawn from a bounded, evenly spaced read of it, in the command's own process
+  (``COOPFMU_PLOT_WORKERS=0``: a child's ``ru_maxrss`` would not count the plot workers it starts by default,
+  which read the same bounded rows);
 * ``reference``: ``python -m coopfmu reference circle`` -- the monolithic reference writing ``results.csv``
   without keeping its rows, its summary read back in chunks.
 
@@ -37,7 +39,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def _measure(command: list[str]) -> tuple[float, float]:
     """(peak RSS of the child [MB], wall time [s]) of ``command``; raises when it fails."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "COOPFMU_PLOT_WORKERS": "0"})
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
