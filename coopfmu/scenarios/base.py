@@ -170,10 +170,14 @@ class Scenario:
     #: counts 1): how figures are dealt to plot workers (:mod:`coopfmu.plot_workers`)
     plot_costs: Mapping[str, float] = {}
 
+    #: the file names of the PNGs :meth:`plot_run` writes, in its order (those of every run; a scenario whose
+    #: figures depend on the parameters overrides :meth:`plot_names` instead)
+    run_plots: tuple[str, ...] = ()
+
     def plot_names(self, params: Mapping[str, Any]) -> list[str]:
-        """The file names of the PNGs :meth:`plot_run` writes for a run with ``params``, in its order; none by
-        default."""
-        return []
+        """The file names of the PNGs :meth:`plot_run` writes for a run with ``params``, in its order
+        (:attr:`run_plots`)."""
+        return list(self.run_plots)
 
     def load_plotting(self) -> None:
         """Import what :meth:`plot_run` needs (matplotlib, the scenario's plot module) ahead of drawing: a plot

@@ -57,7 +57,7 @@ class CircleScenario(Scenario):
     fmu_models = ("CoopfmuPlant", "CoopfmuObjectContact", "CoopfmuVelocityObserver", "CoopfmuHybridController")
     ssp_file = "circle.ssp"
     comparison = COMPARISON
-    plot_costs = RUN_PLOT_COSTS
+    run_plots, plot_costs = RUN_PLOTS, RUN_PLOT_COSTS
 
     def build_parameters(self, values: dict[str, Any], source: str) -> CircleParameters:
         return build_circle_parameters(values, source)
@@ -116,9 +116,6 @@ class CircleScenario(Scenario):
                       progress: Callable[[int, int], None] | None = None, keep_series: bool = True):
         from .reference import run_reference
         return run_reference(params, out_dir, stop_time_s, progress, keep_series)
-
-    def plot_names(self, params: Mapping[str, Any]) -> list[str]:
-        return list(RUN_PLOTS)
 
     def load_plotting(self) -> None:
         from . import plots  # noqa: F401

@@ -46,6 +46,7 @@ class UncertainLengthScenario(Scenario):
     fmu_models = ("EH_Plant", "EH_Object", "EH_Ctrl")
     ssp_file = "uncertain_length.ssp"
     comparison = COMPARISON
+    run_plots = RUN_PLOTS
 
     def build_parameters(self, values: dict[str, Any], source: str) -> UncertainLengthParameters:
         return build_uncertain_length_parameters(values, source)
@@ -97,9 +98,6 @@ class UncertainLengthScenario(Scenario):
                                    "uncertain-length reference computes the resolved system only (co-simulate "
                                    "the delayed one with coopfmu run uncertain-length --feedthrough delay)")
         return run(params, stop_time_s=stop_time_s, out_dir=out_dir, progress=progress, keep_series=keep_series)
-
-    def plot_names(self, params: Mapping[str, Any]) -> list[str]:
-        return list(RUN_PLOTS)
 
     def load_plotting(self) -> None:
         from . import plots  # noqa: F401
