@@ -126,8 +126,11 @@ def load_library() -> ctypes.PyDLL:
     return lib
 
 
+@functools.lru_cache(maxsize=1)
 def unavailable() -> str | None:
-    """Why the C step loop cannot be used in this process, or ``None``: it loads."""
+    """Why the C step loop cannot be used in this process, or ``None``: it loads. Asked once per process, as
+    :func:`load_library` loads once: a compiler that failed is not run again by every run (or twice by one, its
+    plan and its warnings)."""
     try:
         load_library()
     except NativeExchangeUnavailable as exc:
